@@ -1,0 +1,1 @@
+"""Other renderers of the same scene and model, for comparison: a plain numpy rasterizer and OpenGL."""
