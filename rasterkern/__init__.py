@@ -1,3 +1,29 @@
-"""rasterkern: a CPU software rasterizer with the classic local reflection model."""
+"""rasterkern: a CPU software rasterizer with the classic local reflection model.
+
+numpy in, numpy out::
+
+    import rasterkern as rk
+    cam = rk.Camera(eye=(0, 0.3, 3), target=(0, 0, 0), up=(0, 1, 0), fov_y=45.0, width=640, height=480)
+    frame = rk.render(mesh, camera=cam, lights=[rk.PointLight((2, 2, 3), 1.0)],
+                      material=rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=32.0), shading="phong")
+    frame.color   # (H, W, 3) float32
+"""
+
+from .camera import Camera, OrthographicCamera
+from .render import Frame, Renderer, render
+from .scene import (DirectionalLight, Material, Mesh, PointLight, Scene, SceneObject, as_mesh,
+                    camera_for, transform_matrix)
 
 __version__ = "0.1.0"
+
+__all__ = [
+    "Camera", "OrthographicCamera", "PointLight", "DirectionalLight", "Material", "Mesh",
+    "SceneObject", "Scene", "Renderer", "Frame", "render", "load_scene", "as_mesh", "camera_for",
+    "transform_matrix", "__version__",
+]
+
+
+def load_scene(path):
+    """Load a TOML scene file (see the README's "Scene files"); returns an :class:`rk.Scene`."""
+    from .scenefile import load_scene as _load
+    return _load(path)

@@ -1,0 +1,171 @@
+"""Cameras: where the eye is, what it looks at, and how the view is projected onto the image.
+
+Conventions are OpenGL's: a right-handed world, the camera looks down -Z in view space, ``fov_y``
+is the vertical field of view in degrees, and clip space is mapped to an image whose row 0 is the
+top and whose pixel (row i, column j) has its centre at screen position (j + 0.5, i + 0.5).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .validate import finite_vector, positive_int, positive_number
+
+# A frame buffer larger than this is refused before anything is allocated (colour, depth and
+# face-id buffers cost 20 bytes a pixel): 16384 x 16384 is about 5 GiB.
+MAX_PIXELS = 16384 * 16384
+MAX_SIDE = 32768
+
+
+def _look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
+    forward = target - eye
+    dist = float(np.linalg.norm(forward))
+    if not dist > 0.0:
+        raise ValueError(f"camera: eye {tuple(eye)} and target {tuple(target)} are the same point")
+    f = forward / dist
+    side = np.cross(f, up)
+    side_len = float(np.linalg.norm(side))
+    if not side_len > 1e-9 * max(float(np.linalg.norm(up)), 1e-300):
+        raise ValueError(f"camera: up {tuple(up)} is parallel to the view direction {tuple(f)}")
+    s = side / side_len
+    u = np.cross(s, f)
+    m = np.eye(4)
+    m[0, :3], m[1, :3], m[2, :3] = s, u, -f
+    m[0, 3], m[1, 3], m[2, 3] = -s @ eye, -u @ eye, f @ eye
+    return m
+
+
+@dataclass(frozen=True)
+class _CameraBase:
+    eye: tuple
+    target: tuple
+    up: tuple
+    width: int
+    height: int
+    near: float
+    far: float
+    view_matrix: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def _validate_common(self) -> None:
+        for name in ("eye", "target", "up"):
+            object.__setattr__(self, name, tuple(finite_vector(getattr(self, name), f"camera {name}")))
+        object.__setattr__(self, "width", positive_int(self.width, "camera width"))
+        object.__setattr__(self, "height", positive_int(self.height, "camera height"))
+        if self.width > MAX_SIDE or self.height > MAX_SIDE or self.width * self.height > MAX_PIXELS:
+            raise ValueError(
+                f"camera: image size {self.width}x{self.height} is too large "
+                f"(at most {MAX_SIDE} a side and {MAX_PIXELS} pixels)")
+        near = positive_number(self.near, "camera near")
+        far = positive_number(self.far, "camera far")
+        if not far > near:
+            raise ValueError(f"camera: far ({far}) must be greater than near ({near})")
+        object.__setattr__(self, "near", near)
+        object.__setattr__(self, "far", far)
+        eye, target, up = (np.asarray(v, dtype=np.float64) for v in (self.eye, self.target, self.up))
+        object.__setattr__(self, "view_matrix", _look_at(eye, target, up))
+
+    @property
+    def aspect(self) -> float:
+        """Width over height of the image."""
+        return self.width / self.height
+
+    @property
+    def forward(self) -> np.ndarray:
+        """(3,) unit vector the camera looks along, in world space."""
+        return -self.view_matrix[2, :3]
+
+    def clip_matrix(self) -> np.ndarray:
+        """(4, 4) world-to-clip matrix, projection @ view."""
+        return self.projection_matrix() @ self.view_matrix
+
+    def with_size(self, width: int, height: int):
+        """The same camera rendering an image of another size."""
+        from dataclasses import replace
+        return replace(self, width=width, height=height)
+
+
+@dataclass(frozen=True)
+class Camera(_CameraBase):
+    """A perspective camera.
+
+    Args:
+        eye: (3,) camera position, world units.
+        target: (3,) point the camera looks at.
+        up: (3,) approximate up direction; must not be parallel to target - eye.
+        fov_y: vertical field of view in degrees, in (0, 180).
+        width, height: image size in pixels.
+        near, far: distances of the clip planes along the view direction, 0 < near < far.
+    """
+
+    eye: tuple = (0.0, 0.0, 3.0)
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    fov_y: float = 45.0
+    width: int = 640
+    height: int = 480
+    near: float = 0.1
+    far: float = 100.0
+
+    orthographic = False
+
+    def __post_init__(self) -> None:
+        fov = positive_number(self.fov_y, "camera fov_y")
+        if not fov < 180.0:
+            raise ValueError(f"camera: fov_y must be below 180 degrees, got {fov}")
+        object.__setattr__(self, "fov_y", fov)
+        self._validate_common()
+
+    def projection_matrix(self) -> np.ndarray:
+        """(4, 4) OpenGL perspective matrix (view space to clip space)."""
+        t = math.tan(math.radians(self.fov_y) / 2.0)
+        n, f = self.near, self.far
+        p = np.zeros((4, 4))
+        p[0, 0] = 1.0 / (self.aspect * t)
+        p[1, 1] = 1.0 / t
+        p[2, 2] = (f + n) / (n - f)
+        p[2, 3] = 2.0 * f * n / (n - f)
+        p[3, 2] = -1.0
+        return p
+
+
+@dataclass(frozen=True)
+class OrthographicCamera(_CameraBase):
+    """An orthographic (parallel) camera.
+
+    Args:
+        eye, target, up: as for :class:`Camera`.
+        view_height: height of the visible region in world units.
+        width, height: image size in pixels.
+        near, far: clip plane distances along the view direction, 0 < near < far.
+    """
+
+    eye: tuple = (0.0, 0.0, 3.0)
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    view_height: float = 2.0
+    width: int = 640
+    height: int = 480
+    near: float = 0.1
+    far: float = 100.0
+
+    orthographic = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "view_height", positive_number(self.view_height, "camera view_height"))
+        self._validate_common()
+
+    def projection_matrix(self) -> np.ndarray:
+        """(4, 4) OpenGL orthographic matrix (view space to clip space)."""
+        top = self.view_height / 2.0
+        right = top * self.aspect
+        n, f = self.near, self.far
+        p = np.zeros((4, 4))
+        p[0, 0] = 1.0 / right
+        p[1, 1] = 1.0 / top
+        p[2, 2] = -2.0 / (f - n)
+        p[2, 3] = -(f + n) / (f - n)
+        p[3, 3] = 1.0
+        return p

@@ -1,0 +1,140 @@
+"""Clipping in homogeneous clip space.
+
+A triangle is cut against the near plane (z >= -w) so that nothing behind the eye reaches the
+raster, and against a guard band (|x|, |y| <= G·w, far outside the screen) so that screen
+coordinates stay small enough for float arithmetic to be exact where it matters. The far plane
+and the screen edges are handled later and more cheaply: a triangle wholly outside one of them
+is rejected here, the rest is cut per pixel (depth test against the far value, span clamping).
+
+Clipped vertices carry barycentric weights relative to the original triangle, so every
+attribute (position, normal, Gouraud intensity) is interpolated linearly in clip space — which is
+exactly what perspective-correct interpolation of the unclipped triangle would give.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+# A clipped triangle has at most 3 + 5 vertices (one more per plane that cuts it).
+MAX_POLY = 8
+
+# Outcode bits of a clip-space vertex.
+NEAR = 1
+FAR = 2
+LEFT = 4
+RIGHT = 8
+BOTTOM = 16
+TOP = 32
+GUARD = 64  # outside the guard band on some side
+
+
+@njit(cache=True, error_model="numpy")
+def outcode(x, y, z, w, guard):
+    """Bit set of the clip planes a clip-space vertex (x, y, z, w) lies outside of."""
+    code = 0
+    if z < -w:
+        code |= NEAR
+    if z > w:
+        code |= FAR
+    if x < -w:
+        code |= LEFT
+    if x > w:
+        code |= RIGHT
+    if y < -w:
+        code |= BOTTOM
+    if y > w:
+        code |= TOP
+    gw = guard * w
+    if x < -gw or x > gw or y < -gw or y > gw:
+        code |= GUARD
+    return code
+
+
+@njit(cache=True, error_model="numpy")
+def _plane_distance(p, k, guard, v):
+    # k: 0 near (z + w), 1 x <= G w, 2 x >= -G w, 3 y <= G w, 4 y >= -G w
+    if k == 0:
+        return v[p, 2] + v[p, 3]
+    if k == 1:
+        return guard * v[p, 3] - v[p, 0]
+    if k == 2:
+        return guard * v[p, 3] + v[p, 0]
+    if k == 3:
+        return guard * v[p, 3] - v[p, 1]
+    return guard * v[p, 3] + v[p, 1]
+
+
+@njit(cache=True, error_model="numpy")
+def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_edge):
+    """Sutherland–Hodgman clip of one triangle against the near plane and the guard band.
+
+    Args:
+        c0, c1, c2: (4,) float64 clip-space corners.
+        guard: the guard band G (in units of w).
+        poly, tmp_poly: (MAX_POLY, 4) float64 scratch/output clip-space vertices.
+        bary, tmp_bary: (MAX_POLY, 3) float64 barycentric weights w.r.t. (c0, c1, c2).
+        edge, tmp_edge: (MAX_POLY,) bool: edge k -> k+1 lies on an edge of the original triangle.
+    Returns:
+        n, the number of polygon vertices left in ``poly``/``bary``/``edge`` (0 if nothing
+        remains; otherwise 3..MAX_POLY).
+    """
+    for j in range(4):
+        poly[0, j] = c0[j]
+        poly[1, j] = c1[j]
+        poly[2, j] = c2[j]
+    for i in range(3):
+        for j in range(3):
+            bary[i, j] = 1.0 if i == j else 0.0
+        edge[i] = True
+    n = 3
+    for k in range(5):
+        # does any vertex lie outside this plane?
+        outside = False
+        for p in range(n):
+            if _plane_distance(p, k, guard, poly) < 0.0:
+                outside = True
+                break
+        if not outside:
+            continue
+        m = 0
+        for p in range(n):
+            q = p + 1 if p + 1 < n else 0
+            dp = _plane_distance(p, k, guard, poly)
+            dq = _plane_distance(q, k, guard, poly)
+            if dp >= 0.0:
+                for j in range(4):
+                    tmp_poly[m, j] = poly[p, j]
+                for j in range(3):
+                    tmp_bary[m, j] = bary[p, j]
+                tmp_edge[m] = edge[p]
+                m += 1
+                if dq < 0.0:
+                    # leaving: the crossing point, computed from the inside vertex so the edge
+                    # shared with a neighbour triangle is cut at exactly the same point
+                    t = dp / (dp - dq)
+                    for j in range(4):
+                        tmp_poly[m, j] = poly[p, j] + t * (poly[q, j] - poly[p, j])
+                    for j in range(3):
+                        tmp_bary[m, j] = bary[p, j] + t * (bary[q, j] - bary[p, j])
+                    tmp_edge[m] = False  # runs along the clip plane
+                    m += 1
+            elif dq >= 0.0:
+                # entering: again measured from the inside vertex q
+                t = dq / (dq - dp)
+                for j in range(4):
+                    tmp_poly[m, j] = poly[q, j] + t * (poly[p, j] - poly[q, j])
+                for j in range(3):
+                    tmp_bary[m, j] = bary[q, j] + t * (bary[p, j] - bary[q, j])
+                tmp_edge[m] = edge[p]
+                m += 1
+        n = m
+        for p in range(n):
+            for j in range(4):
+                poly[p, j] = tmp_poly[p, j]
+            for j in range(3):
+                bary[p, j] = tmp_bary[p, j]
+            edge[p] = tmp_edge[p]
+        if n < 3:
+            return 0
+    return n

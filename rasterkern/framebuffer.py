@@ -1,0 +1,60 @@
+"""The frame buffer: colour, depth keys and face ids, allocated once and reused frame after frame."""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .camera import MAX_PIXELS
+from .raster import clear_buffers
+
+
+class Framebuffer:
+    """Buffers for one image size.
+
+    Attributes:
+        color: (H, W, 3) float32 linear colour.
+        zbuf: (H, W) float32 depth keys — 1/w for perspective, −z_ndc for orthographic; larger
+            is nearer; cleared to the far plane's key.
+        face_id: (H, W) int32 face index (scene-wide), −1 where empty.
+        depth: (H, W) float32 view-space depth, filled by :meth:`resolve`; inf where empty.
+    """
+
+    def __init__(self, width: int, height: int) -> None:
+        if width * height > MAX_PIXELS:
+            raise ValueError(f"image size {width}x{height} is too large (at most {MAX_PIXELS} pixels)")
+        self.width = width
+        self.height = height
+        self.color = np.zeros((height, width, 3), dtype=np.float32)
+        self.zbuf = np.zeros((height, width), dtype=np.float32)
+        self.face_id = np.full((height, width), -1, dtype=np.int32)
+        self.depth = np.full((height, width), np.inf, dtype=np.float32)
+
+    def clear(self, background, far_key: float) -> None:
+        clear_buffers(self.color, self.zbuf, self.face_id,
+                      np.asarray(background, dtype=np.float32), np.float32(far_key))
+
+    def resolve(self, camera) -> None:
+        """Turn depth keys into view-space depth (inf where no face was drawn)."""
+        if camera.orthographic:
+            n, f = camera.near, camera.far
+            _resolve_depth(self.zbuf, self.face_id, np.float32(1.0), np.float32((f + n) / 2.0),
+                           np.float32(-(f - n) / 2.0), self.depth)
+        else:
+            _resolve_depth(self.zbuf, self.face_id, np.float32(0.0), np.float32(0.0),
+                           np.float32(0.0), self.depth)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def _resolve_depth(zbuf, face_id, ortho, offset, scale, depth):
+    """Perspective (ortho == 0): depth = 1/key. Orthographic: depth = offset + scale·key."""
+    inf = np.float32(np.inf)
+    one = np.float32(1.0)
+    for row in prange(zbuf.shape[0]):
+        for x in range(zbuf.shape[1]):
+            if face_id[row, x] < 0:
+                depth[row, x] = inf
+            elif ortho != 0:
+                depth[row, x] = offset + scale * zbuf[row, x]
+            else:
+                depth[row, x] = one / zbuf[row, x]

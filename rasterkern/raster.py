@@ -1,0 +1,298 @@
+"""Raster kernels: scanline edge walking, the z-buffer and the shading algorithms.
+
+The screen is cut into horizontal bands of rows; a band belongs to one thread for the whole
+kernel call and holds the triangles binned to it in submission order (sort-middle). No two
+threads ever touch the same pixel, and each pixel sees its triangles in the same order for any
+thread count, so the image is the same bit for bit.
+
+Within a band, each triangle is walked scanline by scanline between its left and right edges.
+The edge positions are evaluated from the edge equations at every scanline centre (so that two
+triangles sharing an edge compute the very same x and leave neither crack nor overlap), and each
+span is seeded from the triangle's planes and then stepped pixel by pixel: Ps := Ps + Δp, with
+Δp = ∂p/∂x computed once per triangle in setup. Re-seeding every span bounds the drift of the
+increments to one span's worth of float32 additions.
+
+Fill rule: a pixel is covered when its centre (j + 0.5, i + 0.5) lies inside the triangle; a
+centre exactly on a left or top edge is covered, one on a right or bottom edge is not. Rows are
+[ceil(y_top − ½), ceil(y_bottom − ½)), columns [ceil(x_left − ½), ceil(x_right − ½)).
+
+Shading algorithms (the reflection model itself is :func:`rasterkern.reflection.shade`):
+    flat     one intensity per triangle, from setup.
+    gouraud  intensity·q stepped along the span, divided by q per pixel (ΔI).
+    phong    normal·q and position·q stepped (ΔN), the normal renormalised and the model
+             evaluated per pixel. (Renormalising makes the division by q unnecessary for N.)
+A pixel is shaded only after it passes the depth test (early z).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .reflection import shade, view_vector
+from .triangle_setup import BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, PHONG, _ceil_int
+
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+# An interpolated normal shorter than this (squared) has no direction: the face normal is used.
+_MIN_NORMAL2 = np.float32(1e-12)
+
+
+@njit(cache=True, error_model="numpy")
+def _edge_x(xa, ya, xb, yb, yc):
+    """x of the edge (xa, ya)-(xb, yb) at height yc; (xa, ya) is the upper end, yb > ya."""
+    return xa + (yc - ya) * ((xb - xa) / (yb - ya))
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
+                   tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+                   lights, material, view, color, zbuf, face_id):
+    """Rasterise and shade every binned triangle of one object into the frame buffer.
+
+    Args:
+        mode: FLAT, GOURAUD or PHONG (WIREFRAME fills depth only, for hidden-line removal).
+        write_color: if False only depth is written (hidden-line occluder), face_id set to -1.
+        band_height, n_bands: the band layout; band_start: (n_bands + 1,) and bins: (E,) int32
+            from binning.
+        tri_*: the setup records (see :mod:`rasterkern.triangle_setup`).
+        face_offset: added to face indices written to ``face_id`` (objects share one buffer).
+        lights, material, view: packed reflection-model inputs.
+        color: (H, W, 3) float32, zbuf: (H, W) float32 depth keys (larger is nearer),
+        face_id: (H, W) int32 — updated in place.
+    """
+    height = zbuf.shape[0]
+    width = zbuf.shape[1]
+    for bnd in prange(n_bands):
+        band_lo = bnd * band_height
+        band_hi = min(band_lo + band_height, height)
+        for k in range(band_start[bnd], band_start[bnd + 1]):
+            t = bins[k]
+            row0 = max(tri_rows[t, 0], band_lo)
+            row1 = min(tri_rows[t, 1], band_hi)
+            if row0 >= row1:
+                continue
+            x0 = tri_xy[t, 0]
+            y0 = tri_xy[t, 1]
+            x1 = tri_xy[t, 2]
+            y1 = tri_xy[t, 3]
+            x2 = tri_xy[t, 4]
+            y2 = tri_xy[t, 5]
+            long_left = _edge_x(x0, y0, x2, y2, y1) < x1
+            fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
+            planes = tri_planes[t]
+            fnx = tri_normal[t, 0]
+            fny = tri_normal[t, 1]
+            fnz = tri_normal[t, 2]
+            for row in range(row0, row1):
+                yc = row + 0.5
+                xlong = _edge_x(x0, y0, x2, y2, yc)
+                if yc < y1:
+                    xshort = _edge_x(x0, y0, x1, y1, yc)
+                else:
+                    xshort = _edge_x(x1, y1, x2, y2, yc)
+                if long_left:
+                    xs = _ceil_int(xlong - 0.5)
+                    xe = _ceil_int(xshort - 0.5)
+                else:
+                    xs = _ceil_int(xshort - 0.5)
+                    xe = _ceil_int(xlong - 0.5)
+                if xs < 0:
+                    xs = 0
+                if xe > width:
+                    xe = width
+                if xs >= xe:
+                    continue
+                ddx = np.float32(xs + 0.5 - x0)
+                ddy = np.float32(yc - y0)
+                zrow = zbuf[row]
+                frow = face_id[row]
+                crow = color[row]
+                key = planes[0, 0] + planes[0, 1] * ddx + planes[0, 2] * ddy
+                dkey = planes[0, 1]
+                if not write_color:
+                    for x in range(xs, xe):
+                        if key > zrow[x]:
+                            zrow[x] = key
+                            frow[x] = fid
+                        key += dkey
+                elif mode == FLAT:
+                    r = planes[2, 0]
+                    g = planes[3, 0]
+                    b = planes[4, 0]
+                    for x in range(xs, xe):
+                        if key > zrow[x]:
+                            zrow[x] = key
+                            frow[x] = fid
+                            crow[x, 0] = r
+                            crow[x, 1] = g
+                            crow[x, 2] = b
+                        key += dkey
+                elif mode == GOURAUD:
+                    q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
+                    dq = planes[1, 1]
+                    ir = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
+                    ig = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
+                    ib = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
+                    dir_ = planes[2, 1]
+                    dig = planes[3, 1]
+                    dib = planes[4, 1]
+                    for x in range(xs, xe):
+                        if key > zrow[x]:
+                            zrow[x] = key
+                            frow[x] = fid
+                            iq = _ONE / q
+                            crow[x, 0] = ir * iq
+                            crow[x, 1] = ig * iq
+                            crow[x, 2] = ib * iq
+                        key += dkey
+                        q += dq
+                        ir += dir_
+                        ig += dig
+                        ib += dib
+                else:  # PHONG
+                    q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
+                    dq = planes[1, 1]
+                    nx = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
+                    ny = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
+                    nz = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
+                    px = planes[5, 0] + planes[5, 1] * ddx + planes[5, 2] * ddy
+                    py = planes[6, 0] + planes[6, 1] * ddx + planes[6, 2] * ddy
+                    pz = planes[7, 0] + planes[7, 1] * ddx + planes[7, 2] * ddy
+                    dnx = planes[2, 1]
+                    dny = planes[3, 1]
+                    dnz = planes[4, 1]
+                    dpx = planes[5, 1]
+                    dpy = planes[6, 1]
+                    dpz = planes[7, 1]
+                    for x in range(xs, xe):
+                        if key > zrow[x]:
+                            zrow[x] = key
+                            frow[x] = fid
+                            len2 = nx * nx + ny * ny + nz * nz
+                            if len2 > _MIN_NORMAL2:
+                                inv = _ONE / math.sqrt(len2)
+                                ux = nx * inv
+                                uy = ny * inv
+                                uz = nz * inv
+                            else:
+                                ux = fnx
+                                uy = fny
+                                uz = fnz
+                            iq = _ONE / q
+                            wx = px * iq
+                            wy = py * iq
+                            wz = pz * iq
+                            vx, vy, vz = view_vector(wx, wy, wz, view)
+                            r, g, b = shade(ux, uy, uz, wx, wy, wz, vx, vy, vz, lights, material)
+                            crow[x, 0] = r
+                            crow[x, 1] = g
+                            crow[x, 2] = b
+                        key += dkey
+                        q += dq
+                        nx += dnx
+                        ny += dny
+                        nz += dnz
+                        px += dpx
+                        py += dpy
+                        pz += dpz
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
+               tri_planes, face_offset, depth_tolerance, color, zbuf, face_id):
+    """Draw the mesh edges of every binned triangle as one-pixel lines in the triangle's colour
+    (plane slots 2..4), depth-tested against what ``zbuf`` holds with a relative tolerance so a
+    line on its own surface is visible. Lines do not write depth.
+
+    A line steps along its major axis one pixel at a time: for a steep edge, the pixel whose
+    column holds the edge's x at each row centre; for a shallow one, the pixel whose row holds
+    the edge's y at each column centre. An edge shared by two triangles is drawn twice with the
+    same pixels and values, so the result does not depend on order.
+    """
+    height = zbuf.shape[0]
+    width = zbuf.shape[1]
+    for bnd in prange(n_bands):
+        band_lo = bnd * band_height
+        band_hi = min(band_lo + band_height, height)
+        for k in range(band_start[bnd], band_start[bnd + 1]):
+            t = bins[k]
+            flags = tri_flags[t]
+            planes = tri_planes[t]
+            fid = np.int32(tri_face[t] + face_offset)
+            for e in range(3):
+                bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
+                if (flags & bit) == 0:
+                    continue
+                ia = e
+                ib = e + 1 if e < 2 else 0
+                xa = tri_xy[t, 2 * ia]
+                ya = tri_xy[t, 2 * ia + 1]
+                xb = tri_xy[t, 2 * ib]
+                yb = tri_xy[t, 2 * ib + 1]
+                _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
+                           band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id)
+
+
+@njit(cache=True, error_model="numpy")
+def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol,
+               color, zbuf, face_id):
+    dx = xb - xa
+    dy = yb - ya
+    r = planes[2, 0]
+    g = planes[3, 0]
+    b = planes[4, 0]
+    if abs(dy) >= abs(dx):
+        if dy == 0.0:
+            return
+        if ya > yb:
+            xa, ya, xb, yb = xb, yb, xa, ya
+        row0 = max(_ceil_int(ya - 0.5), band_lo)
+        row1 = min(_ceil_int(yb - 0.5), band_hi)
+        slope = (xb - xa) / (yb - ya)
+        for row in range(row0, row1):
+            yc = row + 0.5
+            x = xa + (yc - ya) * slope
+            col = int(math.floor(x))
+            if col < 0 or col >= width:
+                continue
+            _plot(row, col, x, yc, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+    else:
+        if xa > xb:
+            xa, ya, xb, yb = xb, yb, xa, ya
+        col0 = max(_ceil_int(xa - 0.5), 0)
+        col1 = min(_ceil_int(xb - 0.5), width)
+        slope = (yb - ya) / (xb - xa)
+        # only the columns whose row falls in this band
+        for col in range(col0, col1):
+            xc = col + 0.5
+            y = ya + (xc - xa) * slope
+            row = int(math.floor(y))
+            if row < band_lo or row >= band_hi:
+                continue
+            _plot(row, col, xc, y, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+
+
+@njit(cache=True, error_model="numpy")
+def _plot(row, col, x, y, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id):
+    key = planes[0, 0] + planes[0, 1] * np.float32(x - x0) + planes[0, 2] * np.float32(y - y0)
+    if key + tol * abs(key) >= zbuf[row, col]:
+        color[row, col, 0] = r
+        color[row, col, 1] = g
+        color[row, col, 2] = b
+        face_id[row, col] = fid
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def clear_buffers(color, zbuf, face_id, background, far_key):
+    """Reset the frame buffer: colour to ``background`` (3,), depth keys to ``far_key``
+    (anything not nearer than the far plane fails the depth test), face ids to -1."""
+    for row in prange(zbuf.shape[0]):
+        for x in range(zbuf.shape[1]):
+            zbuf[row, x] = far_key
+            face_id[row, x] = -1
+            color[row, x, 0] = background[0]
+            color[row, x, 1] = background[1]
+            color[row, x, 2] = background[2]

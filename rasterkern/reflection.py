@@ -1,0 +1,156 @@
+"""The local reflection model — how much light leaves a surface point — shared by every kernel.
+
+    I = ka·Ia·C + Σ_lights Ii·( kd·C·max(N·L, 0) + ks·S·max(R·V, 0)^n ),   R = 2(N·L)N − L
+
+N is the unit surface normal, L the unit vector from the point to the light, V the unit vector
+from the point to the eye, C the material colour and S the specular colour. The specular term is
+zero where N·L <= 0 (the light is behind the surface), R·V is clamped to [0, 1] (rounding can put
+it slightly above 1), and n = 0 gives max(R·V, 0)^0 = 1 wherever the point is lit.
+
+This module only *evaluates* the model; where it is evaluated (per triangle, per vertex, per
+pixel) is the business of the shading algorithms in :mod:`rasterkern.raster`.
+
+Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_material`:
+
+* ``lights``: (L, 7) float32 rows ``[kind, x, y, z, r, g, b]``; kind 0 is a point light with
+  (x, y, z) its position, kind 1 a directional light with (x, y, z) the unit vector *towards*
+  the light (L = −direction of travel); r, g, b its intensity Ii.
+* ``material``: (13,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab]`` where
+  A = ka·Ia·C is the ambient term, folded in once.
+* ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
+  an orthographic camera whose unit view vector V is (x, y, z) everywhere.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .scene import DirectionalLight, Material, PointLight
+
+POINT = 0
+DIRECTIONAL = 1
+
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+_TWO = np.float32(2.0)
+# A light closer to the point than this (in world units) gives no direction: the point is
+# treated as unlit by it rather than dividing by ~0.
+_MIN_DIST2 = np.float32(1e-30)
+
+
+@njit(cache=True, error_model="numpy")
+def view_vector(px, py, pz, view):
+    """Unit vector V from the point (px, py, pz) to the eye (float32 scalars)."""
+    if view[3] != _ZERO:
+        return view[0], view[1], view[2]
+    vx = view[0] - px
+    vy = view[1] - py
+    vz = view[2] - pz
+    d2 = vx * vx + vy * vy + vz * vz
+    if d2 < _MIN_DIST2:
+        return _ZERO, _ZERO, _ZERO
+    inv = _ONE / math.sqrt(d2)
+    return vx * inv, vy * inv, vz * inv
+
+
+@njit(cache=True, error_model="numpy")
+def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
+    """Evaluate the reflection model at one point; all inputs and outputs float32.
+
+    Args:
+        nx, ny, nz: unit surface normal N.
+        px, py, pz: world position P (used for point lights).
+        vx, vy, vz: unit view vector V (see :func:`view_vector`).
+        lights: (L, 7) packed lights.  material: (13,) packed material.
+    Returns:
+        (r, g, b) the reflected intensity, linear and unclamped.
+    """
+    kd = material[1]
+    ks = material[2]
+    n = material[3]
+    r = material[10]
+    g = material[11]
+    b = material[12]
+    dr = _ZERO
+    dg = _ZERO
+    db = _ZERO
+    sr = _ZERO
+    sg = _ZERO
+    sb = _ZERO
+    nv = nx * vx + ny * vy + nz * vz
+    for i in range(lights.shape[0]):
+        lx = lights[i, 1]
+        ly = lights[i, 2]
+        lz = lights[i, 3]
+        if lights[i, 0] == _ZERO:
+            lx = lx - px
+            ly = ly - py
+            lz = lz - pz
+            d2 = lx * lx + ly * ly + lz * lz
+            if d2 < _MIN_DIST2:
+                continue
+            inv = _ONE / math.sqrt(d2)
+            lx *= inv
+            ly *= inv
+            lz *= inv
+        nl = nx * lx + ny * ly + nz * lz
+        if nl <= _ZERO:
+            continue
+        dr += lights[i, 4] * nl
+        dg += lights[i, 5] * nl
+        db += lights[i, 6] * nl
+        # R·V with R = 2(N·L)N − L, without forming R
+        rv = _TWO * nl * nv - (lx * vx + ly * vy + lz * vz)
+        if rv > _ZERO:
+            if rv > _ONE:
+                rv = _ONE
+            spec = math.pow(rv, n)
+            sr += lights[i, 4] * spec
+            sg += lights[i, 5] * spec
+            sb += lights[i, 6] * spec
+        elif n == _ZERO:
+            sr += lights[i, 4]
+            sg += lights[i, 5]
+            sb += lights[i, 6]
+    r += kd * material[4] * dr + ks * material[7] * sr
+    g += kd * material[5] * dg + ks * material[8] * sg
+    b += kd * material[6] * db + ks * material[9] * sb
+    return r, g, b
+
+
+def pack_lights(lights) -> np.ndarray:
+    """(L, 7) float32 packed lights (see the module docstring)."""
+    out = np.zeros((len(lights), 7), dtype=np.float32)
+    for i, light in enumerate(lights):
+        if isinstance(light, PointLight):
+            out[i, 0] = POINT
+            out[i, 1:4] = light.position
+        elif isinstance(light, DirectionalLight):
+            out[i, 0] = DIRECTIONAL
+            out[i, 1:4] = -np.asarray(light.direction)
+        else:
+            raise TypeError(f"light {i} must be a PointLight or DirectionalLight, got {light!r}")
+        out[i, 4:7] = light.intensity
+    return out
+
+
+def pack_material(material: Material, ambient) -> np.ndarray:
+    """(13,) float32 packed material, with the ambient term ka·Ia·C folded in."""
+    ia = np.asarray(ambient, dtype=np.float64)
+    c = np.asarray(material.color, dtype=np.float64)
+    out = np.empty(13, dtype=np.float32)
+    out[0:4] = (material.ka, material.kd, material.ks, material.shininess)
+    out[4:7] = c
+    out[7:10] = material.specular_color
+    out[10:13] = material.ka * ia * c
+    return out
+
+
+def pack_view(camera) -> np.ndarray:
+    """(4,) float32 packed view: the eye (perspective) or the constant V (orthographic)."""
+    if camera.orthographic:
+        return np.array([*(-camera.forward), 1.0], dtype=np.float32)
+    return np.array([*camera.eye, 0.0], dtype=np.float32)

@@ -1,0 +1,308 @@
+"""The pipeline, top to bottom: scene → vertex stage → clipping and triangle setup → binning →
+raster kernels → frame buffer → output. This module only validates and sequences; every loop
+over vertices, triangles or pixels is a Numba kernel that takes whole arrays.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numba
+import numpy as np
+
+from . import raster, triangle_setup as ts, vertex
+from .camera import Camera, OrthographicCamera
+from .framebuffer import Framebuffer
+from .output import save_image
+from .reflection import pack_lights, pack_material, pack_view
+from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
+                    default_lights_for, iter_lights)
+from .validate import positive_int, rgb
+
+BAND_HEIGHT = 8        # rows per band owned by one thread
+BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any value is exact)
+GUARD_MARGIN = 8192.0  # guard band, in pixels beyond each side of the image
+WIRE_DEPTH_TOLERANCE = 1e-4  # relative depth-key slack that lets a line show on its own surface
+WIREFRAME_STYLES = ("hidden", "all")
+
+
+@dataclass
+class Frame:
+    """One rendered image.
+
+    Attributes:
+        color: (H, W, 3) float32 linear colour, unclamped; background where empty.
+        depth: (H, W) float32 view-space depth (distance along the view direction), inf where empty.
+        face_id: (H, W) int32 index of the face seen, −1 where empty; faces are numbered across
+            the scene's objects in order (object k's faces follow object k−1's).
+        info: per-frame facts: triangle counts per object and stage timings in seconds.
+    Frames from :meth:`Renderer.render` share the renderer's buffers (valid until its next
+    render); :meth:`copy` keeps one.
+    """
+
+    color: np.ndarray
+    depth: np.ndarray
+    face_id: np.ndarray
+    info: dict = field(default_factory=dict)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool: True where a surface (or a wireframe line) was drawn."""
+        return self.face_id >= 0
+
+    @property
+    def width(self) -> int:
+        return self.color.shape[1]
+
+    @property
+    def height(self) -> int:
+        return self.color.shape[0]
+
+    def copy(self) -> "Frame":
+        return Frame(self.color.copy(), self.depth.copy(), self.face_id.copy(), dict(self.info))
+
+    def save(self, path) -> None:
+        """Write the colour: PNG/JPEG/… 8-bit clamped (no gamma); .npy and .exr keep float32."""
+        save_image(path, self.color)
+
+
+class _Workspace:
+    """Grow-only scratch arrays, so repeated frames allocate nothing once warm."""
+
+    def __init__(self) -> None:
+        self._bufs: dict = {}
+
+    def get(self, name: str, shape: tuple, dtype) -> np.ndarray:
+        size = int(np.prod(shape, dtype=np.int64))
+        buf = self._bufs.get(name)
+        if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
+            buf = np.empty(max(size, 1), dtype=dtype)
+            self._bufs[name] = buf
+        return buf[:size].reshape(shape)
+
+
+class Renderer:
+    """Renders frames of one size, keeping its buffers between frames (for animation loops).
+
+    A Renderer is not meant to be shared by two Python threads at once; give each thread its own
+    (they may render concurrently: the kernels share no mutable state).
+
+    Args:
+        width, height: image size in pixels.
+    """
+
+    def __init__(self, width: int, height: int) -> None:
+        self.width = positive_int(width, "width")
+        self.height = positive_int(height, "height")
+        self.framebuffer = Framebuffer(self.width, self.height)
+        self._ws = _Workspace()
+        self._lock = threading.Lock()
+
+    def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
+               ambient=None, shading: str | None = None, interpolation: str = "perspective",
+               cull_backfaces: bool = True, wireframe: str = "hidden",
+               threads: int | None = None) -> Frame:
+        """Render ``scene`` (an :class:`rk.Scene`, or a mesh: rk.Mesh, trimesh.Trimesh,
+        trimesh.Scene or a (vertices, faces) pair).
+
+        Args:
+            camera: overrides the scene's camera; for a bare mesh defaults to one framing it,
+                resized to this renderer's size.
+            lights: list of lights (for a bare mesh; overrides a scene's). None gives two
+                default lights framing the scene when the scene has none.
+            material: material for a bare mesh (default ``Material()``).
+            ambient: Ia, scalar or RGB (default: the scene's, or 1.0).
+            shading: "wireframe", "flat", "gouraud" or "phong" — for a bare mesh, or to override
+                every object's own mode.
+            interpolation: "perspective" (perspective-correct) or "affine" (screen-linear).
+            cull_backfaces: drop faces seen from behind; if False they are lit with flipped normals.
+            wireframe: "hidden" (edges depth-tested against the object's own surface) or "all".
+            threads: number of threads for the kernels (default: Numba's setting).
+        """
+        scene = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
+                          shading=shading)
+        check_interpolation(interpolation)
+        if wireframe not in WIREFRAME_STYLES:
+            raise ValueError(f"wireframe must be one of {', '.join(WIREFRAME_STYLES)}; got {wireframe!r}")
+        cam = scene.camera
+        if cam is None:
+            cam = camera_for(scene.bounds, self.width, self.height)
+        if not isinstance(cam, (Camera, OrthographicCamera)):
+            raise TypeError(f"camera must be an rk.Camera or rk.OrthographicCamera, got {cam!r}")
+        if (cam.width, cam.height) != (self.width, self.height):
+            raise ValueError(f"camera size {cam.width}x{cam.height} differs from the renderer's "
+                             f"{self.width}x{self.height}")
+        if threads is not None:
+            threads = positive_int(threads, "threads")
+            if threads > numba.config.NUMBA_NUM_THREADS:
+                raise ValueError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
+                                 f"(NUMBA_NUM_THREADS), got {threads}")
+        scene_lights = scene.lights if scene.lights else default_lights_for(scene.bounds)
+        if lights is not None:
+            scene_lights = iter_lights(lights)
+        with self._lock:
+            previous = numba.get_num_threads()
+            if threads is not None:
+                numba.set_num_threads(threads)
+            try:
+                return self._render(scene, cam, scene_lights, interpolation, bool(cull_backfaces),
+                                    wireframe)
+            finally:
+                numba.set_num_threads(previous)
+
+    def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe) -> Frame:
+        fb = self.framebuffer
+        ws = self._ws
+        timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0, "resolve": 0.0}
+        t0 = time.perf_counter()
+        far_key = -1.0 if cam.orthographic else 1.0 / cam.far
+        fb.clear(scene.background, far_key)
+        timings["clear"] = time.perf_counter() - t0
+        clip_matrix = cam.clip_matrix()
+        packed_lights = pack_lights(lights)
+        view = pack_view(cam)
+        guard = 1.0 + 2.0 * GUARD_MARGIN / max(self.width, self.height)
+        n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
+        perspective_interp = interpolation == "perspective"
+        objects_info = []
+        face_offset = 0
+        for index, obj in enumerate(scene.objects):
+            mesh = obj.mesh
+            mode = ts.MODE_IDS[obj.shading]
+            nv = len(mesh.vertices)
+            nf = len(mesh.faces)
+            material = pack_material(obj.material, scene.ambient)
+            obj_cull = cull and not (mode == ts.WIREFRAME and wireframe == "all")
+            # -- vertex stage
+            t = time.perf_counter()
+            world = ws.get("world", (nv, 3), np.float32)
+            normals = ws.get("normals", (nv, 3), np.float32)
+            clip = ws.get("clip", (nv, 4), np.float64)
+            model = obj.transform
+            normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
+            vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
+                                      world, normals, clip)
+            if mode == ts.GOURAUD:
+                front = ws.get("int_front", (nv, 3), np.float32)
+                vertex.shade_vertices(world, normals, np.float32(1.0), packed_lights, material, view, front)
+                if obj_cull:
+                    back = front
+                else:
+                    back = ws.get("int_back", (nv, 3), np.float32)
+                    vertex.shade_vertices(world, normals, np.float32(-1.0), packed_lights, material,
+                                          view, back)
+            else:
+                front = back = ws.get("int_none", (1, 3), np.float32)
+            timings["vertex"] += time.perf_counter() - t
+            # -- clipping and triangle setup
+            t = time.perf_counter()
+            counts = ws.get("counts", (nf,), np.int32)
+            ts.count_triangles(mesh.faces, clip, self.width, self.height, guard, obj_cull, counts)
+            offsets = ws.get("offsets", (nf,), np.int64)
+            np.cumsum(counts, out=offsets)
+            n_tri = int(offsets[-1])
+            offsets -= counts
+            slots = ts.PLANE_SLOTS[mode]
+            tri_face = ws.get("tri_face", (n_tri,), np.int32)
+            tri_xy = ws.get("tri_xy", (n_tri, 6), np.float64)
+            tri_rows = ws.get("tri_rows", (n_tri, 2), np.int32)
+            tri_flags = ws.get("tri_flags", (n_tri,), np.int32)
+            tri_normal = ws.get("tri_normal", (n_tri, 3), np.float32)
+            tri_planes = ws.get(f"tri_planes{slots}", (n_tri, slots, 3), np.float32)
+            if n_tri:
+                ts.setup_triangles(mode, mesh.faces, counts, offsets, clip, world, normals, front, back,
+                                   np.asarray(obj.material.color, dtype=np.float32),
+                                   self.width, self.height, guard, obj_cull, cam.orthographic,
+                                   perspective_interp, packed_lights, material, view,
+                                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+            timings["setup"] += time.perf_counter() - t
+            # -- binning
+            t = time.perf_counter()
+            chunk_counts = ws.get("chunk_counts", (BIN_CHUNKS, n_bands), np.int64)
+            chunk_offsets = ws.get("chunk_offsets", (BIN_CHUNKS, n_bands), np.int64)
+            band_start = ws.get("band_start", (n_bands + 1,), np.int64)
+            ts.bin_count(tri_rows, BAND_HEIGHT, n_bands, BIN_CHUNKS, chunk_counts)
+            n_entries = ts.bin_offsets(chunk_counts, band_start, chunk_offsets)
+            bins = ws.get("bins", (n_entries,), np.int32)
+            ts.bin_fill(tri_rows, BAND_HEIGHT, n_bands, BIN_CHUNKS, chunk_offsets, bins)
+            timings["binning"] += time.perf_counter() - t
+            # -- raster
+            t = time.perf_counter()
+            if n_tri:
+                if mode == ts.WIREFRAME:
+                    if wireframe == "hidden":
+                        raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
+                                              tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
+                                              face_offset, packed_lights, material, view,
+                                              fb.color, fb.zbuf, fb.face_id)
+                    raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
+                                      tri_rows, tri_flags, tri_planes, face_offset,
+                                      np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id)
+                else:
+                    raster.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
+                                          tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
+                                          face_offset, packed_lights, material, view,
+                                          fb.color, fb.zbuf, fb.face_id)
+            timings["raster"] += time.perf_counter() - t
+            objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
+                                 "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
+            face_offset += nf
+        t = time.perf_counter()
+        fb.resolve(cam)
+        timings["resolve"] = time.perf_counter() - t
+        info = {"objects": objects_info, "timings": timings,
+                "triangles": sum(o["triangles"] for o in objects_info),
+                "faces": face_offset, "threads": numba.get_num_threads(),
+                "interpolation": interpolation}
+        return Frame(fb.color, fb.depth, fb.face_id, info)
+
+
+def _as_scene(scene, *, camera, lights, material, ambient, shading) -> Scene:
+    """Wrap whatever ``render`` was given in a Scene, applying the overrides."""
+    if shading is not None:
+        check_shading(shading)
+    if material is not None and not isinstance(material, Material):
+        raise TypeError(f"material must be an rk.Material, got {material!r}")
+    try:
+        import trimesh
+        is_tscene = isinstance(scene, trimesh.Scene)
+    except ImportError:  # pragma: no cover
+        is_tscene = False
+    if isinstance(scene, Scene):
+        objects = scene.objects
+        if shading is not None or material is not None:
+            objects = [SceneObject(o.mesh, material or o.material, shading or o.shading, o.transform,
+                                   o.name) for o in objects]
+        return Scene(objects=objects, lights=scene.lights,
+                     ambient=scene.ambient if ambient is None else ambient,
+                     camera=camera if camera is not None else scene.camera, background=scene.background)
+    if is_tscene:
+        base = Scene.from_trimesh_scene(scene, material=material, shading=shading or "phong")
+        return Scene(objects=base.objects, ambient=1.0 if ambient is None else ambient, camera=camera)
+    obj = SceneObject(scene, material or Material(), shading or "phong")
+    return Scene(objects=[obj], ambient=1.0 if ambient is None else ambient, camera=camera)
+
+
+def render(scene, camera=None, *, lights=None, material: Material | None = None, ambient=None,
+           shading: str | None = None, interpolation: str = "perspective",
+           cull_backfaces: bool = True, wireframe: str = "hidden",
+           threads: int | None = None) -> Frame:
+    """Render one frame; see :meth:`Renderer.render` for the arguments.
+
+    The image size comes from the camera (the scene's, or ``camera``); without any camera a
+    640x480 perspective camera framing the scene is used. The returned frame owns its arrays.
+    """
+    cam = camera if camera is not None else getattr(scene, "camera", None)
+    if cam is None:
+        width, height = 640, 480
+    elif isinstance(cam, (Camera, OrthographicCamera)):
+        width, height = cam.width, cam.height
+    else:
+        raise TypeError(f"camera must be an rk.Camera or rk.OrthographicCamera, got {cam!r}")
+    return Renderer(width, height).render(scene, camera, lights=lights, material=material,
+                                          ambient=ambient, shading=shading,
+                                          interpolation=interpolation, cull_backfaces=cull_backfaces,
+                                          wireframe=wireframe, threads=threads)

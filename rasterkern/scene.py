@@ -1,0 +1,392 @@
+"""The scene model: meshes, materials, lights, objects and the scene that holds them.
+
+Only what the local reflection model needs: a light is a position or a direction and an
+intensity (no attenuation), a material is ka, kd, ks, n and two colours, an object is a mesh, a
+material, a shading algorithm and a transform.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence, Union
+
+import numpy as np
+
+from .camera import Camera, OrthographicCamera
+from .validate import finite_number, finite_vector, nonnegative_number, rgb
+
+SHADING_MODES = ("wireframe", "flat", "gouraud", "phong")
+INTERPOLATIONS = ("perspective", "affine")
+
+# Vertices and faces are indexed with int32 inside the kernels.
+MAX_ELEMENTS = 2**31 - 1
+
+
+def check_shading(mode: str) -> str:
+    if mode not in SHADING_MODES:
+        raise ValueError(f"shading must be one of {', '.join(SHADING_MODES)}; got {mode!r}")
+    return mode
+
+
+def check_interpolation(mode: str) -> str:
+    if mode not in INTERPOLATIONS:
+        raise ValueError(f"interpolation must be one of {', '.join(INTERPOLATIONS)}; got {mode!r}")
+    return mode
+
+
+# ----------------------------------------------------------------------------------------- lights
+@dataclass(frozen=True)
+class PointLight:
+    """A light at a point. ``intensity`` Ii is a scalar or RGB, >= 0; no attenuation."""
+
+    position: tuple
+    intensity: object = 1.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "position", tuple(finite_vector(self.position, "point light position")))
+        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "point light intensity")))
+
+
+@dataclass(frozen=True)
+class DirectionalLight:
+    """A light at infinity. ``direction`` is where the light travels, so L = -direction."""
+
+    direction: tuple
+    intensity: object = 1.0
+
+    def __post_init__(self) -> None:
+        d = finite_vector(self.direction, "directional light direction")
+        length = float(np.linalg.norm(d))
+        if not length > 0.0:
+            raise ValueError(f"directional light direction must not be zero, got {self.direction!r}")
+        object.__setattr__(self, "direction", tuple(d / length))
+        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "directional light intensity")))
+
+
+Light = Union[PointLight, DirectionalLight]
+
+
+# --------------------------------------------------------------------------------------- material
+@dataclass(frozen=True)
+class Material:
+    """Coefficients of the local reflection model.
+
+    I = ka·Ia·C + Σ Ii·(kd·C·max(N·L, 0) + ks·S·max(R·V, 0)^n)
+
+    Args:
+        ka, kd, ks: ambient, diffuse and specular reflection coefficients, >= 0.
+        shininess: the exponent n, >= 0 (n = 0 makes the specular term constant where lit).
+        color: C, RGB in [0, inf), scales the ambient and diffuse terms.
+        specular_color: S, RGB, scales the specular term.
+        normalize: if True, enforce the lecture's ka + kd + ks = 1 by *rescaling* the three
+            coefficients proportionally (an all-zero triple is rejected).
+    """
+
+    ka: float = 0.1
+    kd: float = 0.6
+    ks: float = 0.3
+    shininess: float = 32.0
+    color: object = (1.0, 1.0, 1.0)
+    specular_color: object = (1.0, 1.0, 1.0)
+    normalize: bool = False
+
+    def __post_init__(self) -> None:
+        ka = nonnegative_number(self.ka, "material ka")
+        kd = nonnegative_number(self.kd, "material kd")
+        ks = nonnegative_number(self.ks, "material ks")
+        if self.normalize:
+            total = ka + kd + ks
+            if not total > 0.0:
+                raise ValueError("material: normalize=True needs ka + kd + ks > 0")
+            ka, kd, ks = ka / total, kd / total, ks / total
+        object.__setattr__(self, "ka", ka)
+        object.__setattr__(self, "kd", kd)
+        object.__setattr__(self, "ks", ks)
+        object.__setattr__(self, "shininess", nonnegative_number(self.shininess, "material shininess"))
+        object.__setattr__(self, "color", tuple(rgb(self.color, "material color")))
+        object.__setattr__(self, "specular_color", tuple(rgb(self.specular_color, "material specular_color")))
+
+    @property
+    def is_specular(self) -> bool:
+        return self.ks > 0.0 and any(c > 0.0 for c in self.specular_color)
+
+
+# ------------------------------------------------------------------------------------------- mesh
+class Mesh:
+    """A triangle mesh with per-vertex normals.
+
+    Args:
+        vertices: (V, 3) positions, finite.
+        faces: (F, 3) vertex indices, 0 <= index < V; counter-clockwise seen from the front.
+        normals: (V, 3) vertex normals, used as given (renormalised); if None they are computed
+            by angle-weighted averaging of face normals (trimesh's method).
+        crease_angle: degrees; if given (and ``normals`` is None), edges whose faces meet at a
+            larger angle stay hard: the vertices along them are split so each side has its own
+            normal. Faces keep their order.
+
+    Raises ValueError naming the problem for non-finite values, bad shapes, indices out of range
+    and empty meshes.
+    """
+
+    def __init__(self, vertices, faces, normals=None, crease_angle: float | None = None) -> None:
+        v = _as_array(vertices, np.float64, "mesh vertices")
+        f = _as_array(faces, None, "mesh faces")
+        if v.ndim != 2 or v.shape[1] != 3:
+            raise ValueError(f"mesh vertices must have shape (V, 3), got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3:
+            hint = " (only triangles are supported; triangulate the mesh first)" if f.ndim == 2 else ""
+            raise ValueError(f"mesh faces must have shape (F, 3), got {f.shape}{hint}")
+        if len(v) == 0 or len(f) == 0:
+            raise ValueError(f"mesh is empty ({len(v)} vertices, {len(f)} faces)")
+        if len(v) > MAX_ELEMENTS or len(f) > MAX_ELEMENTS:
+            raise ValueError("mesh has too many vertices or faces (at most 2**31 - 1)")
+        if not np.issubdtype(f.dtype, np.integer):
+            if np.issubdtype(f.dtype, np.floating) and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
+                f = f.astype(np.int64)
+            else:
+                raise ValueError(f"mesh faces must be integer indices, got dtype {f.dtype}")
+        if not np.all(np.isfinite(v)):
+            bad = int(np.argwhere(~np.isfinite(v).all(axis=1))[0, 0])
+            raise ValueError(f"mesh vertex {bad} is not finite: {v[bad].tolist()}")
+        fmin, fmax = int(f.min()), int(f.max())
+        if fmin < 0 or fmax >= len(v):
+            bad_face = int(np.argwhere(((f < 0) | (f >= len(v))).any(axis=1))[0, 0])
+            raise ValueError(
+                f"mesh face {bad_face} has index out of range {f[bad_face].tolist()} "
+                f"(valid: 0..{len(v) - 1})")
+        f = f.astype(np.int32)
+        if normals is not None:
+            n = _as_array(normals, np.float64, "mesh normals")
+            if n.shape != v.shape:
+                raise ValueError(f"mesh normals must have shape {v.shape} like the vertices, got {n.shape}")
+            if not np.all(np.isfinite(n)):
+                bad = int(np.argwhere(~np.isfinite(n).all(axis=1))[0, 0])
+                raise ValueError(f"mesh normal {bad} is not finite: {n[bad].tolist()}")
+        elif crease_angle is not None:
+            angle = finite_number(crease_angle, "mesh crease_angle")
+            if not 0.0 <= angle <= 180.0:
+                raise ValueError(f"mesh crease_angle must be in [0, 180] degrees, got {crease_angle!r}")
+            from .normals import crease_split
+            v, f, n = crease_split(v, f, angle)
+        else:
+            from .normals import vertex_normals
+            n = vertex_normals(v, f)
+        self.vertices = np.ascontiguousarray(v, dtype=np.float64)
+        self.faces = np.ascontiguousarray(f, dtype=np.int32)
+        self.normals = _unit_or_zero(n)
+
+    @classmethod
+    def from_trimesh(cls, mesh, crease_angle: float | None = None) -> "Mesh":
+        """A :class:`Mesh` from a ``trimesh.Trimesh``: its vertices, faces and vertex normals
+        (trimesh's own, as loaded from the file or computed by angle-weighted averaging)."""
+        if crease_angle is not None:
+            return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), crease_angle=crease_angle)
+        if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
+            raise ValueError(f"mesh is empty ({len(mesh.vertices)} vertices, {len(mesh.faces)} faces)")
+        vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        if not np.all(np.isfinite(vertices)):
+            return cls(vertices, np.asarray(mesh.faces))  # raises with the offending vertex
+        return cls(vertices, np.asarray(mesh.faces), normals=np.asarray(mesh.vertex_normals))
+
+    @property
+    def face_normals(self) -> np.ndarray:
+        """(F, 3) unit face normals (counter-clockwise winding); zero for degenerate faces."""
+        tri = self.vertices[self.faces]
+        return _unit_or_zero(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) minimum and maximum corner of the vertices."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    def __repr__(self) -> str:
+        return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+
+def _as_array(value, dtype, name: str) -> np.ndarray:
+    try:
+        return np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} could not be read as an array: {exc}") from None
+
+
+def _unit_or_zero(vectors: np.ndarray) -> np.ndarray:
+    length = np.linalg.norm(vectors, axis=1, keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        unit = np.where(length > 0.0, vectors / np.where(length > 0.0, length, 1.0), 0.0)
+    return np.ascontiguousarray(unit, dtype=np.float64)
+
+
+def as_mesh(obj) -> Mesh:
+    """Accept an ``rk.Mesh``, a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair."""
+    if isinstance(obj, Mesh):
+        return obj
+    try:
+        import trimesh
+    except ImportError:  # pragma: no cover - trimesh is a dependency
+        trimesh = None
+    if trimesh is not None and isinstance(obj, trimesh.Trimesh):
+        return Mesh.from_trimesh(obj)
+    if isinstance(obj, (tuple, list)) and len(obj) in (2, 3):
+        return Mesh(*obj)
+    raise TypeError(
+        f"cannot render a {type(obj).__name__}: pass an rk.Mesh, a trimesh.Trimesh, "
+        "a trimesh.Scene, a (vertices, faces) pair or an rk.Scene")
+
+
+# ------------------------------------------------------------------------------------- transforms
+def transform_matrix(translate=(0.0, 0.0, 0.0), rotate=(0.0, 0.0, 0.0), scale=1.0) -> np.ndarray:
+    """(4, 4) matrix T·R·S: scale (scalar or per axis), then rotate by Euler angles in degrees
+    about X, then Y, then Z (extrinsic), then translate."""
+    t = finite_vector(translate, "transform translate")
+    r = np.radians(finite_vector(rotate, "transform rotate"))
+    if np.ndim(scale) == 0:
+        s = np.full(3, finite_number(scale, "transform scale"))
+    else:
+        s = finite_vector(scale, "transform scale")
+    if np.any(s == 0.0):
+        raise ValueError(f"transform scale must not be zero, got {scale!r}")
+    cx, cy, cz = np.cos(r)
+    sx, sy, sz = np.sin(r)
+    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
+    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    m = np.eye(4)
+    m[:3, :3] = rz @ ry @ rx @ np.diag(s)
+    m[:3, 3] = t
+    return m
+
+
+def check_matrix(value, name: str) -> np.ndarray:
+    m = _as_array(value, np.float64, name)
+    if m.shape != (4, 4):
+        raise ValueError(f"{name} must be a 4x4 matrix, got shape {m.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{name} must be finite")
+    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0)):
+        raise ValueError(f"{name} must be affine (last row 0 0 0 1), got {m[3].tolist()}")
+    if abs(np.linalg.det(m[:3, :3])) < 1e-300:
+        raise ValueError(f"{name} is singular")
+    return m
+
+
+# ---------------------------------------------------------------------------------------- objects
+@dataclass
+class SceneObject:
+    """A mesh placed in the scene with its own material and shading algorithm.
+
+    Args:
+        mesh: an ``rk.Mesh``, ``trimesh.Trimesh`` or ``(vertices, faces)`` pair.
+        material: the reflection coefficients.
+        shading: "wireframe", "flat", "gouraud" or "phong".
+        transform: (4, 4) object-to-world matrix (affine), or None for the identity;
+            see :func:`transform_matrix`.
+        name: for error messages and frame info.
+    """
+
+    mesh: object
+    material: Material = field(default_factory=Material)
+    shading: str = "phong"
+    transform: object = None
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        self.mesh = as_mesh(self.mesh)
+        if not isinstance(self.material, Material):
+            raise TypeError(f"object {self.name!r}: material must be an rk.Material")
+        check_shading(self.shading)
+        self.transform = np.eye(4) if self.transform is None else check_matrix(
+            self.transform, f"object {self.name!r} transform")
+
+
+@dataclass
+class Scene:
+    """Everything one frame needs: objects, lights, ambient intensity and a camera.
+
+    Args:
+        objects: the :class:`SceneObject` list, rendered in order (ties in depth keep the earlier).
+        lights: any number of :class:`PointLight` / :class:`DirectionalLight`.
+        ambient: Ia, scalar or RGB, >= 0.
+        camera: a :class:`Camera` or :class:`OrthographicCamera` (``render`` may override it).
+        background: RGB written where no surface is (default black, 0).
+    """
+
+    objects: list = field(default_factory=list)
+    lights: list = field(default_factory=list)
+    ambient: object = 1.0
+    camera: object = None
+    background: object = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        self.objects = list(self.objects)
+        for i, obj in enumerate(self.objects):
+            if not isinstance(obj, SceneObject):
+                raise TypeError(f"scene object {i} must be an rk.SceneObject, got {type(obj).__name__}")
+        self.lights = list(self.lights)
+        for i, light in enumerate(self.lights):
+            if not isinstance(light, (PointLight, DirectionalLight)):
+                raise TypeError(f"scene light {i} must be a PointLight or DirectionalLight, got {light!r}")
+        self.ambient = tuple(rgb(self.ambient, "scene ambient"))
+        self.background = tuple(rgb(self.background, "scene background"))
+        if self.camera is not None and not isinstance(self.camera, (Camera, OrthographicCamera)):
+            raise TypeError(f"scene camera must be an rk.Camera or rk.OrthographicCamera, got {self.camera!r}")
+
+    @property
+    def bounds(self) -> np.ndarray:
+        """(2, 3) world-space bounds of every object."""
+        corners = []
+        for obj in self.objects:
+            b = obj.mesh.bounds
+            box = np.array([[x, y, z, 1.0] for x in b[:, 0] for y in b[:, 1] for z in b[:, 2]])
+            corners.append((box @ obj.transform.T)[:, :3])
+        if not corners:
+            return np.zeros((2, 3))
+        allc = np.concatenate(corners)
+        return np.stack([allc.min(axis=0), allc.max(axis=0)])
+
+    @classmethod
+    def from_trimesh_scene(cls, tscene, material: Material | None = None, shading: str = "phong",
+                           **kwargs) -> "Scene":
+        """A scene from a ``trimesh.Scene`` (e.g. a GLB with several nodes): one object per node
+        that holds a Trimesh, placed with the node's world transform."""
+        import trimesh
+        objects = []
+        for node_name in tscene.graph.nodes_geometry:
+            transform, geom_name = tscene.graph[node_name]
+            geom = tscene.geometry[geom_name]
+            if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+                continue
+            objects.append(SceneObject(geom, material or Material(), shading, transform, name=str(node_name)))
+        if not objects:
+            raise ValueError("trimesh scene holds no triangle meshes")
+        return cls(objects=objects, **kwargs)
+
+
+def default_lights_for(bounds: np.ndarray) -> list:
+    """Two lights framing a bounding box: a key light above-right-front and a dimmer fill."""
+    center = bounds.mean(axis=0)
+    size = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
+    return [PointLight(position=tuple(center + size * np.array([1.0, 1.5, 2.0])), intensity=0.8),
+            DirectionalLight(direction=(0.5, -0.3, -1.0), intensity=0.3)]
+
+
+def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: float = 40.0,
+               direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
+    """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it."""
+    center = bounds.mean(axis=0)
+    radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d)
+    dist = radius / math.sin(math.radians(fov_y) / 2.0) * 1.05
+    eye = center + d * dist
+    return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
+                  width=width, height=height, near=max(dist - radius * 2.0, dist * 1e-3), far=dist + radius * 2.0)
+
+
+def iter_lights(lights: Iterable) -> list:
+    out = list(lights)
+    for i, light in enumerate(out):
+        if not isinstance(light, (PointLight, DirectionalLight)):
+            raise TypeError(f"light {i} must be a PointLight or DirectionalLight, got {light!r}")
+    return out

@@ -1,0 +1,70 @@
+"""Checks run by the Python front end before any array reaches a Numba kernel.
+
+Numba does no bounds checking: an index out of range or a NaN that reaches a kernel can corrupt
+memory or produce a silently wrong image. Every public entry point validates its input with these
+helpers, and every failure is a ``ValueError`` (or ``TypeError``) naming what is wrong.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+
+def finite_number(value, name: str) -> float:
+    """``value`` as a float; raises ValueError unless it is a finite real number."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def positive_number(value, name: str) -> float:
+    v = finite_number(value, name)
+    if not v > 0.0:
+        raise ValueError(f"{name} must be > 0, got {value!r}")
+    return v
+
+
+def nonnegative_number(value, name: str) -> float:
+    v = finite_number(value, name)
+    if v < 0.0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def positive_int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r}")
+    v = int(value)
+    if v <= 0:
+        raise ValueError(f"{name} must be >= 1, got {value!r}")
+    return v
+
+
+def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
+    """``value`` as a float64 array of shape (size,); raises unless it is finite."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be {size} numbers, got {value!r}") from None
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have {size} components, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return arr
+
+
+def rgb(value, name: str) -> np.ndarray:
+    """A scalar or an RGB triple as a (3,) float64 array of non-negative finite values."""
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        arr = np.full(3, finite_number(value, name))
+    else:
+        arr = finite_vector(value, name, 3)
+    if np.any(arr < 0.0):
+        raise ValueError(f"{name} must not be negative, got {value!r}")
+    return arr

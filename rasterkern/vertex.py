@@ -1,0 +1,83 @@
+"""Vertex stage: object space to world space and clip space, one parallel pass over the vertices.
+
+For Gouraud shading the reflection model is also evaluated here, once per vertex (not once per
+triangle corner): the intensities the raster kernels interpolate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .reflection import shade, view_vector
+
+_ZERO = np.float32(0.0)
+_ONE = np.float32(1.0)
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
+                       world_out, normal_out, clip_out):
+    """Transform every vertex.
+
+    Args:
+        positions: (V, 3) float64 object-space positions.
+        normals: (V, 3) float64 object-space unit normals (zero rows allowed).
+        model: (4, 4) float64 object-to-world matrix (affine).
+        normal_matrix: (3, 3) float64 inverse-transpose of the model's linear part.
+        clip_matrix: (4, 4) float64 world-to-clip matrix (projection @ view).
+    Outputs (preallocated):
+        world_out: (V, 3) float32 world positions.
+        normal_out: (V, 3) float32 world unit normals (zero where the input was zero).
+        clip_out: (V, 4) float64 clip-space positions.
+    """
+    for i in prange(positions.shape[0]):
+        x = positions[i, 0]
+        y = positions[i, 1]
+        z = positions[i, 2]
+        wx = model[0, 0] * x + model[0, 1] * y + model[0, 2] * z + model[0, 3]
+        wy = model[1, 0] * x + model[1, 1] * y + model[1, 2] * z + model[1, 3]
+        wz = model[2, 0] * x + model[2, 1] * y + model[2, 2] * z + model[2, 3]
+        world_out[i, 0] = wx
+        world_out[i, 1] = wy
+        world_out[i, 2] = wz
+        for r in range(4):
+            clip_out[i, r] = (clip_matrix[r, 0] * wx + clip_matrix[r, 1] * wy
+                              + clip_matrix[r, 2] * wz + clip_matrix[r, 3])
+        nx = normals[i, 0]
+        ny = normals[i, 1]
+        nz = normals[i, 2]
+        mx = normal_matrix[0, 0] * nx + normal_matrix[0, 1] * ny + normal_matrix[0, 2] * nz
+        my = normal_matrix[1, 0] * nx + normal_matrix[1, 1] * ny + normal_matrix[1, 2] * nz
+        mz = normal_matrix[2, 0] * nx + normal_matrix[2, 1] * ny + normal_matrix[2, 2] * nz
+        length = np.sqrt(mx * mx + my * my + mz * mz)
+        if length > 0.0:
+            mx /= length
+            my /= length
+            mz /= length
+        normal_out[i, 0] = mx
+        normal_out[i, 1] = my
+        normal_out[i, 2] = mz
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def shade_vertices(world, normals, sign, lights, material, view, intensity_out):
+    """Gouraud's per-vertex intensities.
+
+    Args:
+        world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit normals.
+        sign: float32, +1 for the front side, -1 to light the back side (normals flipped).
+        lights, material, view: packed as in :mod:`rasterkern.reflection`.
+    Output:
+        intensity_out: (V, 3) float32 reflected intensity at each vertex.
+    """
+    for i in prange(world.shape[0]):
+        px = world[i, 0]
+        py = world[i, 1]
+        pz = world[i, 2]
+        vx, vy, vz = view_vector(px, py, pz, view)
+        r, g, b = shade(sign * normals[i, 0], sign * normals[i, 1], sign * normals[i, 2],
+                        px, py, pz, vx, vy, vz, lights, material)
+        intensity_out[i, 0] = r
+        intensity_out[i, 1] = g
+        intensity_out[i, 2] = b
