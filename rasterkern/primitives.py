@@ -1,0 +1,384 @@
+"""Analytic primitives tessellated into triangle meshes with exact vertex normals.
+
+Every generator returns a :class:`Tessellation` ``(vertices, faces, normals)``:
+
+* ``vertices`` -- float64 array, shape (V, 3), world units.
+* ``faces``    -- int64 array, shape (F, 3), indices into ``vertices``; every triangle is
+  counter-clockwise when seen from outside the surface, so
+  ``cross(v1 - v0, v2 - v0)`` points outwards (the front face is the outside).
+* ``normals``  -- float64 array, shape (V, 3), unit length: the exact outward normal of the
+  true surface at each vertex (not an average of face normals).
+
+All vertices lie on the true surface (to rounding), so a tessellation and the matching
+surface of :mod:`rasterkern.analytic` describe the same object.
+
+Orientation conventions (documented here once):
+
+* ``uv_sphere``: poles on the Z axis (north pole ``center + (0, 0, radius)`` is vertex 0,
+  south pole is the last vertex); longitude measured from +X towards +Y.
+* ``torus``: the axis of revolution is +Z; the ring lies in the plane ``z = center.z``.
+  A camera on the +Z axis looking at the centre sees the ring face-on (the hole in the
+  middle); a camera on the X or Y axis sees it edge-on.
+* ``icosphere`` / ``ellipsoid``: same vertex order and faces as
+  ``trimesh.creation.icosphere(subdivisions)``; ``ellipsoid`` is that icosphere scaled by
+  ``radii`` along X, Y, Z.
+
+Scene files should go through :func:`make`, which checks the primitive name and every
+parameter and raises :class:`ValueError` naming the offending parameter and value.
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import numbers
+from typing import Any, Callable, NamedTuple, Sequence
+
+import numpy as np
+
+__all__ = [
+    "Tessellation",
+    "icosphere",
+    "uv_sphere",
+    "torus",
+    "ellipsoid",
+    "PRIMITIVES",
+    "MAX_FACES",
+    "MAX_SUBDIVISIONS",
+    "make",
+    "defaults",
+]
+
+#: Highest accepted ``subdivisions`` (level 9 = 5,242,880 faces).
+MAX_SUBDIVISIONS: int = 9
+#: Upper bound on the triangle count of any generated primitive (= icosphere level 9).
+MAX_FACES: int = 20 * 4**MAX_SUBDIVISIONS
+#: Upper bound on any single segment / row / column count.
+MAX_SEGMENTS: int = 1 << 16
+
+
+class Tessellation(NamedTuple):
+    """Triangle mesh of an analytic surface.
+
+    Attributes:
+        vertices: float64 (V, 3) positions in world units, on the true surface.
+        faces: int64 (F, 3) vertex indices, counter-clockwise seen from outside.
+        normals: float64 (V, 3) exact unit outward surface normals at the vertices.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    normals: np.ndarray
+
+    @property
+    def n_vertices(self) -> int:
+        return int(self.vertices.shape[0])
+
+    @property
+    def n_faces(self) -> int:
+        return int(self.faces.shape[0])
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _is_real(value: Any) -> bool:
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
+def _check_int(name: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+        raise ValueError(f"parameter {name!r} must be an integer, got {value!r}")
+    iv = int(value)
+    if not lo <= iv <= hi:
+        raise ValueError(f"parameter {name!r} must be in [{lo}, {hi}], got {value!r}")
+    return iv
+
+
+def _check_positive(name: str, value: Any) -> float:
+    if not _is_real(value):
+        raise ValueError(f"parameter {name!r} must be a real number, got {value!r}")
+    fv = float(value)
+    if not (math.isfinite(fv) and fv > 0.0):
+        raise ValueError(f"parameter {name!r} must be finite and > 0, got {value!r}")
+    return fv
+
+
+def _check_vec3(name: str, value: Any, positive: bool = False) -> np.ndarray:
+    msg = f"parameter {name!r} must be a sequence of 3 numbers, got {value!r}"
+    if isinstance(value, (str, bytes, dict)):
+        raise ValueError(msg)
+    try:
+        items = list(value)
+    except TypeError:
+        raise ValueError(msg) from None
+    if len(items) != 3 or not all(_is_real(x) for x in items):
+        raise ValueError(msg)
+    out = np.array([float(x) for x in items], dtype=np.float64)
+    if not np.all(np.isfinite(out)):
+        raise ValueError(f"parameter {name!r} must have finite components, got {value!r}")
+    if positive and not np.all(out > 0.0):
+        raise ValueError(f"parameter {name!r} must have components > 0, got {value!r}")
+    return out
+
+
+def _check_faces(name: str, n_faces: int, **counts: int) -> None:
+    if n_faces > MAX_FACES:
+        given = ", ".join(f"{k}={v!r}" for k, v in counts.items())
+        raise ValueError(
+            f"{name}: parameters {given} give {n_faces} faces, more than MAX_FACES={MAX_FACES}"
+        )
+
+
+def _normalize_rows(v: np.ndarray) -> np.ndarray:
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def _unit_icosphere(subdivisions: int) -> tuple[np.ndarray, np.ndarray]:
+    """Unit icosphere (vertices exactly normalized) with trimesh's vertex order."""
+    import trimesh  # local import: only needed here
+
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=1.0)
+    unit = _normalize_rows(np.asarray(mesh.vertices, dtype=np.float64))
+    faces = np.ascontiguousarray(np.asarray(mesh.faces, dtype=np.int64))
+    return unit, faces
+
+
+def _finish(vertices: np.ndarray, faces: np.ndarray, normals: np.ndarray) -> Tessellation:
+    return Tessellation(
+        np.ascontiguousarray(vertices, dtype=np.float64),
+        np.ascontiguousarray(faces, dtype=np.int64),
+        np.ascontiguousarray(normals, dtype=np.float64),
+    )
+
+
+# --------------------------------------------------------------------------- generators
+
+
+def icosphere(
+    subdivisions: int = 3,
+    radius: float = 1.0,
+    center: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Tessellation:
+    """Geodesic sphere from a subdivided icosahedron.
+
+    Args:
+        subdivisions: subdivision level, 0..9; level k has 20 * 4**k faces and
+            10 * 4**k + 2 vertices.
+        radius: sphere radius in world units (> 0, finite).
+        center: sphere centre (3,) in world units.
+
+    Returns:
+        Tessellation with vertices (V, 3) exactly on the sphere (to rounding), faces (F, 3)
+        CCW outward, normals (V, 3) = (vertex - center) / radius (exact, unit).
+    """
+    subdivisions = _check_int("subdivisions", subdivisions, 0, MAX_SUBDIVISIONS)
+    radius = _check_positive("radius", radius)
+    c = _check_vec3("center", center)
+    unit, faces = _unit_icosphere(subdivisions)
+    return _finish(c + radius * unit, faces, unit)
+
+
+def uv_sphere(
+    rows: int = 32,
+    cols: int = 64,
+    radius: float = 1.0,
+    center: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Tessellation:
+    """Latitude/longitude sphere with single-vertex poles on the Z axis.
+
+    Vertex layout: index 0 is the north pole ``center + (0, 0, radius)``; then ``rows - 1``
+    rings from north to south, ring k (k = 1..rows-1) at polar angle ``pi * k / rows``,
+    each with ``cols`` vertices at azimuth ``2 pi j / cols`` (from +X towards +Y); the last
+    vertex is the south pole. No seam duplicates, no degenerate triangles.
+
+    Args:
+        rows: number of latitude bands, 2..65536.
+        cols: number of longitude segments, 3..65536.
+        radius: sphere radius in world units (> 0, finite).
+        center: sphere centre (3,).
+
+    Returns:
+        Tessellation with V = cols * (rows - 1) + 2 vertices and F = 2 * cols * (rows - 1)
+        faces (CCW outward); normals are exact unit radial directions.
+    """
+    rows = _check_int("rows", rows, 2, MAX_SEGMENTS)
+    cols = _check_int("cols", cols, 3, MAX_SEGMENTS)
+    radius = _check_positive("radius", radius)
+    c = _check_vec3("center", center)
+    _check_faces("uv_sphere", 2 * cols * (rows - 1), rows=rows, cols=cols)
+
+    theta = np.pi * np.arange(1, rows, dtype=np.float64) / rows  # (rows-1,)
+    phi = 2.0 * np.pi * np.arange(cols, dtype=np.float64) / cols  # (cols,)
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    ring = np.stack(
+        [st * np.cos(phi)[None, :], st * np.sin(phi)[None, :], np.broadcast_to(ct, (rows - 1, cols))],
+        axis=-1,
+    ).reshape(-1, 3)
+    unit = np.concatenate([[[0.0, 0.0, 1.0]], ring, [[0.0, 0.0, -1.0]]], axis=0)
+    unit = _normalize_rows(unit)
+
+    n_ring = rows - 1
+    south = 1 + n_ring * cols
+    j = np.arange(cols, dtype=np.int64)
+    jn = (j + 1) % cols
+
+    def vid(k: np.ndarray | int, jj: np.ndarray) -> np.ndarray:  # ring k (0-based), column jj
+        return 1 + np.asarray(k, dtype=np.int64) * cols + jj
+
+    # North cap: (pole, ring0[j], ring0[j+1]) -- theta-direction then phi-direction -> outward.
+    north_cap = np.stack([np.zeros(cols, dtype=np.int64), vid(0, j), vid(0, jn)], axis=1)
+    # South cap: (ring_last[j], pole_s, ring_last[j+1]).
+    south_cap = np.stack(
+        [vid(n_ring - 1, j), np.full(cols, south, dtype=np.int64), vid(n_ring - 1, jn)], axis=1
+    )
+    # Bands between ring k and k+1, quad (a=k,j) (b=k+1,j) (c=k+1,j+1) (d=k,j+1).
+    k = np.arange(n_ring - 1, dtype=np.int64)[:, None]
+    a = vid(k, j[None, :])
+    b = vid(k + 1, j[None, :])
+    cc = vid(k + 1, jn[None, :])
+    d = vid(k, jn[None, :])
+    band = np.concatenate(
+        [np.stack([a, b, cc], axis=-1).reshape(-1, 3), np.stack([a, cc, d], axis=-1).reshape(-1, 3)],
+        axis=0,
+    )
+    faces = np.concatenate([north_cap, band, south_cap], axis=0)
+    return _finish(c + radius * unit, faces, unit)
+
+
+def torus(
+    major_radius: float = 1.0,
+    minor_radius: float = 0.35,
+    major_segments: int = 48,
+    minor_segments: int = 24,
+    center: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Tessellation:
+    """Ring torus with its axis of revolution along +Z.
+
+    Surface: ``p(u, v) = center + ((R + r cos v) cos u, (R + r cos v) sin u, r sin v)``,
+    exact normal ``(cos v cos u, cos v sin u, sin v)``. Vertex ``i * minor_segments + k``
+    has ``u = 2 pi i / major_segments`` and ``v = 2 pi k / minor_segments`` (v = 0 on the
+    outer equator). Periodic in both directions (no seam duplicates).
+
+    Args:
+        major_radius: R, distance from the axis to the centre of the tube (> 0, finite).
+        minor_radius: r, tube radius, 0 < r < R (a ring torus).
+        major_segments: segments around the axis, 3..65536.
+        minor_segments: segments around the tube, 3..65536.
+        center: torus centre (3,).
+
+    Returns:
+        Tessellation with V = major * minor vertices and F = 2 * major * minor faces
+        (CCW outward).
+    """
+    R = _check_positive("major_radius", major_radius)
+    r = _check_positive("minor_radius", minor_radius)
+    if not r < R:
+        raise ValueError(
+            f"parameter 'minor_radius' must be < major_radius ({major_radius!r}), got {minor_radius!r}"
+        )
+    M = _check_int("major_segments", major_segments, 3, MAX_SEGMENTS)
+    Nm = _check_int("minor_segments", minor_segments, 3, MAX_SEGMENTS)
+    c = _check_vec3("center", center)
+    _check_faces("torus", 2 * M * Nm, major_segments=M, minor_segments=Nm)
+
+    u = 2.0 * np.pi * np.arange(M, dtype=np.float64) / M
+    v = 2.0 * np.pi * np.arange(Nm, dtype=np.float64) / Nm
+    cu, su = np.cos(u)[:, None], np.sin(u)[:, None]
+    cv, sv = np.cos(v)[None, :], np.sin(v)[None, :]
+    ring = R + r * cv
+    verts = np.stack(
+        [ring * cu, ring * su, np.broadcast_to(r * sv, (M, Nm))], axis=-1
+    ).reshape(-1, 3)
+    normals = np.stack(
+        [cv * cu, cv * su, np.broadcast_to(sv, (M, Nm))], axis=-1
+    ).reshape(-1, 3)
+    normals = _normalize_rows(normals)
+
+    i = np.arange(M, dtype=np.int64)[:, None]
+    k = np.arange(Nm, dtype=np.int64)[None, :]
+    i1 = (i + 1) % M
+    k1 = (k + 1) % Nm
+    a = i * Nm + k
+    b = i1 * Nm + k
+    cc = i1 * Nm + k1
+    d = i * Nm + k1
+    # (u, v) -> (u+du, v) -> (u+du, v+dv): d/du x d/dv is outward, so CCW from outside.
+    faces = np.concatenate(
+        [np.stack([a, b, cc], axis=-1).reshape(-1, 3), np.stack([a, cc, d], axis=-1).reshape(-1, 3)],
+        axis=0,
+    )
+    return _finish(c + verts, faces, normals)
+
+
+def ellipsoid(
+    radii: Sequence[float] = (1.0, 0.7, 0.5),
+    subdivisions: int = 3,
+    center: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Tessellation:
+    """Axis-aligned ellipsoid: a unit icosphere scaled by ``radii`` along X, Y, Z.
+
+    Args:
+        radii: semi-axes (a, b, c) in world units, each > 0 and finite.
+        subdivisions: icosphere level 0..9 (20 * 4**k faces).
+        center: ellipsoid centre (3,).
+
+    Returns:
+        Tessellation with vertices ``center + radii * u`` (u on the unit sphere), faces CCW
+        outward, and exact unit normals ``normalize((x/a^2, y/b^2, z/c^2))`` with
+        (x, y, z) = vertex - center.
+    """
+    ab = _check_vec3("radii", radii, positive=True)
+    subdivisions = _check_int("subdivisions", subdivisions, 0, MAX_SUBDIVISIONS)
+    c = _check_vec3("center", center)
+    unit, faces = _unit_icosphere(subdivisions)
+    normals = _normalize_rows(unit / ab)  # (a u / a^2, ...) = u / a
+    return _finish(c + unit * ab, faces, normals)
+
+
+# --------------------------------------------------------------------------- registry
+
+#: name -> generator; every generator returns a Tessellation.
+PRIMITIVES: dict[str, Callable[..., Tessellation]] = {
+    "icosphere": icosphere,
+    "uv_sphere": uv_sphere,
+    "torus": torus,
+    "ellipsoid": ellipsoid,
+}
+
+
+def defaults(name: str) -> dict[str, Any]:
+    """Default parameters of primitive ``name`` (raises ValueError for an unknown name)."""
+    fn = _lookup(name)
+    return {p.name: p.default for p in inspect.signature(fn).parameters.values()}
+
+
+def _lookup(name: Any) -> Callable[..., Tessellation]:
+    if not isinstance(name, str) or name not in PRIMITIVES:
+        raise ValueError(
+            f"unknown primitive {name!r}; expected one of {sorted(PRIMITIVES)}"
+        )
+    return PRIMITIVES[name]
+
+
+def make(name: str, **params: Any) -> Tessellation:
+    """Build primitive ``name`` from user-supplied parameters, validating everything.
+
+    Args:
+        name: a key of :data:`PRIMITIVES`.
+        **params: keyword parameters of that generator; omitted ones take the defaults.
+
+    Raises:
+        ValueError: unknown primitive name, unknown parameter name, or a parameter of the
+            wrong type / out of range. The message names the primitive or parameter and
+            the offending value.
+    """
+    fn = _lookup(name)
+    allowed = list(inspect.signature(fn).parameters)
+    for key in params:
+        if key not in allowed:
+            raise ValueError(
+                f"unknown parameter {key!r} for primitive {name!r} (value {params[key]!r}); "
+                f"expected some of {allowed}"
+            )
+    return fn(**params)
