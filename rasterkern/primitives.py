@@ -336,6 +336,39 @@ def ellipsoid(
     return _finish(c + unit * ab, faces, normals)
 
 
+def plane(
+    size: float = 2.0,
+    segments: int = 1,
+    center: Sequence[float] = (0.0, 0.0, 0.0),
+) -> Tessellation:
+    """A square in the XZ plane facing +Y (a floor), split into segments x segments quads.
+
+    Args:
+        size: side length in world units (> 0).
+        segments: quads per side, 1..4096.
+        center: centre (3,) of the square.
+
+    Returns:
+        Tessellation with 2 * segments**2 faces, CCW seen from +Y, normals all +Y.
+    """
+    size = _check_positive("size", size)
+    segments = _check_int("segments", segments, 1, 4096)
+    c = _check_vec3("center", center)
+    ticks = np.linspace(-size / 2.0, size / 2.0, segments + 1)
+    xs, zs = np.meshgrid(ticks, ticks, indexing="ij")
+    vertices = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1) + c
+    k = segments + 1
+    i, j = np.meshgrid(np.arange(segments), np.arange(segments), indexing="ij")
+    v00 = (i * k + j).ravel()
+    v10 = ((i + 1) * k + j).ravel()
+    v01 = (i * k + j + 1).ravel()
+    v11 = ((i + 1) * k + j + 1).ravel()
+    # seen from +Y, (x, z) -> (x, z + dz) -> (x + dx, z) is counter-clockwise
+    faces = np.concatenate([np.stack([v00, v01, v10], axis=1), np.stack([v10, v01, v11], axis=1)])
+    normals = np.tile([0.0, 1.0, 0.0], (len(vertices), 1))
+    return _finish(vertices, faces, normals)
+
+
 # --------------------------------------------------------------------------- registry
 
 #: name -> generator; every generator returns a Tessellation.
@@ -344,6 +377,7 @@ PRIMITIVES: dict[str, Callable[..., Tessellation]] = {
     "uv_sphere": uv_sphere,
     "torus": torus,
     "ellipsoid": ellipsoid,
+    "plane": plane,
 }
 
 

@@ -258,7 +258,7 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             col = int(math.floor(x))
             if col < 0 or col >= width:
                 continue
-            _plot(row, col, x, yc, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
     else:
         if xa > xb:
             xa, ya, xb, yb = xb, yb, xa, ya
@@ -272,12 +272,15 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             row = int(math.floor(y))
             if row < band_lo or row >= band_hi:
                 continue
-            _plot(row, col, xc, y, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
 
 
 @njit(cache=True, error_model="numpy")
-def _plot(row, col, x, y, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id):
-    key = planes[0, 0] + planes[0, 1] * np.float32(x - x0) + planes[0, 2] * np.float32(y - y0)
+def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id):
+    # the depth of the triangle's plane at the pixel centre: the same value its own surface
+    # wrote there, so a visible edge passes however steeply the surface recedes
+    key = (planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - x0)
+           + planes[0, 2] * np.float32(row + 0.5 - y0))
     if key + tol * abs(key) >= zbuf[row, col]:
         color[row, col, 0] = r
         color[row, col, 1] = g

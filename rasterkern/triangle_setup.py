@@ -152,10 +152,10 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
 
     Args:
         mode: WIREFRAME, FLAT, GOURAUD or PHONG.
-        faces: (F, 3) int32.  counts, offsets: (F,) int32 from pass 1 and its exclusive prefix sum.
+        faces: (F, 3) int32.  counts, offsets: (F,) from pass 1 and its exclusive prefix sum.
         clip: (V, 4) float64.  world: (V, 3) float32.  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
-            normals); unused rows for other modes.
+            normals); unused for other modes.
         face_color: (3,) float32 colour for wireframe lines.
         ortho: the camera is orthographic.  perspective_interp: perspective-correct (else affine).
         lights, material, view: packed reflection-model inputs.
@@ -164,6 +164,8 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
         tri_flags: (T,) int32 EDGE*/BACK bits.  tri_normal: (T, 3) float32 unit face normal,
         flipped for back faces.  tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
+
+    An unclipped face (the common case) is set up in registers, without touching the heap.
     """
     for f in prange(faces.shape[0]):
         n_out = counts[f]
@@ -173,110 +175,191 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
-        # face normal and centroid from the world-space triangle (flat shading, fallbacks)
-        ex = np.float64(world[b, 0]) - world[a, 0]
-        ey = np.float64(world[b, 1]) - world[a, 1]
-        ez = np.float64(world[b, 2]) - world[a, 2]
-        gx = np.float64(world[c, 0]) - world[a, 0]
-        gy = np.float64(world[c, 1]) - world[a, 1]
-        gz = np.float64(world[c, 2]) - world[a, 2]
-        fnx = ey * gz - ez * gy
-        fny = ez * gx - ex * gz
-        fnz = ex * gy - ey * gx
-        fl = math.sqrt(fnx * fnx + fny * fny + fnz * fnz)
-        if fl > 0.0:
-            fnx /= fl
-            fny /= fl
-            fnz /= fl
-        poly = np.empty((MAX_POLY, 4))
-        bary = np.zeros((MAX_POLY, 3))
-        edge = np.ones(MAX_POLY, dtype=np.bool_)
-        if n_out == 1 and ((outcode(clip[a, 0], clip[a, 1], clip[a, 2], clip[a, 3], guard)
-                            | outcode(clip[b, 0], clip[b, 1], clip[b, 2], clip[b, 3], guard)
-                            | outcode(clip[c, 0], clip[c, 1], clip[c, 2], clip[c, 3], guard))
-                           & (NEAR | GUARD)) == 0:
-            for j in range(4):
-                poly[0, j] = clip[a, j]
-                poly[1, j] = clip[b, j]
-                poly[2, j] = clip[c, j]
-            bary[0, 0] = 1.0
-            bary[1, 1] = 1.0
-            bary[2, 2] = 1.0
-            n = 3
+        fnx, fny, fnz = _face_normal(world, a, b, c)
+        clipped = ((outcode(clip[a, 0], clip[a, 1], clip[a, 2], clip[a, 3], guard)
+                    | outcode(clip[b, 0], clip[b, 1], clip[b, 2], clip[b, 3], guard)
+                    | outcode(clip[c, 0], clip[c, 1], clip[c, 2], clip[c, 3], guard))
+                   & (NEAR | GUARD)) != 0
+        if not clipped:
+            xa, ya = _to_screen(clip[a], width, height)
+            xb, yb = _to_screen(clip[b], width, height)
+            xc, yc = _to_screen(clip[c], width, height)
+            area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
+            facing = _facing(area2, cull)
+            fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                                     lights, material, view)
+            _write_triangle(mode, base, f, a, b, c,
+                            (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
+                            (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
+                            (xc, yc, clip[c, 2], clip[c, 3], 0.0, 0.0, 1.0),
+                            EDGE01 | EDGE12 | EDGE20, facing, fnx, fny, fnz, fr, fg, fb, height,
+                            ortho, perspective_interp, world, normals, intensity_front,
+                            intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                            tri_planes)
         else:
-            tp = np.empty((MAX_POLY, 4))
-            tb = np.empty((MAX_POLY, 3))
-            te = np.empty(MAX_POLY, dtype=np.bool_)
-            n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, tp, tb, te)
-        # facing of the whole (planar) polygon, as in pass 1
-        sx = np.empty(MAX_POLY)
-        sy = np.empty(MAX_POLY)
-        for i in range(n):
-            sx[i], sy[i] = _to_screen(poly[i], width, height)
-        area2 = 0.0
-        for i in range(1, n - 1):
-            area2 += (sx[i] - sx[0]) * (sy[i + 1] - sy[0]) - (sx[i + 1] - sx[0]) * (sy[i] - sy[0])
-        facing = _facing(area2, cull)
-        sign = np.float32(-1.0) if facing < 0 else np.float32(1.0)
-        # flat colour, once per face
-        fr = fg = fb = np.float32(0.0)
-        if mode == FLAT:
-            cx = (np.float64(world[a, 0]) + world[b, 0] + world[c, 0]) / 3.0
-            cy = (np.float64(world[a, 1]) + world[b, 1] + world[c, 1]) / 3.0
-            cz = (np.float64(world[a, 2]) + world[b, 2] + world[c, 2]) / 3.0
-            px = np.float32(cx)
-            py = np.float32(cy)
-            pz = np.float32(cz)
-            vx, vy, vz = view_vector(px, py, pz, view)
-            fr, fg, fb = shade(sign * np.float32(fnx), sign * np.float32(fny), sign * np.float32(fnz),
-                               px, py, pz, vx, vy, vz, lights, material)
-        elif mode == WIREFRAME:
-            fr = face_color[0]
-            fg = face_color[1]
-            fb = face_color[2]
-        for k in range(n - 2):
-            t = base + k
-            i0 = 0
-            i1 = k + 1
-            i2 = k + 2
-            e01 = edge[0] if k == 0 else False
-            e12 = edge[k + 1]
-            e20 = edge[n - 1] if k == n - 3 else False
-            _write_triangle(mode, t, f, a, b, c, poly, bary, sx, sy, i0, i1, i2, e01, e12, e20,
-                            facing, sign, fnx, fny, fnz, fr, fg, fb, width, height, ortho,
-                            perspective_interp, world, normals, intensity_front, intensity_back,
-                            tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+            _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
+                           intensity_front, intensity_back, face_color, width, height, guard,
+                           cull, ortho, perspective_interp, lights, material, view,
+                           tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
 
 @njit(cache=True, error_model="numpy")
-def _write_triangle(mode, t, f, a, b, c, poly, bary, sx, sy, i0, i1, i2, e01, e12, e20,
-                    facing, sign, fnx, fny, fnz, fr, fg, fb, width, height, ortho,
-                    perspective_interp, world, normals, intensity_front, intensity_back,
-                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+def _face_normal(world, a, b, c):
+    """Unit normal of the world-space triangle (a, b, c), counter-clockwise; zero if degenerate."""
+    ex = np.float64(world[b, 0]) - world[a, 0]
+    ey = np.float64(world[b, 1]) - world[a, 1]
+    ez = np.float64(world[b, 2]) - world[a, 2]
+    gx = np.float64(world[c, 0]) - world[a, 0]
+    gy = np.float64(world[c, 1]) - world[a, 1]
+    gz = np.float64(world[c, 2]) - world[a, 2]
+    nx = ey * gz - ez * gy
+    ny = ez * gx - ex * gz
+    nz = ex * gy - ey * gx
+    length = math.sqrt(nx * nx + ny * ny + nz * nz)
+    if length > 0.0:
+        return nx / length, ny / length, nz / length
+    return 0.0, 0.0, 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color, lights, material, view):
+    """Flat shading's one intensity: the model with the face normal at the world centroid."""
+    if mode == FLAT:
+        sign = np.float32(-1.0) if facing < 0 else np.float32(1.0)
+        px = np.float32((np.float64(world[a, 0]) + world[b, 0] + world[c, 0]) / 3.0)
+        py = np.float32((np.float64(world[a, 1]) + world[b, 1] + world[c, 1]) / 3.0)
+        pz = np.float32((np.float64(world[a, 2]) + world[b, 2] + world[c, 2]) / 3.0)
+        vx, vy, vz = view_vector(px, py, pz, view)
+        return shade(sign * np.float32(fnx), sign * np.float32(fny), sign * np.float32(fnz),
+                     px, py, pz, vx, vy, vz, lights, material)
+    return face_color[0], face_color[1], face_color[2]
+
+
+@njit(cache=True, error_model="numpy")
+def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, intensity_front,
+                   intensity_back, face_color, width, height, guard, cull, ortho,
+                   perspective_interp, lights, material, view,
+                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+    """Clip one face and write the triangles of its fan (rare: faces crossing the near plane
+    or the guard band)."""
+    poly = np.empty((MAX_POLY, 4))
+    bary = np.empty((MAX_POLY, 3))
+    edge = np.empty(MAX_POLY, dtype=np.bool_)
+    tp = np.empty((MAX_POLY, 4))
+    tb = np.empty((MAX_POLY, 3))
+    te = np.empty(MAX_POLY, dtype=np.bool_)
+    n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, tp, tb, te)
+    sx = np.empty(MAX_POLY)
+    sy = np.empty(MAX_POLY)
+    for i in range(n):
+        sx[i], sy[i] = _to_screen(poly[i], width, height)
+    area2 = 0.0
+    for i in range(1, n - 1):
+        area2 += (sx[i] - sx[0]) * (sy[i + 1] - sy[0]) - (sx[i + 1] - sx[0]) * (sy[i] - sy[0])
+    facing = _facing(area2, cull)
+    fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                             lights, material, view)
+    for k in range(n - 2):
+        i1 = k + 1
+        i2 = k + 2
+        edges = 0
+        if k == 0 and edge[0]:
+            edges |= EDGE01
+        if edge[i1]:
+            edges |= EDGE12
+        if k == n - 3 and edge[n - 1]:
+            edges |= EDGE20
+        _write_triangle(mode, base + k, f, a, b, c,
+                        (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
+                        (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),
+                        (sx[i2], sy[i2], poly[i2, 2], poly[i2, 3], bary[i2, 0], bary[i2, 1], bary[i2, 2]),
+                        edges, facing, fnx, fny, fnz, fr, fg, fb, height, ortho,
+                        perspective_interp, world, normals, intensity_front, intensity_back,
+                        tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+
+
+@njit(cache=True, error_model="numpy")
+def _sorted_edge_bits(edges, o0, o1, o2):
+    """Re-express EDGE01/12/20 bits of corners in input order for the corners sorted by y;
+    o0, o1, o2 are the input positions of the sorted corners."""
+    out = 0
+    for e in range(3):
+        bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
+        if (edges & bit) == 0:
+            continue
+        p = e
+        q = e + 1 if e < 2 else 0
+        sp = 0 if o0 == p else (1 if o1 == p else 2)
+        sq = 0 if o0 == q else (1 if o1 == q else 2)
+        out |= _edge_bit(sp, sq)
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _store_corner(mode, t, j, corner, a, b, c, facing, fr, fg, fb, ortho, perspective_interp,
+                  world, normals, intensity_front, intensity_back, tri_planes):
+    """Write every interpolated slot's value at corner ``j`` (sx, sy, z_clip, w, wa, wb, wc)
+    into ``tri_planes[t, :, j]``; :func:`_write_triangle` turns them into planes."""
+    z = corner[2]
+    w = corner[3]
+    q = 1.0 / w if (perspective_interp and not ortho) else 1.0
+    tri_planes[t, 0, j] = -z / w if ortho else 1.0 / w
+    tri_planes[t, 1, j] = q
+    wa = corner[4]
+    wb = corner[5]
+    wc = corner[6]
+    if mode == FLAT or mode == WIREFRAME:
+        tri_planes[t, 2, j] = fr
+        tri_planes[t, 3, j] = fg
+        tri_planes[t, 4, j] = fb
+    elif mode == GOURAUD:
+        src = intensity_back if facing < 0 else intensity_front
+        for ch in range(3):
+            tri_planes[t, 2 + ch, j] = (wa * src[a, ch] + wb * src[b, ch] + wc * src[c, ch]) * q
+    else:
+        sq = -q if facing < 0 else q
+        for ch in range(3):
+            tri_planes[t, 2 + ch, j] = (wa * normals[a, ch] + wb * normals[b, ch]
+                                        + wc * normals[c, ch]) * sq
+            tri_planes[t, 5 + ch, j] = (wa * world[a, ch] + wb * world[b, ch]
+                                        + wc * world[c, ch]) * q
+
+
+@njit(cache=True, error_model="numpy")
+def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fnz, fr, fg, fb,
+                    height, ortho, perspective_interp, world, normals, intensity_front,
+                    intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+    """Write screen triangle ``t``; corners c0..c2 are (sx, sy, z_clip, w, wa, wb, wc)."""
+    sign = -1.0 if facing < 0 else 1.0
     tri_face[t] = f
-    tri_normal[t, 0] = sign * np.float32(fnx)
-    tri_normal[t, 1] = sign * np.float32(fny)
-    tri_normal[t, 2] = sign * np.float32(fnz)
-    # sort the three corners top to bottom (stable, so equal y keep their order)
-    idx = np.empty(3, dtype=np.int64)
-    idx[0] = i0
-    idx[1] = i1
-    idx[2] = i2
-    if sy[idx[1]] < sy[idx[0]]:
-        idx[0], idx[1] = idx[1], idx[0]
-    if sy[idx[2]] < sy[idx[1]]:
-        idx[1], idx[2] = idx[2], idx[1]
-        if sy[idx[1]] < sy[idx[0]]:
-            idx[0], idx[1] = idx[1], idx[0]
-    for j in range(3):
-        tri_xy[t, 2 * j] = sx[idx[j]]
-        tri_xy[t, 2 * j + 1] = sy[idx[j]]
-    x0 = sx[idx[0]]
-    y0 = sy[idx[0]]
-    x1 = sx[idx[1]]
-    y1 = sy[idx[1]]
-    x2 = sx[idx[2]]
-    y2 = sy[idx[2]]
+    tri_normal[t, 0] = sign * fnx
+    tri_normal[t, 1] = sign * fny
+    tri_normal[t, 2] = sign * fnz
+    # sort the corners top to bottom (stable: equal y keep their order)
+    o0 = 0
+    o1 = 1
+    o2 = 2
+    if c1[1] < c0[1]:
+        c0, c1 = c1, c0
+        o0, o1 = o1, o0
+    if c2[1] < c1[1]:
+        c1, c2 = c2, c1
+        o1, o2 = o2, o1
+        if c1[1] < c0[1]:
+            c0, c1 = c1, c0
+            o0, o1 = o1, o0
+    x0 = c0[0]
+    y0 = c0[1]
+    x1 = c1[0]
+    y1 = c1[1]
+    x2 = c2[0]
+    y2 = c2[1]
+    tri_xy[t, 0] = x0
+    tri_xy[t, 1] = y0
+    tri_xy[t, 2] = x1
+    tri_xy[t, 3] = y1
+    tri_xy[t, 4] = x2
+    tri_xy[t, 5] = y2
     area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
     if facing == 0 or area2 == 0.0 or not math.isfinite(area2):
         tri_rows[t, 0] = 0
@@ -287,69 +370,32 @@ def _write_triangle(mode, t, f, a, b, c, poly, bary, sx, sy, i0, i1, i2, e01, e1
     r1 = min(_ceil_int(y2 - 0.5), height)
     tri_rows[t, 0] = r0
     tri_rows[t, 1] = max(r1, r0)
-    # mesh-edge bits, re-expressed for the sorted corners
-    flags = BACK if facing < 0 else 0
-    pos = np.empty(MAX_POLY, dtype=np.int64)
-    pos[idx[0]] = 0
-    pos[idx[1]] = 1
-    pos[idx[2]] = 2
-    if e01:
-        flags |= _edge_bit(pos[i0], pos[i1])
-    if e12:
-        flags |= _edge_bit(pos[i1], pos[i2])
-    if e20:
-        flags |= _edge_bit(pos[i2], pos[i0])
+    flags = _sorted_edge_bits(edges, o0, o1, o2)
+    if facing < 0:
+        flags |= BACK
     tri_flags[t] = flags
-    # per-corner interpolants, then planes
-    nslots = tri_planes.shape[1]
-    vals = np.zeros((3, 8))
-    for j in range(3):
-        p = idx[j]
-        w = poly[p, 3]
-        if ortho:
-            key = -poly[p, 2] / w
-        else:
-            key = 1.0 / w
-        q = 1.0 / w if (perspective_interp and not ortho) else 1.0
-        vals[j, 0] = key
-        vals[j, 1] = q
-        wa = bary[p, 0]
-        wb = bary[p, 1]
-        wc = bary[p, 2]
-        if mode == FLAT or mode == WIREFRAME:
-            vals[j, 2] = fr
-            vals[j, 3] = fg
-            vals[j, 4] = fb
-        elif mode == GOURAUD:
-            for ch in range(3):
-                if facing < 0:
-                    v = (wa * intensity_back[a, ch] + wb * intensity_back[b, ch]
-                         + wc * intensity_back[c, ch])
-                else:
-                    v = (wa * intensity_front[a, ch] + wb * intensity_front[b, ch]
-                         + wc * intensity_front[c, ch])
-                vals[j, 2 + ch] = v * q
-        else:
-            for ch in range(3):
-                nv = wa * normals[a, ch] + wb * normals[b, ch] + wc * normals[c, ch]
-                vals[j, 2 + ch] = sign * nv * q
-                pv = wa * world[a, ch] + wb * world[b, ch] + wc * world[c, ch]
-                vals[j, 5 + ch] = pv * q
     inv_area = 1.0 / area2
     dx1 = x1 - x0
     dy1 = y1 - y0
     dx2 = x2 - x0
     dy2 = y2 - y0
-    for s in range(nslots):
-        d1 = vals[1, s] - vals[0, s]
-        d2 = vals[2, s] - vals[0, s]
-        tri_planes[t, s, 0] = vals[0, s]
-        if (mode == FLAT or mode == WIREFRAME) and s >= 2:
+    args = (a, b, c, facing, fr, fg, fb, ortho, perspective_interp, world, normals,
+            intensity_front, intensity_back, tri_planes)
+    _store_corner(mode, t, 0, c0, *args)
+    _store_corner(mode, t, 1, c1, *args)
+    _store_corner(mode, t, 2, c2, *args)
+    constant_attributes = mode == FLAT or mode == WIREFRAME
+    for s in range(tri_planes.shape[1]):
+        v0 = tri_planes[t, s, 0]
+        if constant_attributes and s >= 2:
             tri_planes[t, s, 1] = 0.0
             tri_planes[t, s, 2] = 0.0
-        else:
-            tri_planes[t, s, 1] = (d1 * dy2 - d2 * dy1) * inv_area
-            tri_planes[t, s, 2] = (d2 * dx1 - d1 * dx2) * inv_area
+            continue
+        # float64 differences: the stored corner values are float32 already
+        d1 = np.float64(tri_planes[t, s, 1]) - v0
+        d2 = np.float64(tri_planes[t, s, 2]) - v0
+        tri_planes[t, s, 1] = (d1 * dy2 - d2 * dy1) * inv_area
+        tri_planes[t, s, 2] = (d2 * dx1 - d1 * dx2) * inv_area
 
 
 @njit(cache=True, error_model="numpy")

@@ -1,0 +1,65 @@
+"""The ``rasterkern`` command line.
+
+Subcommands live in their own modules and are imported only when used; each module offers
+``add_arguments(parser)`` and ``run(args) -> int``. Errors a user can fix print one line,
+``rasterkern: error: ...``, and exit with status 2; ``--debug`` shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS = {
+    "render": ("rasterkern.cli_render", "render a scene file (or the built-in default scene) to an image"),
+    "warmup": ("rasterkern.warmup", "compile and cache every kernel now, so later runs start fast"),
+}
+
+
+class UserError(Exception):
+    """An error in what the user asked for; printed as one line, exit status 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    parser = argparse.ArgumentParser(
+        prog="rasterkern",
+        description="CPU software rasterizer: flat, Gouraud and Phong shading, Numba kernels.")
+    parser.add_argument("--version", action="version", version=f"rasterkern {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--debug", action="store_true", help="show a traceback on errors")
+        p.set_defaults(_module=module)
+        _add_arguments_lazily(p, module)
+    return parser
+
+
+def _add_arguments_lazily(parser: argparse.ArgumentParser, module: str) -> None:
+    # Importing a subcommand module must stay cheap (no Numba compilation at import time).
+    importlib.import_module(module).add_arguments(parser)
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except KeyboardInterrupt:
+        print("rasterkern: interrupted", file=sys.stderr)
+        return 130
+    except (UserError, ValueError, TypeError, OSError) as exc:
+        if getattr(args, "debug", False):
+            raise
+        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        print(f"rasterkern: error: {message}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,75 @@
+"""``rasterkern render [SCENE] -o OUT``: one frame of a scene file, or of the built-in scene."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import time
+
+SHADING_CHOICES = ("wireframe", "flat", "gouraud", "phong")
+
+
+def parse_size(text: str) -> tuple:
+    m = re.fullmatch(r"\s*(\d+)\s*[xX]\s*(\d+)\s*", text)
+    if not m:
+        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}")
+    w, h = int(m.group(1)), int(m.group(2))
+    if w < 1 or h < 1:
+        raise argparse.ArgumentTypeError(f"size must be at least 1x1, got {text!r}")
+    return w, h
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {text!r}")
+    return v
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scene", nargs="?", help="TOML scene file (default: the built-in scene)")
+    p.add_argument("-o", "--output", default="out.png",
+                   help="output image; format from the extension: .png .jpg .bmp .tif (8-bit), "
+                        ".npy .exr (float32) (default: out.png)")
+    p.add_argument("--shading", choices=SHADING_CHOICES, help="shade every object with this algorithm")
+    p.add_argument("--size", type=parse_size, metavar="WxH", help="image size, e.g. 1920x1080")
+    p.add_argument("--interpolation", choices=("perspective", "affine"), default="perspective",
+                   help="perspective-correct (default) or screen-space affine interpolation")
+    p.add_argument("--threads", type=positive_int, metavar="N", help="kernel threads (default: all cores)")
+    p.add_argument("--no-cull", action="store_true", help="draw back faces (lit with flipped normals)")
+    p.add_argument("--wireframe", choices=("hidden", "all"), default="hidden",
+                   help="wireframe edges hidden by the surface (default) or all edges")
+    p.add_argument("--stats", action="store_true", help="print triangle counts and stage timings")
+
+
+def run(args) -> int:
+    if args.threads:
+        # must be set before Numba starts its thread pool
+        os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
+    from .output import check_output_path
+    check_output_path(args.output)
+    t0 = time.perf_counter()
+    import rasterkern as rk
+    from .scenefile import default_scene_path, load_scene
+    scene = load_scene(args.scene if args.scene else default_scene_path())
+    if args.size:
+        scene.camera = scene.camera.with_size(*args.size)
+    t1 = time.perf_counter()
+    frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,
+                      cull_backfaces=not args.no_cull, wireframe=args.wireframe)
+    t2 = time.perf_counter()
+    frame.save(args.output)
+    t3 = time.perf_counter()
+    if args.stats:
+        timings = ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in frame.info["timings"].items())
+        print(f"{frame.info['faces']} faces -> {frame.info['triangles']} triangles, "
+              f"{int(frame.mask.sum())} pixels covered, {frame.info['threads']} threads", file=sys.stderr)
+        print(f"load {1e3 * (t1 - t0):.1f} ms, render {1e3 * (t2 - t1):.1f} ms ({timings}), "
+              f"save {1e3 * (t3 - t2):.1f} ms", file=sys.stderr)
+    print(f"wrote {args.output} ({frame.width}x{frame.height})")
+    return 0

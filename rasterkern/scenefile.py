@@ -1,0 +1,279 @@
+"""Scene files: TOML describing camera, lights, ambient light and objects.
+
+A scene file never imports or runs code. Every key is checked: an unknown key, a wrong type, a
+missing file or a value out of range raises :class:`SceneError` naming the file, the key and the
+value. See the README's "Scene files" section for the format.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera, OrthographicCamera
+from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene, SceneObject,
+                    camera_for, default_lights_for, transform_matrix)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+class SceneError(ValueError):
+    """A scene file is unreadable or holds a bad value; the message names file, key and value."""
+
+
+_TOP_KEYS = {"camera", "lights", "objects", "ambient", "background"}
+_CAMERA_KEYS = {"type", "eye", "target", "up", "fov_y", "view_height", "width", "height", "near", "far"}
+_POINT_KEYS = {"type", "position", "intensity"}
+_DIRECTIONAL_KEYS = {"type", "direction", "intensity"}
+_OBJECT_KEYS = {"name", "mesh", "primitive", "params", "material", "shading", "transform", "crease_angle"}
+_MATERIAL_KEYS = {"ka", "kd", "ks", "shininess", "color", "specular_color", "normalize"}
+_TRANSFORM_KEYS = {"translate", "rotate", "scale", "matrix"}
+
+
+def load_scene(path) -> Scene:
+    """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file."""
+    p = Path(path)
+    if not p.is_file():
+        raise SceneError(f"scene file {str(p)!r} not found")
+    try:
+        with open(p, "rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{p}: not valid TOML: {exc}") from None
+    except OSError as exc:
+        raise SceneError(f"{p}: cannot read: {exc.strerror}") from None
+    return scene_from_dict(data, base_dir=p.parent, source=str(p))
+
+
+def scene_from_dict(data: dict, base_dir=".", source: str = "scene") -> Scene:
+    """Build a Scene from the parsed TOML tables (see :func:`load_scene`)."""
+    ctx = _Context(source, Path(base_dir))
+    ctx.check_keys(data, _TOP_KEYS, "")
+    objects_data = data.get("objects")
+    if objects_data is None:
+        raise SceneError(f"{source}: no [[objects]]: a scene needs at least one object")
+    objects = []
+    for i, od in enumerate(ctx.table_list(objects_data, "objects")):
+        objects.extend(_object(ctx, od, f"objects[{i}]"))
+    lights = [_light(ctx, ld, f"lights[{i}]")
+              for i, ld in enumerate(ctx.table_list(data.get("lights", []), "lights"))]
+    ambient = ctx.call(lambda: data.get("ambient", 0.2), "ambient")
+    background = data.get("background", (0.0, 0.0, 0.0))
+    scene = ctx.call(lambda: Scene(objects=objects, lights=lights, ambient=ambient, background=background),
+                     "ambient/background")
+    if "lights" not in data:
+        scene.lights = default_lights_for(scene.bounds)
+    if "camera" in data:
+        scene.camera = _camera(ctx, data["camera"], "camera", scene)
+    else:
+        scene.camera = camera_for(scene.bounds)
+    return scene
+
+
+class _Context:
+    def __init__(self, source: str, base_dir: Path) -> None:
+        self.source = source
+        self.base_dir = base_dir
+
+    def fail(self, key: str, message: str):
+        where = f"{self.source}: {key}: " if key else f"{self.source}: "
+        raise SceneError(where + message)
+
+    def check_keys(self, table, allowed: set, key: str) -> None:
+        if not isinstance(table, dict):
+            self.fail(key, f"must be a table, got {table!r}")
+        for k in table:
+            if k not in allowed:
+                name = f"{key}.{k}" if key else k
+                self.fail(name, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+
+    def table_list(self, value, key: str) -> list:
+        if isinstance(value, dict):
+            value = [value]
+        if not isinstance(value, list) or not all(isinstance(v, dict) for v in value):
+            self.fail(key, f"must be an array of tables ([[{key}]]), got {value!r}")
+        return value
+
+    def number(self, table: dict, k: str, key: str, default=None):
+        if k not in table:
+            return default
+        v = table[k]
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            self.fail(f"{key}.{k}", f"must be a number, got {v!r}")
+        if not math.isfinite(float(v)):
+            self.fail(f"{key}.{k}", f"must be finite, got {v!r}")
+        return v
+
+    def vector(self, table: dict, k: str, key: str, default=None, allow_scalar: bool = False):
+        if k not in table:
+            return default
+        v = table[k]
+        if allow_scalar and isinstance(v, numbers.Real) and not isinstance(v, bool):
+            return self.number(table, k, key)
+        if (not isinstance(v, list) or len(v) != 3
+                or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in v)):
+            what = "a number or 3 numbers" if allow_scalar else "3 numbers"
+            self.fail(f"{key}.{k}", f"must be {what}, got {v!r}")
+        return tuple(float(x) for x in v)
+
+    def string(self, table: dict, k: str, key: str, default=None, choices=None):
+        if k not in table:
+            return default
+        v = table[k]
+        if not isinstance(v, str):
+            self.fail(f"{key}.{k}", f"must be a string, got {v!r}")
+        if choices is not None and v not in choices:
+            self.fail(f"{key}.{k}", f"must be one of {', '.join(choices)}, got {v!r}")
+        return v
+
+    def call(self, fn, key: str):
+        """Run a constructor, turning its ValueError/TypeError into a SceneError at ``key``."""
+        try:
+            return fn()
+        except SceneError:
+            raise
+        except (ValueError, TypeError) as exc:
+            self.fail(key, str(exc))
+
+
+def _camera(ctx: _Context, cd, key: str, scene: Scene):
+    ctx.check_keys(cd, _CAMERA_KEYS, key)
+    kind = ctx.string(cd, "type", key, "perspective", ("perspective", "orthographic"))
+    framing = camera_for(scene.bounds)
+    kwargs = {
+        "eye": ctx.vector(cd, "eye", key, framing.eye),
+        "target": ctx.vector(cd, "target", key, framing.target),
+        "up": ctx.vector(cd, "up", key, (0.0, 1.0, 0.0)),
+        "near": ctx.number(cd, "near", key, framing.near if "eye" not in cd else 0.1),
+        "far": ctx.number(cd, "far", key, framing.far if "eye" not in cd else 100.0),
+    }
+    for k in ("width", "height"):
+        if k in cd:
+            v = cd[k]
+            if isinstance(v, bool) or not isinstance(v, int):
+                ctx.fail(f"{key}.{k}", f"must be an integer, got {v!r}")
+            kwargs[k] = v
+    if kind == "perspective":
+        if "view_height" in cd:
+            ctx.fail(f"{key}.view_height", "is for orthographic cameras (type = \"orthographic\")")
+        kwargs["fov_y"] = ctx.number(cd, "fov_y", key, 40.0)
+        return ctx.call(lambda: Camera(**kwargs), key)
+    if "fov_y" in cd:
+        ctx.fail(f"{key}.fov_y", "is for perspective cameras")
+    kwargs["view_height"] = ctx.number(cd, "view_height", key, 2.0)
+    return ctx.call(lambda: OrthographicCamera(**kwargs), key)
+
+
+def _light(ctx: _Context, ld: dict, key: str):
+    kind = ctx.string(ld, "type", key, None, ("point", "directional"))
+    if kind is None:
+        ctx.fail(f"{key}.type", "missing: \"point\" or \"directional\"")
+    if kind == "point":
+        ctx.check_keys(ld, _POINT_KEYS, key)
+        if "position" not in ld:
+            ctx.fail(f"{key}.position", "missing")
+        pos = ctx.vector(ld, "position", key)
+        intensity = ctx.vector(ld, "intensity", key, 1.0, allow_scalar=True)
+        return ctx.call(lambda: PointLight(pos, intensity), key)
+    ctx.check_keys(ld, _DIRECTIONAL_KEYS, key)
+    if "direction" not in ld:
+        ctx.fail(f"{key}.direction", "missing")
+    direction = ctx.vector(ld, "direction", key)
+    intensity = ctx.vector(ld, "intensity", key, 1.0, allow_scalar=True)
+    return ctx.call(lambda: DirectionalLight(direction, intensity), key)
+
+
+def _material(ctx: _Context, md, key: str) -> Material:
+    ctx.check_keys(md, _MATERIAL_KEYS, key)
+    kwargs = {}
+    for k in ("ka", "kd", "ks", "shininess"):
+        if k in md:
+            kwargs[k] = ctx.number(md, k, key)
+    for k in ("color", "specular_color"):
+        if k in md:
+            kwargs[k] = ctx.vector(md, k, key, allow_scalar=True)
+    if "normalize" in md:
+        if not isinstance(md["normalize"], bool):
+            ctx.fail(f"{key}.normalize", f"must be true or false, got {md['normalize']!r}")
+        kwargs["normalize"] = md["normalize"]
+    return ctx.call(lambda: Material(**kwargs), key)
+
+
+def _transform(ctx: _Context, td, key: str) -> np.ndarray:
+    ctx.check_keys(td, _TRANSFORM_KEYS, key)
+    if "matrix" in td:
+        if len(td) > 1:
+            ctx.fail(f"{key}.matrix", "cannot be combined with translate/rotate/scale")
+        m = td["matrix"]
+        if (not isinstance(m, list) or len(m) != 4
+                or not all(isinstance(r, list) and len(r) == 4 for r in m)):
+            ctx.fail(f"{key}.matrix", "must be 4 rows of 4 numbers")
+        return ctx.call(lambda: np.asarray(m, dtype=np.float64), f"{key}.matrix")
+    translate = ctx.vector(td, "translate", key, (0.0, 0.0, 0.0))
+    rotate = ctx.vector(td, "rotate", key, (0.0, 0.0, 0.0))
+    scale = ctx.vector(td, "scale", key, 1.0, allow_scalar=True)
+    return ctx.call(lambda: transform_matrix(translate, rotate, scale), key)
+
+
+def _object(ctx: _Context, od: dict, key: str) -> list:
+    ctx.check_keys(od, _OBJECT_KEYS, key)
+    name = ctx.string(od, "name", key, key)
+    shading = ctx.string(od, "shading", key, "phong", SHADING_MODES)
+    material = _material(ctx, od.get("material", {}), f"{key}.material")
+    transform = _transform(ctx, od.get("transform", {}), f"{key}.transform")
+    crease = ctx.number(od, "crease_angle", key)
+    if ("mesh" in od) == ("primitive" in od):
+        ctx.fail(key, "needs exactly one of 'mesh' (a file) or 'primitive'")
+    if "primitive" in od:
+        if crease is not None:
+            ctx.fail(f"{key}.crease_angle", "applies to mesh files only (primitives have exact normals)")
+        from . import primitives
+        prim = ctx.string(od, "primitive", key)
+        params = od.get("params", {})
+        if not isinstance(params, dict):
+            ctx.fail(f"{key}.params", f"must be a table, got {params!r}")
+        tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
+        mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
+        return [ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key)]
+    if "params" in od:
+        ctx.fail(f"{key}.params", "applies to primitives only")
+    rel = ctx.string(od, "mesh", key)
+    path = (ctx.base_dir / rel) if not Path(rel).is_absolute() else Path(rel)
+    return [ctx.call(lambda: SceneObject(m, material, shading, transform @ t, f"{name}/{n}" if n else name), key)
+            for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
+
+
+def _load_meshes(ctx: _Context, path: Path, key: str, crease):
+    """(Mesh, node transform, node name) for each triangle mesh a file holds."""
+    if not path.is_file():
+        ctx.fail(key, f"mesh file {str(path)!r} not found")
+    import trimesh
+    try:
+        loaded = trimesh.load(str(path), process=False)
+    except Exception as exc:  # trimesh raises many kinds
+        ctx.fail(key, f"cannot load mesh file {str(path)!r}: {exc}")
+    parts = []
+    if isinstance(loaded, trimesh.Scene):
+        for node in loaded.graph.nodes_geometry:
+            transform, geom_name = loaded.graph[node]
+            geom = loaded.geometry[geom_name]
+            if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
+                parts.append((geom, np.asarray(transform, dtype=np.float64),
+                              str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
+    elif isinstance(loaded, trimesh.Trimesh):
+        parts.append((loaded, np.eye(4), ""))
+    if not parts:
+        ctx.fail(key, f"mesh file {str(path)!r} holds no triangles")
+    return [(ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key), t, n) for g, t, n in parts]
+
+
+def default_scene_path() -> Path:
+    """The built-in default scene shipped with the package."""
+    return Path(__file__).resolve().parent / "data" / "default.toml"
