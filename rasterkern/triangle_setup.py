@@ -47,7 +47,7 @@ EDGE20 = 4
 BACK = 8     # the triangle is back-facing (its normals were flipped)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _ceil_int(v):
     """ceil(v) as an int without a libm call."""
     i = int(v)
@@ -56,7 +56,7 @@ def _ceil_int(v):
     return i
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _to_screen(c, width, height):
     inv = 1.0 / c[3]
     return (c[0] * inv + 1.0) * 0.5 * width, (1.0 - c[1] * inv) * 0.5 * height
@@ -76,7 +76,7 @@ def _covers_a_centre(x0, y0, x1, y1, x2, y2, width, height):
     return c0 < c1 and r0 < r1
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _facing(area2, cull):
     """Classify a screen triangle by its signed doubled area (y down): front faces, which are
     counter-clockwise in NDC, have area2 < 0. Returns 1 front, -1 back (kept), 0 dropped."""
@@ -203,7 +203,7 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
                            tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _face_normal(world, a, b, c):
     """Unit normal of the world-space triangle (a, b, c), counter-clockwise; zero if degenerate."""
     ex = np.float64(world[b, 0]) - world[a, 0]
@@ -278,7 +278,7 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _sorted_edge_bits(edges, o0, o1, o2):
     """Re-express EDGE01/12/20 bits of corners in input order for the corners sorted by y;
     o0, o1, o2 are the input positions of the sorted corners."""
@@ -295,37 +295,7 @@ def _sorted_edge_bits(edges, o0, o1, o2):
     return out
 
 
-@njit(cache=True, error_model="numpy")
-def _store_corner(mode, t, j, corner, a, b, c, facing, fr, fg, fb, ortho, perspective_interp,
-                  world, normals, intensity_front, intensity_back, tri_planes):
-    """Write every interpolated slot's value at corner ``j`` (sx, sy, z_clip, w, wa, wb, wc)
-    into ``tri_planes[t, :, j]``; :func:`_write_triangle` turns them into planes."""
-    z = corner[2]
-    w = corner[3]
-    q = 1.0 / w if (perspective_interp and not ortho) else 1.0
-    tri_planes[t, 0, j] = -z / w if ortho else 1.0 / w
-    tri_planes[t, 1, j] = q
-    wa = corner[4]
-    wb = corner[5]
-    wc = corner[6]
-    if mode == FLAT or mode == WIREFRAME:
-        tri_planes[t, 2, j] = fr
-        tri_planes[t, 3, j] = fg
-        tri_planes[t, 4, j] = fb
-    elif mode == GOURAUD:
-        src = intensity_back if facing < 0 else intensity_front
-        for ch in range(3):
-            tri_planes[t, 2 + ch, j] = (wa * src[a, ch] + wb * src[b, ch] + wc * src[c, ch]) * q
-    else:
-        sq = -q if facing < 0 else q
-        for ch in range(3):
-            tri_planes[t, 2 + ch, j] = (wa * normals[a, ch] + wb * normals[b, ch]
-                                        + wc * normals[c, ch]) * sq
-            tri_planes[t, 5 + ch, j] = (wa * world[a, ch] + wb * world[b, ch]
-                                        + wc * world[c, ch]) * q
-
-
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fnz, fr, fg, fb,
                     height, ortho, perspective_interp, world, normals, intensity_front,
                     intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
@@ -379,23 +349,62 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     dy1 = y1 - y0
     dx2 = x2 - x0
     dy2 = y2 - y0
-    args = (a, b, c, facing, fr, fg, fb, ortho, perspective_interp, world, normals,
-            intensity_front, intensity_back, tri_planes)
-    _store_corner(mode, t, 0, c0, *args)
-    _store_corner(mode, t, 1, c1, *args)
-    _store_corner(mode, t, 2, c2, *args)
-    constant_attributes = mode == FLAT or mode == WIREFRAME
-    for s in range(tri_planes.shape[1]):
-        v0 = tri_planes[t, s, 0]
-        if constant_attributes and s >= 2:
-            tri_planes[t, s, 1] = 0.0
-            tri_planes[t, s, 2] = 0.0
+    pl = tri_planes[t]
+    nslots = pl.shape[0]
+    q0 = 1.0 / c0[3] if (perspective_interp and not ortho) else 1.0
+    q1 = 1.0 / c1[3] if (perspective_interp and not ortho) else 1.0
+    q2 = 1.0 / c2[3] if (perspective_interp and not ortho) else 1.0
+    for s in range(nslots):
+        if s == 0:
+            if ortho:
+                v0 = -c0[2] / c0[3]
+                v1 = -c1[2] / c1[3]
+                v2 = -c2[2] / c2[3]
+            else:
+                v0 = 1.0 / c0[3]
+                v1 = 1.0 / c1[3]
+                v2 = 1.0 / c2[3]
+        elif s == 1:
+            v0 = q0
+            v1 = q1
+            v2 = q2
+        elif mode == FLAT or mode == WIREFRAME:
+            pl[s, 0] = fr if s == 2 else (fg if s == 3 else fb)
+            pl[s, 1] = 0.0
+            pl[s, 2] = 0.0
             continue
-        # float64 differences: the stored corner values are float32 already
-        d1 = np.float64(tri_planes[t, s, 1]) - v0
-        d2 = np.float64(tri_planes[t, s, 2]) - v0
-        tri_planes[t, s, 1] = (d1 * dy2 - d2 * dy1) * inv_area
-        tri_planes[t, s, 2] = (d2 * dx1 - d1 * dx2) * inv_area
+        else:
+            if mode == GOURAUD:
+                ch = s - 2
+                if facing < 0:
+                    ea = intensity_back[a, ch]
+                    eb = intensity_back[b, ch]
+                    ec = intensity_back[c, ch]
+                else:
+                    ea = intensity_front[a, ch]
+                    eb = intensity_front[b, ch]
+                    ec = intensity_front[c, ch]
+                sq = 1.0
+            elif s < 5:
+                ch = s - 2
+                ea = normals[a, ch]
+                eb = normals[b, ch]
+                ec = normals[c, ch]
+                sq = -1.0 if facing < 0 else 1.0
+            else:
+                ch = s - 5
+                ea = world[a, ch]
+                eb = world[b, ch]
+                ec = world[c, ch]
+                sq = 1.0
+            v0 = (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq
+            v1 = (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq
+            v2 = (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq
+        d1 = v1 - v0
+        d2 = v2 - v0
+        pl[s, 0] = v0
+        pl[s, 1] = (d1 * dy2 - d2 * dy1) * inv_area
+        pl[s, 2] = (d2 * dx1 - d1 * dx2) * inv_area
 
 
 @njit(cache=True, error_model="numpy")
