@@ -15,8 +15,11 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
 * ``lights``: (L, 7) float32 rows ``[kind, x, y, z, r, g, b]``; kind 0 is a point light with
   (x, y, z) its position, kind 1 a directional light with (x, y, z) the unit vector *towards*
   the light (L = −direction of travel); r, g, b its intensity Ii.
-* ``material``: (13,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab]`` where
-  A = ka·Ia·C is the ambient term, folded in once.
+* ``material``: (14,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m]`` where
+  A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
+  2**20 (then x^n is computed by repeated squaring, a handful of multiplies instead of a pow
+  call; its float32 rounding is of the same order as pow's, see :func:`specular_power`) and
+  −1 otherwise.
 * ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
   an orthographic camera whose unit view vector V is (x, y, z) everywhere.
 """
@@ -32,6 +35,8 @@ from .scene import DirectionalLight, Material, PointLight
 
 POINT = 0
 DIRECTIONAL = 1
+# Whole shininess values up to this use repeated squaring (see specular_power).
+MAX_SQUARING_EXPONENT = 2**20
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -54,6 +59,24 @@ def view_vector(px, py, pz, view):
         return _ZERO, _ZERO, _ZERO
     inv = _ONE / math.sqrt(d2)
     return vx * inv, vy * inv, vz * inv
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def specular_power(x, n, m):
+    """x^n for 0 <= x <= 1 (float32). ``m`` >= 0 is n as a whole number: then x^n is formed by
+    repeated squaring (at most 2·log2(n) multiplies, relative rounding error below 2·n·eps, the
+    same order as the n·eps that pow inherits from the rounding of x itself); otherwise pow."""
+    if m < _ZERO:
+        return math.pow(x, n)
+    k = np.int64(m)
+    result = _ONE
+    base = x
+    while k > 0:
+        if k & 1:
+            result *= base
+        base *= base
+        k >>= 1
+    return result
 
 
 @njit(cache=True, error_model="numpy")
@@ -107,7 +130,7 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
         if rv > _ZERO:
             if rv > _ONE:
                 rv = _ONE
-            spec = math.pow(rv, n)
+            spec = specular_power(rv, n, material[13])
             sr += lights[i, 4] * spec
             sg += lights[i, 5] * spec
             sb += lights[i, 6] * spec
@@ -138,14 +161,16 @@ def pack_lights(lights) -> np.ndarray:
 
 
 def pack_material(material: Material, ambient) -> np.ndarray:
-    """(13,) float32 packed material, with the ambient term ka·Ia·C folded in."""
+    """(14,) float32 packed material, with the ambient term ka·Ia·C folded in."""
     ia = np.asarray(ambient, dtype=np.float64)
     c = np.asarray(material.color, dtype=np.float64)
-    out = np.empty(13, dtype=np.float32)
+    out = np.empty(14, dtype=np.float32)
     out[0:4] = (material.ka, material.kd, material.ks, material.shininess)
     out[4:7] = c
     out[7:10] = material.specular_color
     out[10:13] = material.ka * ia * c
+    n = material.shininess
+    out[13] = n if (n == int(n) and n <= MAX_SQUARING_EXPONENT) else -1.0
     return out
 
 
