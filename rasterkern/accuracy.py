@@ -1,0 +1,903 @@
+"""Speed against accuracy: every shading algorithm, measured against the analytic ideal.
+
+The ideal image of a curved surface is the local reflection model evaluated with the exact
+normal of the true surface at every pixel (:func:`rasterkern.analytic.render_analytic`, a
+float64 ray caster). A shading algorithm on a tessellation of that surface approximates it;
+this module measures how closely (:func:`rasterkern.metrics.compare`) and at what cost (time
+per frame), over
+
+* algorithm: :data:`ALGORITHMS` (flat, Gouraud, Phong, and affine-interpolation variants);
+  an algorithm is an :class:`Algorithm` entry, so further ones (an automatic choice, custom
+  shaders) are added with :func:`register_algorithm` and need nothing else here;
+* tessellation level: :data:`SURFACES` (sphere: icosphere levels 1..7; torus: 6 segment
+  pairs 18x6 .. 576x192; ellipsoid (1, 0.7, 0.5): icosphere levels 1..7), all with exact
+  vertex normals (:mod:`rasterkern.primitives`);
+* shininess n: :data:`SHININESS` = 1, 8, 32, 128, 1024;
+* resolution: :data:`SIZES` = 256², 512², 1024² (any list of sizes).
+
+Setup (fixed, the same for every surface; see :func:`lights`, :func:`material`):
+one white point light of intensity 0.8 at (2, 3, 4) and one white directional light of
+intensity 0.3 travelling along (0.6, -0.4, -1) (it comes from the upper left, the point light
+from the upper right, both in front); ambient Ia = 1; ka = 0.1, kd = 0.6, ks = 0.3, colour
+C = (1, 0.7, 0.4), specular colour S = (1, 1, 1). Each surface has its own perspective camera
+(fov_y 45 degrees) framing it, with the point light's highlight in view. Backface culling on,
+perspective-correct interpolation unless the algorithm says otherwise.
+
+Time per frame is the median of repeated :meth:`rasterkern.Renderer.render` calls on one
+Renderer per image size, after one warm-up call: render only (the scene, mesh and analytic
+reference are built outside the timed region). Errors are over the pixels both images cover
+(see :mod:`rasterkern.metrics`); PSNR uses a peak of 1.
+
+Two side studies separate the error sources:
+
+* :func:`precision_study`: float32 kernel arithmetic against the same algorithm in float64
+  (:func:`rasterkern.peers.numpy_raster.render_reference`) on the same tessellation — that
+  difference is the error float32 adds — next to the tessellation error (against analytic).
+* :func:`interpolation_study`: perspective-correct against affine (screen-linear)
+  interpolation, both against the analytic reference and against each other.
+
+Nothing here compiles kernels at import time; matplotlib is imported only by the chart
+functions.
+"""
+
+from __future__ import annotations
+
+import csv
+import gc
+import math
+import statistics
+import time
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+__all__ = [
+    "Algorithm", "ALGORITHMS", "DEFAULT_ALGORITHMS", "register_algorithm",
+    "SurfaceCase", "SURFACES", "SHININESS", "SIZES",
+    "LIGHT_SETUP", "lights", "material", "AMBIENT",
+    "AnalyticCache", "StudyPoint", "run_study", "measure_point", "time_frames",
+    "pareto_front", "pareto_fronts", "cheapest", "triangles_to_match", "conclusions",
+    "format_conclusions", "format_front",
+    "PrecisionRow", "precision_study", "InterpolationRow", "interpolation_study",
+    "write_csv", "plot_pareto", "plot_shininess", "write_outputs",
+]
+
+# ----------------------------------------------------------------------------------- setup
+
+#: The study's lights, as plain data: (kind, vector, intensity). Point: position; directional:
+#: the direction the light travels.
+LIGHT_SETUP: tuple = (("point", (2.0, 3.0, 4.0), 0.8),
+                      ("directional", (0.6, -0.4, -1.0), 0.3))
+#: Ambient intensity Ia.
+AMBIENT: float = 1.0
+#: Reflection coefficients and colours; the shininess varies.
+MATERIAL_SETUP: dict = dict(ka=0.1, kd=0.6, ks=0.3, color=(1.0, 0.7, 0.4),
+                            specular_color=(1.0, 1.0, 1.0))
+#: Shininess exponents of the study.
+SHININESS: tuple = (1.0, 8.0, 32.0, 128.0, 1024.0)
+#: Image sizes (width, height) of the study.
+SIZES: tuple = ((256, 256), (512, 512), (1024, 1024))
+
+
+def lights() -> list:
+    """The study's lights as rasterkern lights."""
+    import rasterkern as rk
+    out = []
+    for kind, vec, intensity in LIGHT_SETUP:
+        out.append(rk.PointLight(vec, intensity) if kind == "point" else rk.DirectionalLight(vec, intensity))
+    return out
+
+
+def material(shininess: float):
+    """The study's material with shininess ``n``."""
+    import rasterkern as rk
+    return rk.Material(shininess=float(shininess), **MATERIAL_SETUP)
+
+
+# ------------------------------------------------------------------------------ algorithms
+
+@dataclass(frozen=True)
+class Algorithm:
+    """One way of shading a mesh, an entry of the study.
+
+    ``render`` makes one frame of ``mesh`` with ``renderer``; the default uses rasterkern's
+    built-in ``shading`` mode and ``interpolation``. A custom shader (or an automatic choice
+    of mode) is added as another entry: a subclass overriding :meth:`scene` / :meth:`render`,
+    registered with :func:`register_algorithm`.
+
+    Attributes:
+        name: label in the chart and the CSV.
+        shading: rasterkern shading mode ("flat", "gouraud", "phong", ...).
+        interpolation: "perspective" or "affine".
+        description: one line for help texts.
+    """
+
+    name: str
+    shading: str
+    interpolation: str = "perspective"
+    description: str = ""
+
+    def scene(self, mesh, material, camera, lights, ambient):
+        """The scene to render, built once per measured point (outside the timed region)."""
+        import rasterkern as rk
+        obj = rk.SceneObject(mesh, material, self.shading)
+        return rk.Scene(objects=[obj], lights=lights, ambient=ambient, camera=camera)
+
+    def render(self, renderer, scene, threads: int | None = None):
+        """One frame of ``scene``; this is the timed call."""
+        return renderer.render(scene, interpolation=self.interpolation, threads=threads)
+
+
+#: name -> Algorithm. The study's default set is :data:`DEFAULT_ALGORITHMS`.
+ALGORITHMS: dict = {}
+#: The algorithms charted by default.
+DEFAULT_ALGORITHMS: tuple = ("flat", "gouraud", "phong")
+
+
+def register_algorithm(algorithm: Algorithm) -> Algorithm:
+    """Add (or replace) an entry of :data:`ALGORITHMS`; returns it."""
+    if not isinstance(algorithm, Algorithm):
+        raise TypeError(f"expected an accuracy.Algorithm, got {algorithm!r}")
+    ALGORITHMS[algorithm.name] = algorithm
+    return algorithm
+
+
+for _alg in (Algorithm("flat", "flat", description="one intensity per triangle (face normal, centroid)"),
+             Algorithm("gouraud", "gouraud", description="intensity per vertex, interpolated"),
+             Algorithm("phong", "phong", description="normal interpolated, model per pixel"),
+             Algorithm("gouraud-affine", "gouraud", "affine",
+                       description="Gouraud with screen-space (affine) interpolation"),
+             Algorithm("phong-affine", "phong", "affine",
+                       description="Phong with screen-space (affine) interpolation")):
+    register_algorithm(_alg)
+del _alg
+
+
+def _algorithm(a) -> Algorithm:
+    if isinstance(a, Algorithm):
+        return a
+    if a not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {a!r}; expected one of {', '.join(ALGORITHMS)}")
+    return ALGORITHMS[a]
+
+
+# -------------------------------------------------------------------------------- surfaces
+
+@dataclass(frozen=True)
+class SurfaceCase:
+    """A true surface, its tessellation levels and the camera that frames it.
+
+    Attributes:
+        name: label ("sphere", "torus", "ellipsoid").
+        primitive: :mod:`rasterkern.primitives` generator name.
+        params: surface parameters as ((key, value), ...), shared by the tessellation and
+            the analytic surface (:func:`rasterkern.analytic.surface_for`).
+        levels: tessellation parameters per level, each ((key, value), ...).
+        labels: a short label per level ("ico3", "48x24").
+        eye, target, up, fov_y, near, far: the perspective camera.
+    """
+
+    name: str
+    primitive: str
+    params: tuple
+    levels: tuple
+    labels: tuple
+    eye: tuple
+    target: tuple = (0.0, 0.0, 0.0)
+    up: tuple = (0.0, 1.0, 0.0)
+    fov_y: float = 45.0
+    near: float = 0.5
+    far: float = 20.0
+
+    def tessellation(self, level: int):
+        """:class:`rasterkern.primitives.Tessellation` of level ``level`` (0-based index)."""
+        from . import primitives
+        return primitives.make(self.primitive, **dict(self.params), **dict(self.levels[level]))
+
+    def surface(self):
+        """The analytic surface (Sphere, Torus or Ellipsoid)."""
+        from . import analytic
+        return analytic.surface_for(self.primitive, **dict(self.params))
+
+    def camera(self, width: int, height: int):
+        import rasterkern as rk
+        return rk.Camera(eye=self.eye, target=self.target, up=self.up, fov_y=self.fov_y,
+                         width=width, height=height, near=self.near, far=self.far)
+
+    def triangles(self, level: int) -> int:
+        """Face count of level ``level`` without building it."""
+        p = dict(self.levels[level])
+        if "subdivisions" in p:
+            return 20 * 4 ** int(p["subdivisions"])
+        return 2 * int(p["major_segments"]) * int(p["minor_segments"])
+
+
+def _ico_case(name, primitive, params, eye, levels=range(1, 8)) -> SurfaceCase:
+    return SurfaceCase(name, primitive, params,
+                       tuple((("subdivisions", k),) for k in levels),
+                       tuple(f"ico{k}" for k in levels), eye)
+
+
+_TORUS_SEGMENTS = ((18, 6), (36, 12), (72, 24), (144, 48), (288, 96), (576, 192))
+
+#: The study's surfaces by name.
+SURFACES: dict = {
+    "sphere": _ico_case("sphere", "icosphere", (("radius", 1.0),), eye=(0.0, 0.0, 3.2)),
+    "torus": SurfaceCase(
+        "torus", "torus", (("major_radius", 1.0), ("minor_radius", 0.35)),
+        tuple((("major_segments", a), ("minor_segments", b)) for a, b in _TORUS_SEGMENTS),
+        tuple(f"{a}x{b}" for a, b in _TORUS_SEGMENTS),
+        eye=(0.0, -2.6, 3.0)),
+    "ellipsoid": _ico_case("ellipsoid", "ellipsoid", (("radii", (1.0, 0.7, 0.5)),),
+                           eye=(0.9, 0.75, 2.25)),
+}
+
+
+def _case(c) -> SurfaceCase:
+    if isinstance(c, SurfaceCase):
+        return c
+    if c not in SURFACES:
+        raise ValueError(f"unknown surface {c!r}; expected one of {', '.join(SURFACES)}")
+    return SURFACES[c]
+
+
+# -------------------------------------------------------------------------- analytic cache
+
+class AnalyticCache:
+    """Analytic reference images, cached per surface, image size and shininess.
+
+    The ray casting (hit mask, points, exact normals) depends only on the surface and the
+    size and is done once; each shininess is a float64 shading pass over those points.
+    """
+
+    def __init__(self) -> None:
+        self._geometry: dict = {}
+        self._images: dict = {}
+
+    def geometry(self, case, width: int, height: int) -> dict:
+        """``mask`` (H, W), ``position`` and ``normal`` (H, W, 3) of the true surface."""
+        case = _case(case)
+        key = (case, int(width), int(height))
+        if key not in self._geometry:
+            from . import analytic
+            from .peers.common import light_tuples, material_dict
+            cam = case.camera(width, height)
+            out = analytic.render_analytic(case.surface(), cam.view_matrix, cam.projection_matrix(),
+                                           width, height, lights=light_tuples(lights()),
+                                           ambient=_rgb(AMBIENT), material=material_dict(material(1.0)))
+            self._geometry[key] = {k: out[k] for k in ("mask", "position", "normal")}
+        return self._geometry[key]
+
+    def image(self, case, width: int, height: int, shininess: float) -> tuple:
+        """(color (H, W, 3) float64, mask (H, W) bool) of the true surface at shininess n."""
+        case = _case(case)
+        key = (case, int(width), int(height), float(shininess))
+        if key not in self._images:
+            from . import analytic
+            from .peers.common import light_tuples, material_dict
+            g = self.geometry(case, width, height)
+            m = g["mask"]
+            cam = case.camera(width, height)
+            color = np.zeros(m.shape + (3,))
+            color[m] = analytic.shade(g["normal"][m], g["position"][m], cam.eye, None,
+                                      light_tuples(lights()), _rgb(AMBIENT),
+                                      material_dict(material(shininess)))
+            self._images[key] = (color, m)
+        return self._images[key]
+
+    def clear(self) -> None:
+        self._geometry.clear()
+        self._images.clear()
+
+
+def _rgb(v) -> tuple:
+    return (float(v),) * 3 if np.ndim(v) == 0 else tuple(float(x) for x in v)
+
+
+# ------------------------------------------------------------------------------ the study
+
+@dataclass
+class StudyPoint:
+    """One measured point: an algorithm on one tessellation at one shininess and size."""
+
+    surface: str
+    level: int              # index into the surface's levels (0 = coarsest)
+    tessellation: str       # level label, e.g. "ico3" or "48x24"
+    triangles: int          # faces of the mesh submitted
+    rasterized: int         # triangles after culling and clipping
+    algorithm: str
+    shininess: float
+    width: int
+    height: int
+    time_ms: float          # median of the repeats
+    time_ms_min: float
+    time_ms_max: float
+    repeats: int
+    threads: int
+    rmse: float
+    psnr: float
+    max_abs: float
+    mean_abs: float
+    iou: float
+    highlight_peak_error: float
+    highlight_pos_error: float
+    n_common: int
+    on_front: bool = False  # on the Pareto front of its (surface, size, shininess) group
+
+    @property
+    def size(self) -> tuple:
+        return (self.width, self.height)
+
+
+def time_frames(render: Callable[[], object], repeats: int = 5, min_time: float = 0.0,
+                max_repeats: int = 50) -> tuple:
+    """Call ``render`` once to warm up, then ``repeats`` times (more, up to ``max_repeats``,
+    until ``min_time`` seconds have been spent). Returns (median, min, max seconds, count,
+    last result). ``repeats=0`` renders once, untimed (times NaN, count 0)."""
+    result = render()
+    if repeats <= 0:
+        return math.nan, math.nan, math.nan, 0, result
+    times = []
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        start = time.perf_counter()
+        while len(times) < repeats or (time.perf_counter() - start < min_time and len(times) < max_repeats):
+            t0 = time.perf_counter()
+            result = render()
+            times.append(time.perf_counter() - t0)
+    finally:
+        if was_enabled:
+            gc.enable()
+    return statistics.median(times), min(times), max(times), len(times), result
+
+
+def measure_point(case, level: int, algorithm, shininess: float, renderer, mesh, *,
+                  cache: AnalyticCache, repeats: int = 5, min_time: float = 0.0,
+                  threads: int | None = None, triangles: int | None = None) -> StudyPoint:
+    """Time one algorithm on one mesh (``renderer`` sets the size) and compare the last frame
+    with the cached analytic image."""
+    from .metrics import compare
+    case = _case(case)
+    alg = _algorithm(algorithm)
+    w, h = renderer.width, renderer.height
+    scene = alg.scene(mesh, material(shininess), case.camera(w, h), lights(), AMBIENT)
+    med, lo, hi, count, frame = time_frames(lambda: alg.render(renderer, scene, threads),
+                                            repeats, min_time)
+    ref, ref_mask = cache.image(case, w, h, shininess)
+    m = compare(frame.color, frame.mask, ref, ref_mask)
+    return StudyPoint(
+        surface=case.name, level=level, tessellation=case.labels[level],
+        triangles=int(triangles if triangles is not None else len(mesh.faces)),
+        rasterized=int(frame.info["triangles"]), algorithm=alg.name, shininess=float(shininess),
+        width=w, height=h, time_ms=med * 1e3, time_ms_min=lo * 1e3, time_ms_max=hi * 1e3,
+        repeats=count, threads=int(frame.info["threads"]), rmse=m.rmse, psnr=m.psnr,
+        max_abs=m.max_abs, mean_abs=m.mean_abs, iou=m.iou,
+        highlight_peak_error=m.highlight_peak_error, highlight_pos_error=m.highlight_pos_error,
+        n_common=m.n_common)
+
+
+def _mesh(case: SurfaceCase, level: int):
+    import rasterkern as rk
+    t = case.tessellation(level)
+    return rk.Mesh(t.vertices, t.faces, normals=t.normals)
+
+
+def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DEFAULT_ALGORITHMS,
+              shininess: Iterable[float] = SHININESS, sizes: Iterable = SIZES,
+              levels: int | Sequence[int] | None = None, repeats: int = 5, min_time: float = 0.05,
+              threads: int | None = None, cache: AnalyticCache | None = None,
+              progress: Callable[[str], None] | None = None) -> list:
+    """Measure every point of the study.
+
+    Args:
+        surfaces: names (or :class:`SurfaceCase` objects) of :data:`SURFACES`.
+        algorithms: names (or :class:`Algorithm` objects) of :data:`ALGORITHMS`.
+        shininess: exponents n.
+        sizes: image sizes, each an int (square) or (width, height).
+        levels: None for every level, an int k for the first k levels, or level indices.
+        repeats: minimum timed renders per point (after a warm-up render); 0 renders each
+            point once, untimed (time NaN), for accuracy-only runs;
+        min_time: ... and at least this many seconds of them (at most 50 renders).
+        threads: kernel threads (default: Numba's setting).
+        cache: analytic images to reuse (a new cache if None).
+        progress: called with a line of text per surface, size and level.
+
+    Returns:
+        list of :class:`StudyPoint`, with ``on_front`` set (see :func:`pareto_fronts`).
+    """
+    import rasterkern as rk
+    cache = AnalyticCache() if cache is None else cache
+    cases = [_case(s) for s in surfaces]
+    algs = [_algorithm(a) for a in algorithms]
+    ns = [float(n) for n in shininess]
+    size_list = [_size(s) for s in sizes]
+    if not (cases and algs and ns and size_list):
+        raise ValueError("the study needs at least one surface, algorithm, shininess and size")
+    points = []
+    for case in cases:
+        idx = _levels(case, levels)
+        for w, h in size_list:
+            renderer = rk.Renderer(w, h)
+            t0 = time.perf_counter()
+            for n in ns:
+                cache.image(case, w, h, n)
+            if progress:
+                progress(f"{case.name} {w}x{h}: analytic reference {time.perf_counter() - t0:.1f} s")
+            for level in idx:
+                t0 = time.perf_counter()
+                mesh = _mesh(case, level)
+                for alg in algs:
+                    for n in ns:
+                        points.append(measure_point(case, level, alg, n, renderer, mesh, cache=cache,
+                                                    repeats=repeats, min_time=min_time,
+                                                    threads=threads))
+                if progress:
+                    best = {a.name: max(p.psnr for p in points[-len(algs) * len(ns):]
+                                        if p.algorithm == a.name) for a in algs}
+                    text = ", ".join(f"{k} {v:.1f}" for k, v in best.items())
+                    progress(f"{case.name} {w}x{h} {case.labels[level]} ({case.triangles(level)} tris): "
+                             f"best PSNR {text} dB [{time.perf_counter() - t0:.1f} s]")
+    pareto_fronts(points)
+    return points
+
+
+def _size(s) -> tuple:
+    if isinstance(s, (int, np.integer)):
+        s = (int(s), int(s))
+    w, h = (int(v) for v in s)
+    if w < 1 or h < 1:
+        raise ValueError(f"image size must be at least 1x1, got {s!r}")
+    return w, h
+
+
+def _levels(case: SurfaceCase, levels) -> list:
+    n = len(case.levels)
+    if levels is None:
+        return list(range(n))
+    if isinstance(levels, (int, np.integer)):
+        if levels < 1:
+            raise ValueError(f"levels must be >= 1, got {levels}")
+        return list(range(min(int(levels), n)))
+    idx = [int(i) for i in levels]
+    bad = [i for i in idx if not 0 <= i < n]
+    if bad:
+        raise ValueError(f"{case.name} has levels 0..{n - 1}, got {bad}")
+    return idx
+
+
+# ----------------------------------------------------------------------------- analysis
+
+def pareto_front(points: Iterable, time_key: str = "time_ms", error_key: str = "psnr",
+                 higher_is_better: bool = True) -> list:
+    """The points no other point beats: none is both at least as fast and at least as
+    accurate (and strictly better in one). Sorted by time; accuracy strictly improves along
+    the front. NaN errors are ignored."""
+    pts = [p for p in points if not math.isnan(getattr(p, error_key))]
+    sign = 1.0 if higher_is_better else -1.0
+    pts.sort(key=lambda p: (getattr(p, time_key), -sign * getattr(p, error_key)))
+    front, best = [], -math.inf
+    for p in pts:
+        e = sign * getattr(p, error_key)
+        if e > best:
+            front.append(p)
+            best = e
+    return front
+
+
+def _group_key(p) -> tuple:
+    return (p.surface, p.width, p.height, p.shininess)
+
+
+def pareto_fronts(points: Sequence) -> dict:
+    """Pareto front (PSNR against median time) per (surface, width, height, shininess) group;
+    sets ``on_front`` on every point. Returns {group: front}."""
+    groups: dict = {}
+    for p in points:
+        groups.setdefault(_group_key(p), []).append(p)
+    fronts = {}
+    for key, pts in groups.items():
+        front = pareto_front(pts)
+        ids = {id(p) for p in front}
+        for p in pts:
+            p.on_front = id(p) in ids
+        fronts[key] = front
+    return fronts
+
+
+def _select(points, surface=None, shininess=None, size=None, algorithm=None) -> list:
+    out = []
+    for p in points:
+        if surface is not None and p.surface != surface:
+            continue
+        if shininess is not None and p.shininess != float(shininess):
+            continue
+        if size is not None and p.size != _size(size):
+            continue
+        if algorithm is not None and p.algorithm != algorithm:
+            continue
+        out.append(p)
+    return out
+
+
+def cheapest(points: Iterable, target_psnr: float):
+    """The fastest point (median time) with PSNR >= ``target_psnr``, or None."""
+    ok = [p for p in points if p.psnr >= target_psnr]
+    return min(ok, key=lambda p: p.time_ms) if ok else None
+
+
+def triangles_to_match(points: Sequence, algorithm: str = "gouraud", reference: str = "phong") -> list:
+    """For each level of ``reference``, the triangle count ``algorithm`` needs for the same
+    PSNR: log(triangles) interpolated linearly in PSNR between ``algorithm``'s measured
+    levels (None beyond its range). ``points`` must be one group (surface, size, shininess).
+
+    Returns [(reference point, triangles needed or None, ratio or None)].
+    """
+    a = sorted(_select(points, algorithm=algorithm), key=lambda p: p.triangles)
+    r = sorted(_select(points, algorithm=reference), key=lambda p: p.triangles)
+    out = []
+    for p in r:
+        need = None
+        for lo, hi in zip(a, a[1:]):
+            if lo.psnr <= p.psnr <= hi.psnr and hi.psnr > lo.psnr:
+                f = (p.psnr - lo.psnr) / (hi.psnr - lo.psnr)
+                need = math.exp(math.log(lo.triangles) + f * (math.log(hi.triangles) - math.log(lo.triangles)))
+                break
+        out.append((p, need, None if need is None else need / p.triangles))
+    return out
+
+
+def conclusions(points: Sequence, surface: str = "sphere", shininess: float = 32.0, size=1024,
+                targets: Sequence[float] = (40.0, 50.0)) -> dict:
+    """Numbers for the README: the cheapest way to each PSNR target and the triangles Gouraud
+    needs to match Phong, for one surface, shininess and size."""
+    group = _select(points, surface=surface, shininess=shininess, size=size)
+    return {"surface": surface, "shininess": float(shininess), "size": _size(size),
+            "cheapest": {float(t): cheapest(group, t) for t in targets},
+            "match": triangles_to_match(group, "gouraud", "phong") if group else [],
+            "points": group}
+
+
+def _fmt_tris(n) -> str:
+    n = float(n)
+    if n >= 1e6:
+        return f"{n / 1e6:.2g}M"
+    if n >= 1e4:
+        return f"{n / 1e3:.0f}k"
+    if n >= 1e3:
+        return f"{n / 1e3:.1f}k"
+    return f"{n:.0f}"
+
+
+def format_conclusions(c: dict) -> str:
+    w, h = c["size"]
+    lines = [f"{c['surface']}, n = {c['shininess']:g}, {w}x{h}:"]
+    if not c["points"]:
+        return lines[0] + " not measured"
+    for t, p in c["cheapest"].items():
+        if p is None:
+            lines.append(f"  {t:g} dB: not reached by any measured point")
+        else:
+            lines.append(f"  cheapest to {t:g} dB: {p.algorithm} on {p.tessellation} "
+                         f"({p.triangles} triangles), {p.time_ms:.2f} ms, {p.psnr:.1f} dB")
+    for p, need, ratio in c["match"]:
+        if need is None:
+            lines.append(f"  gouraud to match phong {p.tessellation} ({p.psnr:.1f} dB, {p.triangles} "
+                         f"triangles): beyond the measured levels")
+        else:
+            lines.append(f"  gouraud to match phong {p.tessellation} ({p.psnr:.1f} dB, {p.triangles} "
+                         f"triangles): ~{need:.0f} triangles ({ratio:.1f}x)")
+    return "\n".join(lines)
+
+
+def format_front(front: Sequence, title: str = "") -> str:
+    lines = [title] if title else []
+    lines.append(f"  {'time ms':>9}  {'PSNR dB':>8}  {'algorithm':<15} {'level':<8} {'triangles':>9}")
+    for p in front:
+        lines.append(f"  {p.time_ms:9.2f}  {p.psnr:8.2f}  {p.algorithm:<15} {p.tessellation:<8} "
+                     f"{p.triangles:9d}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------- float32 vs float64
+
+@dataclass
+class PrecisionRow:
+    """float32 (rasterkern) against float64 (numpy reference) on one tessellation.
+
+    ``f32_*``: rasterkern against the float64 reference rasterizer, same algorithm and mesh,
+    over the pixels both cover minus those whose coverage depends on a pixel centre lying on
+    an edge (``edge_tie``): the error float32 arithmetic adds. ``tess_psnr``: rasterkern
+    against the analytic surface (the tessellation error); ``ref64_psnr``: the float64
+    reference against the analytic surface. ``margin_db = f32_psnr - tess_psnr``.
+    """
+
+    surface: str
+    level: int
+    tessellation: str
+    triangles: int
+    algorithm: str
+    shininess: float
+    width: int
+    height: int
+    f32_rmse: float
+    f32_psnr: float
+    f32_max_abs: float
+    coverage_iou: float     # rasterkern vs float64 reference masks (edge ties excluded)
+    edge_ties: int
+    tess_rmse: float
+    tess_psnr: float
+    ref64_psnr: float
+    margin_db: float
+
+
+def precision_study(surface="sphere", *, levels: int | Sequence[int] | None = 5,
+                    algorithms: Iterable = DEFAULT_ALGORITHMS, shininess: float = 32.0,
+                    size=256, cache: AnalyticCache | None = None,
+                    threads: int | None = None) -> list:
+    """float32 kernel error against tessellation error (see :class:`PrecisionRow`).
+
+    The float64 reference loops over triangles in Python: its time grows with the triangle
+    count (about 10 s for 80k triangles), hence the default of the first 5 levels.
+    """
+    import rasterkern as rk
+    from .metrics import compare
+    from .peers.common import peer_inputs
+    from .peers.numpy_raster import render_reference
+    cache = AnalyticCache() if cache is None else cache
+    case = _case(surface)
+    w, h = _size(size)
+    renderer = rk.Renderer(w, h)
+    ref, ref_mask = cache.image(case, w, h, shininess)
+    rows = []
+    for level in _levels(case, levels):
+        mesh = _mesh(case, level)
+        for a in algorithms:
+            alg = _algorithm(a)
+            cam = case.camera(w, h)
+            scene = alg.scene(mesh, material(shininess), cam, lights(), AMBIENT)
+            frame = alg.render(renderer, scene, threads)
+            kw = peer_inputs(scene.objects[0], cam, scene.lights, scene.ambient)
+            kw.pop("ortho")
+            r64 = render_reference(kw.pop("vertices"), kw.pop("faces"), kw.pop("normals"),
+                                   kw.pop("view"), kw.pop("proj"), w, h, mode=alg.shading,
+                                   interpolation=alg.interpolation, **kw)
+            keep = ~r64["edge_tie"]
+            f32 = compare(frame.color, frame.mask & keep, r64["color"], r64["mask"] & keep)
+            tess = compare(frame.color, frame.mask, ref, ref_mask)
+            m64 = compare(r64["color"], r64["mask"], ref, ref_mask)
+            rows.append(PrecisionRow(
+                surface=case.name, level=level, tessellation=case.labels[level],
+                triangles=len(mesh.faces), algorithm=alg.name, shininess=float(shininess),
+                width=w, height=h, f32_rmse=f32.rmse, f32_psnr=f32.psnr, f32_max_abs=f32.max_abs,
+                coverage_iou=f32.iou, edge_ties=int((~keep).sum()), tess_rmse=tess.rmse,
+                tess_psnr=tess.psnr, ref64_psnr=m64.psnr, margin_db=f32.psnr - tess.psnr))
+    return rows
+
+
+# ------------------------------------------------------------- perspective vs affine
+
+@dataclass
+class InterpolationRow:
+    """Perspective-correct against affine interpolation on one tessellation.
+
+    ``perspective_psnr`` / ``affine_psnr``: each against the analytic surface;
+    ``difference_psnr`` / ``difference_max_abs``: affine against perspective-correct
+    (what affine interpolation changes); ``cost_db = perspective_psnr - affine_psnr``.
+    """
+
+    surface: str
+    level: int
+    tessellation: str
+    triangles: int
+    shading: str
+    shininess: float
+    width: int
+    height: int
+    perspective_psnr: float
+    affine_psnr: float
+    difference_psnr: float
+    difference_max_abs: float
+    cost_db: float
+
+
+def interpolation_study(surface="sphere", *, levels: int | Sequence[int] | None = None,
+                        shadings: Iterable[str] = ("gouraud", "phong"), shininess: float = 32.0,
+                        size=512, cache: AnalyticCache | None = None,
+                        threads: int | None = None) -> list:
+    """Error of affine (screen-space) interpolation (see :class:`InterpolationRow`)."""
+    import rasterkern as rk
+    from .metrics import compare
+    cache = AnalyticCache() if cache is None else cache
+    case = _case(surface)
+    w, h = _size(size)
+    renderer = rk.Renderer(w, h)
+    ref, ref_mask = cache.image(case, w, h, shininess)
+    cam = case.camera(w, h)
+    rows = []
+    for level in _levels(case, levels):
+        mesh = _mesh(case, level)
+        for shading in shadings:
+            frames = {}
+            for interp in ("perspective", "affine"):
+                alg = Algorithm(f"{shading}-{interp}", shading, interp)
+                scene = alg.scene(mesh, material(shininess), cam, lights(), AMBIENT)
+                frames[interp] = alg.render(renderer, scene, threads).copy()
+            fp, fa = frames["perspective"], frames["affine"]
+            mp = compare(fp.color, fp.mask, ref, ref_mask)
+            ma = compare(fa.color, fa.mask, ref, ref_mask)
+            d = compare(fa.color, fa.mask, fp.color, fp.mask)
+            rows.append(InterpolationRow(
+                surface=case.name, level=level, tessellation=case.labels[level],
+                triangles=len(mesh.faces), shading=shading, shininess=float(shininess),
+                width=w, height=h, perspective_psnr=mp.psnr, affine_psnr=ma.psnr,
+                difference_psnr=d.psnr, difference_max_abs=d.max_abs,
+                cost_db=mp.psnr - ma.psnr))
+    return rows
+
+
+# --------------------------------------------------------------------------- output
+
+def write_csv(path, rows: Sequence) -> None:
+    """Write dataclass rows (StudyPoint, PrecisionRow, InterpolationRow) as CSV."""
+    rows = list(rows)
+    path = Path(path)
+    with path.open("w", newline="") as fh:
+        if not rows:
+            return
+        names = [f.name for f in fields(rows[0])]
+        writer = csv.writer(fh)
+        writer.writerow(names)
+        for r in rows:
+            d = asdict(r)
+            writer.writerow([_csv_value(d[k]) for k in names])
+
+
+def _csv_value(v):
+    if isinstance(v, float):
+        return f"{v:.6g}" if math.isfinite(v) else str(v)
+    return v
+
+
+_STYLE = {"flat": ("#1f77b4", "s"), "gouraud": ("#ff7f0e", "^"), "phong": ("#2ca02c", "o"),
+          "gouraud-affine": ("#d62728", "v"), "phong-affine": ("#9467bd", "D")}
+_EXTRA_COLOURS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def _style(name: str, order: Sequence[str]) -> tuple:
+    if name in _STYLE:
+        return _STYLE[name]
+    extras = [a for a in order if a not in _STYLE]
+    return _EXTRA_COLOURS[extras.index(name) % len(_EXTRA_COLOURS)], "P"
+
+
+def _plot_group(ax, group: Sequence, targets: Sequence[float] = (40.0, 50.0), labels: bool = True,
+                legend: bool = True) -> None:
+    algs = list(dict.fromkeys(p.algorithm for p in group))
+    for t in targets:
+        ax.axhline(t, color="0.75", lw=0.8, ls=":", zorder=0)
+    front = pareto_front(group)
+    if front:
+        xs = [p.time_ms for p in front]
+        ys = [p.psnr for p in front]
+        ax.step(xs, ys, where="post", color="0.35", lw=1.0, ls="--", zorder=1, label="Pareto front")
+    for a in algs:
+        pts = sorted(_select(group, algorithm=a), key=lambda p: p.triangles)
+        colour, marker = _style(a, algs)
+        ax.plot([p.time_ms for p in pts], [p.psnr for p in pts], marker=marker, color=colour,
+                ms=4.5, lw=1.4, label=a, zorder=2)
+        if labels:
+            for p in pts:
+                ax.annotate(_fmt_tris(p.triangles), (p.time_ms, p.psnr), xytext=(3, -9),
+                            textcoords="offset points", fontsize=6.5, color=colour)
+    ax.set_xscale("log")
+    ax.grid(True, which="both", color="0.92", lw=0.6)
+    if legend:
+        ax.legend(fontsize=7.5, loc="best")
+
+
+def _xlabel(points) -> str:
+    reps = sorted({p.repeats for p in points})
+    threads = sorted({p.threads for p in points})
+    rep = f"{reps[0]}" if len(reps) == 1 else f"{reps[0]}-{reps[-1]}"
+    th = ",".join(str(t) for t in threads)
+    return f"time per frame, ms (median of {rep} renders, {th} threads; log scale)"
+
+
+YLABEL = "PSNR vs analytic surface, dB (higher = more accurate)"
+
+
+def plot_pareto(points: Sequence, path, *, shininess: float = 32.0, size=None,
+                surfaces: Sequence[str] | None = None, title: str | None = None) -> None:
+    """One panel per surface at one shininess and size: PSNR against median time, a curve per
+    algorithm, points labelled by triangle count, the Pareto front dashed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    size = _size(size) if size is not None else max({p.size for p in points}, key=lambda s: s[0] * s[1])
+    surfaces = list(surfaces) if surfaces else list(dict.fromkeys(p.surface for p in points))
+    groups = [(s, _select(points, surface=s, shininess=shininess, size=size)) for s in surfaces]
+    groups = [(s, g) for s, g in groups if g]
+    if not groups:
+        raise ValueError(f"no points at n = {shininess:g}, {size[0]}x{size[1]}")
+    fig, axes = plt.subplots(1, len(groups), figsize=(4.6 * len(groups), 4.2), squeeze=False)
+    for i, (ax, (s, g)) in enumerate(zip(axes[0], groups)):
+        _plot_group(ax, g, legend=(i == 0))
+        ax.set_title(s, fontsize=10)
+        ax.set_xlabel(_xlabel(g), fontsize=7.5)
+        if i == 0:
+            ax.set_ylabel(YLABEL, fontsize=8.5)
+    fig.suptitle(title or f"Speed against accuracy: n = {shininess:g}, {size[0]}x{size[1]}", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_shininess(points: Sequence, path, shininess: float, *, surfaces: Sequence[str] | None = None) -> None:
+    """The chart for one shininess: rows = image sizes, columns = surfaces."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    pts = _select(points, shininess=shininess)
+    if not pts:
+        raise ValueError(f"no points at n = {shininess:g}")
+    sizes = sorted({p.size for p in pts}, key=lambda s: s[0] * s[1])
+    surfaces = list(surfaces) if surfaces else list(dict.fromkeys(p.surface for p in pts))
+    fig, axes = plt.subplots(len(sizes), len(surfaces), figsize=(4.6 * len(surfaces), 3.9 * len(sizes)),
+                             squeeze=False)
+    for r, size in enumerate(sizes):
+        for c, s in enumerate(surfaces):
+            ax = axes[r][c]
+            g = _select(pts, surface=s, size=size)
+            if not g:
+                ax.set_visible(False)
+                continue
+            _plot_group(ax, g, legend=(r == 0 and c == 0))
+            ax.set_title(f"{s}, {size[0]}x{size[1]}", fontsize=10)
+            ax.set_xlabel(_xlabel(g), fontsize=7.5)
+            if c == 0:
+                ax.set_ylabel(YLABEL, fontsize=8.5)
+    fig.suptitle(f"Speed against accuracy: shininess n = {shininess:g}", fontsize=11)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_outputs(points: Sequence, out_dir, *, main_shininess: float | None = None,
+                  precision: Sequence = (), interpolation: Sequence = ()) -> list:
+    """Write the charts and CSVs into ``out_dir``; returns the written paths.
+
+    ``pareto.png``: one panel per surface at ``main_shininess`` (default: n = 32 if measured,
+    else the middle exponent) and the largest size; ``pareto_n<n>.png``: per shininess, every
+    size; ``points.csv``: every point (with ``on_front``); ``precision.csv`` and
+    ``interpolation.csv`` when those studies were run.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ns = sorted({p.shininess for p in points})
+    if not ns:
+        raise ValueError("no points to write")
+    if main_shininess is None:
+        main_shininess = 32.0 if 32.0 in ns else ns[len(ns) // 2]
+    written = []
+    path = out / "points.csv"
+    write_csv(path, points)
+    written.append(path)
+    path = out / "pareto.png"
+    plot_pareto(points, path, shininess=main_shininess)
+    written.append(path)
+    for n in ns:
+        path = out / f"pareto_n{n:g}.png"
+        plot_shininess(points, path, n)
+        written.append(path)
+    if precision:
+        path = out / "precision.csv"
+        write_csv(path, precision)
+        written.append(path)
+    if interpolation:
+        path = out / "interpolation.csv"
+        write_csv(path, interpolation)
+        written.append(path)
+    return written
