@@ -15,6 +15,7 @@ import sys
 COMMANDS = {
     "render": ("rasterkern.cli_render", "render a scene file (or the built-in default scene) to an image"),
     "warmup": ("rasterkern.warmup", "compile and cache every kernel now, so later runs start fast"),
+    "chart": ("rasterkern.cli_chart", "measure speed against accuracy of every shading algorithm and chart it"),
 }
 
 
