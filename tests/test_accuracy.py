@@ -1,0 +1,256 @@
+"""Regression locks on the measured accuracy of the shading algorithms (rasterkern.accuracy).
+
+Every image is compared with the analytic ray-cast surface (rasterkern.analytic), the float64
+numpy reference rasterizer or a brute-force computation; no test compares against output saved
+from an earlier run. The PSNR floors below were measured with the study's fixed setup
+(rasterkern.accuracy: two lights, ka/kd/ks = 0.1/0.6/0.3) and are locked 1 dB under the
+measured value. Nothing here asserts a time.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import math
+import random
+
+import pytest
+
+from rasterkern import accuracy as acc
+from rasterkern.cli import main as cli_main
+
+SIZE = 128                       # study images for the monotonicity locks
+SURFACES = ("sphere", "torus", "ellipsoid")
+ALGORITHMS = ("flat", "gouraud", "phong")
+
+# Measured on icosphere levels 3 and 6 at 512x512, n = 32 (Phong 55.8 / 89.1 dB, Gouraud
+# 39.9 / 75.1 dB); OpenGL (llvmpipe) on a comparable setup gives 54 / 87 and 39 / 73 dB.
+PSNR_FLOOR = {("phong", 5): 88.0, ("gouraud", 5): 74.1, ("phong", 2): 54.7, ("gouraud", 2): 38.9}
+
+CACHE = acc.AnalyticCache()      # analytic images shared by every test of this module
+
+
+@pytest.fixture(scope="module")
+def study():
+    """Every algorithm on every level of the three surfaces at every shininess, 128x128,
+    untimed (accuracy only)."""
+    return acc.run_study(SURFACES, algorithms=ALGORITHMS, shininess=acc.SHININESS, sizes=[SIZE],
+                         repeats=0, cache=CACHE)
+
+
+def curve(points, surface, algorithm, shininess):
+    pts = [p for p in points
+           if p.surface == surface and p.algorithm == algorithm and p.shininess == shininess]
+    return sorted(pts, key=lambda p: p.triangles)
+
+
+# ------------------------------------------------------------------ tessellation locks
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("algorithm", ALGORITHMS)
+@pytest.mark.parametrize("shininess", acc.SHININESS)
+def test_error_decreases_with_tessellation(study, surface, algorithm, shininess):
+    pts = curve(study, surface, algorithm, shininess)
+    assert len(pts) == len(acc.SURFACES[surface].levels)
+    rmse = [p.rmse for p in pts]
+    assert all(b < a for a, b in zip(rmse, rmse[1:])), (
+        f"{algorithm} RMSE not decreasing over {[p.tessellation for p in pts]}: {rmse}")
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+@pytest.mark.parametrize("shininess", [32.0, 128.0, 1024.0])
+def test_phong_highlight_peak_error_at_most_gouraud(study, surface, shininess):
+    phong = curve(study, surface, "phong", shininess)
+    gouraud = curve(study, surface, "gouraud", shininess)
+    for p, g in zip(phong, gouraud):
+        assert p.tessellation == g.tessellation
+        assert p.highlight_peak_error <= g.highlight_peak_error, (
+            f"{surface} {p.tessellation} n={shininess:g}: phong peak error "
+            f"{p.highlight_peak_error:.3g} > gouraud {g.highlight_peak_error:.3g}")
+
+
+@pytest.mark.parametrize("surface", ["sphere", "ellipsoid"])
+@pytest.mark.parametrize("shininess", [32.0, 128.0, 1024.0])
+def test_phong_highlight_position_error_at_most_gouraud(study, surface, shininess):
+    # (On the torus two highlight lobes compete for the brightest 10 %, so the centroid
+    # position is not a stable measure there; the peak error above covers it.)
+    for p, g in zip(curve(study, surface, "phong", shininess), curve(study, surface, "gouraud", shininess)):
+        assert p.highlight_pos_error <= g.highlight_pos_error + 0.01, (
+            f"{surface} {p.tessellation} n={shininess:g}: phong {p.highlight_pos_error:.3g} px, "
+            f"gouraud {g.highlight_pos_error:.3g} px")
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_coverage_iou_rises_with_tessellation(study, surface):
+    pts = curve(study, surface, "phong", 32.0)
+    iou = [p.iou for p in pts]
+    assert iou[0] < 0.95                      # the coarsest mesh visibly misses the silhouette
+    for a, b in zip(iou, iou[1:]):
+        assert b > a or a == b == 1.0, f"IoU not rising: {iou}"
+    assert iou[-1] > 0.9999
+    # coverage depends on the mesh only, not on the shading algorithm
+    for alg in ("flat", "gouraud"):
+        assert [p.iou for p in curve(study, surface, alg, 32.0)] == iou
+
+
+def test_phong_beats_gouraud_beats_flat_from_level_two(study):
+    # At every shininess and surface, from the second level on (the coarsest level of a
+    # low-shininess surface can go either way between flat and Gouraud).
+    for surface, n in itertools.product(SURFACES, acc.SHININESS):
+        f, g, p = (curve(study, surface, a, n) for a in ALGORITHMS)
+        for fl, go, ph in list(zip(f, g, p))[1:]:
+            assert ph.psnr > go.psnr, (surface, n, ph.tessellation)
+            assert go.psnr > fl.psnr or n == 1024.0, (surface, n, go.tessellation)
+
+
+@pytest.mark.parametrize("algorithm,level", sorted(PSNR_FLOOR))
+def test_sphere_psnr_floor_512(algorithm, level):
+    import rasterkern as rk
+    case = acc.SURFACES["sphere"]
+    renderer = rk.Renderer(512, 512)
+    p = acc.measure_point(case, level, algorithm, 32.0, renderer, acc._mesh(case, level),
+                          cache=CACHE, repeats=0)
+    assert p.tessellation == f"ico{level + 1}"
+    assert p.psnr >= PSNR_FLOOR[algorithm, level], f"{algorithm} {p.tessellation}: {p.psnr:.2f} dB"
+    assert p.iou > 0.99
+
+
+# --------------------------------------------------------------- float32, interpolation
+
+@pytest.mark.parametrize("surface", ["sphere", "torus"])
+def test_float32_error_far_below_tessellation_error(surface):
+    rows = acc.precision_study(surface, levels=3, algorithms=ALGORITHMS, shininess=32.0, size=96,
+                               cache=CACHE)
+    assert len(rows) == 9
+    for r in rows:
+        # float32 against the float64 reference on the same mesh: a few float32 ulps
+        assert r.f32_rmse < 2e-6, r
+        assert r.f32_max_abs < 1e-4, r
+        # ... at least 100x (40 dB) below the error of the tessellation itself
+        assert r.f32_rmse * 100.0 < r.tess_rmse, r
+        assert r.margin_db > 40.0, r
+        # the float64 rasterizer makes the same tessellation error
+        assert r.ref64_psnr == pytest.approx(r.tess_psnr, abs=0.1), r
+        assert r.coverage_iou > 0.999, r
+
+
+def test_affine_error_below_tessellation_error_and_shrinks():
+    rows = acc.interpolation_study("sphere", levels=4, shininess=32.0, size=SIZE, cache=CACHE)
+    for shading in ("gouraud", "phong"):
+        rs = [r for r in rows if r.shading == shading]
+        assert len(rs) == 4
+        for r in rs:
+            # affine interpolation changes the image, by less than the tessellation error
+            assert math.isfinite(r.difference_psnr) and r.difference_psnr < 120.0, r
+            assert r.difference_psnr > r.perspective_psnr + 10.0, r
+        # and the change shrinks as the triangles get smaller (~12 dB a level here)
+        diff = [r.difference_psnr for r in rs]
+        assert all(b > a + 6.0 for a, b in zip(diff, diff[1:])), diff
+
+
+# ------------------------------------------------------------------ analysis functions
+
+class P:
+    """A stand-in point for the analysis functions."""
+
+    def __init__(self, time_ms, psnr, algorithm="a", triangles=1):
+        self.time_ms, self.psnr, self.algorithm, self.triangles = time_ms, psnr, algorithm, triangles
+
+
+def test_pareto_front_matches_brute_force():
+    rng = random.Random(4)
+    for trial in range(200):
+        pts = [P(rng.choice([1, 2, 3, 5, 8]) * rng.random() + 0.1, rng.randint(0, 12) * 1.0)
+               for _ in range(rng.randint(1, 25))]
+        front = acc.pareto_front(pts)
+
+        def dominated(p):
+            return any(q.time_ms <= p.time_ms and q.psnr >= p.psnr
+                       and (q.time_ms < p.time_ms or q.psnr > p.psnr) for q in pts)
+        expected = {id(p) for p in pts if not dominated(p)}
+        got = {id(p) for p in front}
+        # exact duplicates: one of them is kept
+        assert got <= expected
+        assert {(p.time_ms, p.psnr) for p in front} == {(p.time_ms, p.psnr) for p in pts if id(p) in expected}
+        assert [p.time_ms for p in front] == sorted(p.time_ms for p in front)
+        assert all(b.psnr > a.psnr for a, b in zip(front, front[1:]))
+
+
+def test_cheapest_and_triangles_to_match():
+    # Gouraud: 10 dB per 4x triangles; Phong: the same slope, 10 dB higher, i.e. Gouraud
+    # needs exactly 4x the triangles to match.
+    gouraud = [P(k, 20.0 + 10.0 * k, "gouraud", 20 * 4 ** k) for k in range(1, 7)]
+    phong = [P(2 * k, 30.0 + 10.0 * k, "phong", 20 * 4 ** k) for k in range(1, 7)]
+    out = acc.triangles_to_match(gouraud + phong, "gouraud", "phong")
+    assert [p.triangles for p, _, _ in out] == [p.triangles for p in phong]
+    for p, need, ratio in out[:-1]:
+        assert ratio == pytest.approx(4.0) and need == pytest.approx(4 * p.triangles)
+    assert out[-1][1] is None                      # beyond the measured Gouraud levels
+    # cheapest: 50 dB -> gouraud level 3 (time 3) vs phong level 2 (time 4)
+    assert acc.cheapest(gouraud + phong, 50.0) is gouraud[2]
+    assert acc.cheapest(gouraud + phong, 85.0) is phong[5]
+    assert acc.cheapest(gouraud + phong, 91.0) is None
+
+
+def test_algorithm_registry_accepts_new_entries():
+    class Doubled(acc.Algorithm):
+        def render(self, renderer, scene, threads=None):
+            frame = super().render(renderer, scene, threads)
+            frame.color[...] *= 2.0
+            return frame
+
+    acc.register_algorithm(Doubled("phong-doubled", "phong"))
+    try:
+        pts = acc.run_study(["sphere"], algorithms=["phong", "phong-doubled"], shininess=[8.0],
+                            sizes=[64], levels=[3], repeats=0, cache=CACHE)
+        base, doubled = sorted(pts, key=lambda p: p.algorithm)
+        assert doubled.algorithm == "phong-doubled"
+        assert doubled.psnr < base.psnr - 6.0     # doubling the intensities is far off
+    finally:
+        del acc.ALGORITHMS["phong-doubled"]
+
+
+# -------------------------------------------------------------------------- the CLI
+
+def test_chart_quick_writes_every_output(tmp_path, capsys):
+    out = tmp_path / "chart"
+    code = cli_main(["chart", "--quick", "--surfaces", "sphere", "--levels", "3", "--shininess", "8,32",
+                     "--precision-levels", "1", "--out", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "Pareto front: sphere, n = 32, 128x128" in text
+    assert "cheapest to 40 dB" in text
+    for name in ("pareto.png", "pareto_n8.png", "pareto_n32.png", "points.csv", "fronts.txt",
+                 "precision.csv", "interpolation.csv", "summary.txt"):
+        assert (out / name).stat().st_size > 0, name
+    with open(out / "points.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 3 * 3 * 2                 # levels x algorithms x shininess, one size
+    assert {r["algorithm"] for r in rows} == set(ALGORITHMS)
+    for r in rows:
+        assert float(r["time_ms"]) > 0 and int(r["repeats"]) >= 3
+        assert float(r["time_ms_min"]) <= float(r["time_ms"]) <= float(r["time_ms_max"])
+    # the on_front flags are the Pareto front of each shininess group
+    for n in ("8", "32"):
+        group = [r for r in rows if float(r["shininess"]) == float(n)]
+        pts = [P(float(r["time_ms"]), float(r["psnr"])) for r in group]
+        front = {(p.time_ms, p.psnr) for p in acc.pareto_front(pts)}
+        assert {(float(r["time_ms"]), float(r["psnr"])) for r in group if r["on_front"] == "True"} == front
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["--surfaces", "cube"], "unknown surface 'cube'"),
+    (["--algorithms", "raytrace"], "unknown algorithm 'raytrace'"),
+])
+def test_chart_rejects_unknown_names(tmp_path, capsys, argv, needle):
+    code = cli_main(["chart", "--quick", "--out", str(tmp_path / "x"), *argv])
+    assert code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("rasterkern: error:") and needle in err[0]
+
+
+def test_chart_rejects_bad_sizes(capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["chart", "--sizes", "12q"])
+    assert exc.value.code == 2
+    assert "sizes look like" in capsys.readouterr().err
