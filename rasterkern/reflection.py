@@ -41,24 +41,38 @@ MAX_SQUARING_EXPONENT = 2**20
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 _TWO = np.float32(2.0)
-# A light closer to the point than this (in world units) gives no direction: the point is
-# treated as unlit by it rather than dividing by ~0.
-_MIN_DIST2 = np.float32(1e-30)
+# A squared length in [_SAFE_MIN2, _SAFE_MAX2] normalises accurately in float32 as it is.
+# Outside it (vectors near the float32 limits: squares that overflow or become subnormal) the
+# vector is first divided by its largest component, so directions stay exact at any scale.
+_SAFE_MIN2 = np.float32(1e-30)
+_SAFE_MAX2 = np.float32(1e38)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def unit_vector(x, y, z):
+    """(x, y, z) normalised, and True; or zeros and False when the vector is exactly zero (it
+    has no direction: a light at the very point, or a point at the eye). Float32, any scale."""
+    d2 = x * x + y * y + z * z
+    if d2 >= _SAFE_MIN2 and d2 <= _SAFE_MAX2:
+        inv = _ONE / math.sqrt(d2)
+        return x * inv, y * inv, z * inv, True
+    m = max(abs(x), max(abs(y), abs(z)))
+    if not m > _ZERO:
+        return _ZERO, _ZERO, _ZERO, False
+    x = x / m
+    y = y / m
+    z = z / m
+    inv = _ONE / math.sqrt(x * x + y * y + z * z)
+    return x * inv, y * inv, z * inv, True
 
 
 @njit(cache=True, error_model="numpy")
 def view_vector(px, py, pz, view):
-    """Unit vector V from the point (px, py, pz) to the eye (float32 scalars)."""
+    """Unit vector V from the point (px, py, pz) to the eye (float32 scalars); zero at the eye."""
     if view[3] != _ZERO:
         return view[0], view[1], view[2]
-    vx = view[0] - px
-    vy = view[1] - py
-    vz = view[2] - pz
-    d2 = vx * vx + vy * vy + vz * vz
-    if d2 < _MIN_DIST2:
-        return _ZERO, _ZERO, _ZERO
-    inv = _ONE / math.sqrt(d2)
-    return vx * inv, vy * inv, vz * inv
+    vx, vy, vz, _ = unit_vector(view[0] - px, view[1] - py, view[2] - pz)
+    return vx, vy, vz
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -109,16 +123,9 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
         ly = lights[i, 2]
         lz = lights[i, 3]
         if lights[i, 0] == _ZERO:
-            lx = lx - px
-            ly = ly - py
-            lz = lz - pz
-            d2 = lx * lx + ly * ly + lz * lz
-            if d2 < _MIN_DIST2:
-                continue
-            inv = _ONE / math.sqrt(d2)
-            lx *= inv
-            ly *= inv
-            lz *= inv
+            lx, ly, lz, has_direction = unit_vector(lx - px, ly - py, lz - pz)
+            if not has_direction:
+                continue  # the light is at the point itself
         nl = nx * lx + ny * ly + nz * lz
         if nl <= _ZERO:
             continue
