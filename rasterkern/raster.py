@@ -171,17 +171,23 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                         if key > zrow[x]:
                             zrow[x] = key
                             frow[x] = fid
-                            len2 = nx * nx + ny * ny + nz * nz
+                            # the stepped normal is N·q: divide by q first, so the length
+                            # test applies to N itself at any depth (and N·q cannot overflow
+                            # when squared)
+                            iq = _ONE / q
+                            mx = nx * iq
+                            my = ny * iq
+                            mz = nz * iq
+                            len2 = mx * mx + my * my + mz * mz
                             if len2 > _MIN_NORMAL2:
                                 inv = _ONE / math.sqrt(len2)
-                                ux = nx * inv
-                                uy = ny * inv
-                                uz = nz * inv
+                                ux = mx * inv
+                                uy = my * inv
+                                uz = mz * inv
                             else:
                                 ux = fnx
                                 uy = fny
                                 uz = fnz
-                            iq = _ONE / q
                             wx = px * iq
                             wy = py * iq
                             wz = pz * iq
