@@ -18,6 +18,9 @@ class Framebuffer:
             is nearer; cleared to the far plane's key.
         face_id: (H, W) int32 face index (scene-wide), −1 where empty.
         depth: (H, W) float32 view-space depth, filled by :meth:`resolve`; inf where empty.
+        dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear: a clear
+            resets only those (the rest still holds the background), unless the background or
+            the far plane changed.
     """
 
     def __init__(self, width: int, height: int) -> None:
@@ -29,10 +32,17 @@ class Framebuffer:
         self.zbuf = np.zeros((height, width), dtype=np.float32)
         self.face_id = np.full((height, width), -1, dtype=np.int32)
         self.depth = np.full((height, width), np.inf, dtype=np.float32)
+        self.dirty = np.zeros((height, 2), dtype=np.int32)
+        self._cleared_with = None
 
     def clear(self, background, far_key: float) -> None:
-        clear_buffers(self.color, self.zbuf, self.face_id,
-                      np.asarray(background, dtype=np.float32), np.float32(far_key))
+        """Reset colour, depth keys and face ids for a new frame."""
+        bg = np.asarray(background, dtype=np.float32)
+        state = (tuple(bg.tolist()), float(np.float32(far_key)))
+        everything = state != self._cleared_with
+        clear_buffers(self.color, self.zbuf, self.face_id, bg, np.float32(far_key), self.dirty,
+                      everything)
+        self._cleared_with = state
 
     def resolve(self, camera) -> None:
         """Turn depth keys into view-space depth (inf where no face was drawn)."""

@@ -40,16 +40,20 @@ _ONE = np.float32(1.0)
 _MIN_NORMAL2 = np.float32(1e-12)
 
 
-@njit(cache=True, error_model="numpy")
-def _edge_x(xa, ya, xb, yb, yc):
-    """x of the edge (xa, ya)-(xb, yb) at height yc; (xa, ya) is the upper end, yb > ya."""
-    return xa + (yc - ya) * ((xb - xa) / (yb - ya))
+@njit(cache=True, error_model="numpy", inline="always")
+def _inverse_slope(xa, ya, xb, yb):
+    """dx/dy of the edge from its upper end (xa, ya) to (xb, yb); 0 for a horizontal edge
+    (which no scanline centre ever uses). Computed from the endpoints alone, so the two
+    triangles sharing an edge get the very same value."""
+    if yb > ya:
+        return (xb - xa) / (yb - ya)
+    return 0.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
-                   lights, material, view, color, zbuf, face_id):
+                   lights, material, view, color, zbuf, face_id, dirty):
     """Rasterise and shade every binned triangle of one object into the frame buffer.
 
     Args:
@@ -62,6 +66,8 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
         lights, material, view: packed reflection-model inputs.
         color: (H, W, 3) float32, zbuf: (H, W) float32 depth keys (larger is nearer),
         face_id: (H, W) int32 — updated in place.
+        dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
+            here so the next clear can stop there.
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
@@ -80,7 +86,10 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
             y1 = tri_xy[t, 3]
             x2 = tri_xy[t, 4]
             y2 = tri_xy[t, 5]
-            long_left = _edge_x(x0, y0, x2, y2, y1) < x1
+            s02 = _inverse_slope(x0, y0, x2, y2)
+            s01 = _inverse_slope(x0, y0, x1, y1)
+            s12 = _inverse_slope(x1, y1, x2, y2)
+            long_left = x0 + (y1 - y0) * s02 < x1
             fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
             planes = tri_planes[t]
             fnx = tri_normal[t, 0]
@@ -88,11 +97,11 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
             fnz = tri_normal[t, 2]
             for row in range(row0, row1):
                 yc = row + 0.5
-                xlong = _edge_x(x0, y0, x2, y2, yc)
+                xlong = x0 + (yc - y0) * s02
                 if yc < y1:
-                    xshort = _edge_x(x0, y0, x1, y1, yc)
+                    xshort = x0 + (yc - y0) * s01
                 else:
-                    xshort = _edge_x(x1, y1, x2, y2, yc)
+                    xshort = x1 + (yc - y1) * s12
                 if long_left:
                     xs = _ceil_int(xlong - 0.5)
                     xe = _ceil_int(xshort - 0.5)
@@ -105,6 +114,10 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                     xe = width
                 if xs >= xe:
                     continue
+                if xs < dirty[row, 0]:
+                    dirty[row, 0] = xs
+                if xe > dirty[row, 1]:
+                    dirty[row, 1] = xe
                 ddx = np.float32(xs + 0.5 - x0)
                 ddy = np.float32(yc - y0)
                 zrow = zbuf[row]
@@ -208,7 +221,7 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
-               tri_planes, face_offset, depth_tolerance, color, zbuf, face_id):
+               tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty):
     """Draw the mesh edges of every binned triangle as one-pixel lines in the triangle's colour
     (plane slots 2..4), depth-tested against what ``zbuf`` holds with a relative tolerance so a
     line on its own surface is visible. Lines do not write depth.
@@ -239,12 +252,12 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
                 xb = tri_xy[t, 2 * ib]
                 yb = tri_xy[t, 2 * ib + 1]
                 _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
-                           band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id)
+                           band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy")
 def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol,
-               color, zbuf, face_id):
+               color, zbuf, face_id, dirty):
     dx = xb - xa
     dy = yb - ya
     r = planes[2, 0]
@@ -264,7 +277,7 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             col = int(math.floor(x))
             if col < 0 or col >= width:
                 continue
-            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
     else:
         if xa > xb:
             xa, ya, xb, yb = xb, yb, xa, ya
@@ -278,11 +291,11 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             row = int(math.floor(y))
             if row < band_lo or row >= band_hi:
                 continue
-            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id)
+            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy")
-def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id):
+def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
     # the depth of the triangle's plane at the pixel centre: the same value its own surface
     # wrote there, so a visible edge passes however steeply the surface recedes
     key = (planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - x0)
@@ -292,16 +305,29 @@ def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id):
         color[row, col, 1] = g
         color[row, col, 2] = b
         face_id[row, col] = fid
+        if col < dirty[row, 0]:
+            dirty[row, 0] = col
+        if col + 1 > dirty[row, 1]:
+            dirty[row, 1] = col + 1
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def clear_buffers(color, zbuf, face_id, background, far_key):
+def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything):
     """Reset the frame buffer: colour to ``background`` (3,), depth keys to ``far_key``
-    (anything not nearer than the far plane fails the depth test), face ids to -1."""
+    (anything not nearer than the far plane fails the depth test), face ids to -1.
+
+    Only the columns ``dirty[row]`` = [lo, hi) written since the last clear are reset, unless
+    ``everything``; afterwards every row is marked clean (lo = W, hi = 0).
+    """
+    width = zbuf.shape[1]
     for row in prange(zbuf.shape[0]):
-        for x in range(zbuf.shape[1]):
+        lo = 0 if everything else max(dirty[row, 0], 0)
+        hi = width if everything else min(dirty[row, 1], width)
+        for x in range(lo, hi):
             zbuf[row, x] = far_key
             face_id[row, x] = -1
             color[row, x, 0] = background[0]
             color[row, x, 1] = background[1]
             color[row, x, 2] = background[2]
+        dirty[row, 0] = width
+        dirty[row, 1] = 0

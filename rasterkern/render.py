@@ -29,28 +29,45 @@ WIRE_DEPTH_TOLERANCE = 1e-4  # relative depth-key slack that lets a line show on
 WIREFRAME_STYLES = ("hidden", "all")
 
 
-@dataclass
 class Frame:
     """One rendered image.
 
     Attributes:
         color: (H, W, 3) float32 linear colour, unclamped; background where empty.
-        depth: (H, W) float32 view-space depth (distance along the view direction), inf where empty.
+        depth: (H, W) float32 view-space depth (distance along the view direction), inf where
+            empty; computed from the depth buffer on first access.
         face_id: (H, W) int32 index of the face seen, −1 where empty; faces are numbered across
             the scene's objects in order (object k's faces follow object k−1's).
+        mask: (H, W) bool, True where a surface (or a wireframe line) was drawn.
         info: per-frame facts: triangle counts per object and stage timings in seconds.
-    Frames from :meth:`Renderer.render` share the renderer's buffers (valid until its next
-    render); :meth:`copy` keeps one.
+
+    Frames from :func:`render` own their arrays. Frames from :meth:`Renderer.render` are
+    read-only views of the renderer's buffers, valid until its next render (reading ``depth``
+    of a stale frame raises); :meth:`copy` keeps one.
     """
 
-    color: np.ndarray
-    depth: np.ndarray
-    face_id: np.ndarray
-    info: dict = field(default_factory=dict)
+    def __init__(self, color: np.ndarray, face_id: np.ndarray, info: dict | None = None,
+                 depth: np.ndarray | None = None, *, resolve_depth=None, renderer=None,
+                 serial: int = 0) -> None:
+        self.color = color
+        self.face_id = face_id
+        self.info = {} if info is None else info
+        self._depth = depth
+        self._resolve_depth = resolve_depth
+        self._renderer = renderer
+        self._serial = serial
+
+    @property
+    def depth(self) -> np.ndarray:
+        if self._depth is None:
+            if self._renderer is not None and self._renderer._serial != self._serial:
+                raise RuntimeError("this frame's buffers were reused by a later render of its "
+                                   "Renderer; keep frames with frame.copy()")
+            self._depth = self._resolve_depth()
+        return self._depth
 
     @property
     def mask(self) -> np.ndarray:
-        """(H, W) bool: True where a surface (or a wireframe line) was drawn."""
         return self.face_id >= 0
 
     @property
@@ -62,11 +79,22 @@ class Frame:
         return self.color.shape[0]
 
     def copy(self) -> "Frame":
-        return Frame(self.color.copy(), self.depth.copy(), self.face_id.copy(), dict(self.info))
+        """A frame that owns (writable) copies of every array."""
+        return Frame(self.color.copy(), self.face_id.copy(), dict(self.info), self.depth.copy())
 
     def save(self, path) -> None:
         """Write the colour: PNG/JPEG/… 8-bit clamped (no gamma); .npy and .exr keep float32."""
         save_image(path, self.color)
+
+    def __repr__(self) -> str:
+        return (f"Frame({self.width}x{self.height}, {int(self.mask.sum())} pixels covered, "
+                f"{self.info.get('triangles', '?')} triangles)")
+
+
+def _read_only(a: np.ndarray) -> np.ndarray:
+    view = a.view()
+    view.flags.writeable = False
+    return view
 
 
 class _Workspace:
@@ -100,6 +128,7 @@ class Renderer:
         self.framebuffer = Framebuffer(self.width, self.height)
         self._ws = _Workspace()
         self._lock = threading.Lock()
+        self._serial = 0
 
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
                ambient=None, shading: str | None = None, interpolation: str = "perspective",
@@ -156,7 +185,7 @@ class Renderer:
     def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe) -> Frame:
         fb = self.framebuffer
         ws = self._ws
-        timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0, "resolve": 0.0}
+        timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0}
         t0 = time.perf_counter()
         far_key = -1.0 if cam.orthographic else 1.0 / cam.far
         fb.clear(scene.background, far_key)
@@ -237,27 +266,32 @@ class Renderer:
                         raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
                                               tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
                                               face_offset, packed_lights, material, view,
-                                              fb.color, fb.zbuf, fb.face_id)
+                                              fb.color, fb.zbuf, fb.face_id, fb.dirty)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
-                                      np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id)
+                                      np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
+                                      fb.dirty)
                 else:
                     raster.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
                                           tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
                                           face_offset, packed_lights, material, view,
-                                          fb.color, fb.zbuf, fb.face_id)
+                                          fb.color, fb.zbuf, fb.face_id, fb.dirty)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
             face_offset += nf
-        t = time.perf_counter()
-        fb.resolve(cam)
-        timings["resolve"] = time.perf_counter() - t
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
                 "faces": face_offset, "threads": numba.get_num_threads(),
                 "interpolation": interpolation}
-        return Frame(fb.color, fb.depth, fb.face_id, info)
+        self._serial += 1
+
+        def resolve_depth():
+            fb.resolve(cam)
+            return _read_only(fb.depth)
+
+        return Frame(_read_only(fb.color), _read_only(fb.face_id), info,
+                     resolve_depth=resolve_depth, renderer=self, serial=self._serial)
 
 
 def _as_scene(scene, *, camera, lights, material, ambient, shading) -> Scene:
@@ -302,7 +336,16 @@ def render(scene, camera=None, *, lights=None, material: Material | None = None,
         width, height = cam.width, cam.height
     else:
         raise TypeError(f"camera must be an rk.Camera or rk.OrthographicCamera, got {cam!r}")
-    return Renderer(width, height).render(scene, camera, lights=lights, material=material,
-                                          ambient=ambient, shading=shading,
-                                          interpolation=interpolation, cull_backfaces=cull_backfaces,
-                                          wireframe=wireframe, threads=threads)
+    renderer = Renderer(width, height)
+    frame = renderer.render(scene, camera, lights=lights, material=material, ambient=ambient,
+                            shading=shading, interpolation=interpolation,
+                            cull_backfaces=cull_backfaces, wireframe=wireframe, threads=threads)
+    # the renderer is private to this call: the frame takes over its buffers, writable
+    fb = renderer.framebuffer
+    resolve_into_buffer = frame._resolve_depth
+
+    def resolve_depth():
+        resolve_into_buffer()
+        return fb.depth
+
+    return Frame(fb.color, fb.face_id, frame.info, resolve_depth=resolve_depth)
