@@ -44,7 +44,8 @@ import numpy as np
 __all__ = [
     "MODES", "PEER_MODES", "STAGES", "BenchConfig", "BenchMesh", "quick_config", "full_config",
     "build_mesh", "build_scene", "parse_size", "parse_sizes", "time_frames", "summarize",
-    "fit_cost_model", "run_benchmark", "format_report", "write_json", "write_chart",
+    "fit_cost_model", "run_benchmark", "format_report", "format_markdown", "write_json",
+    "write_chart",
     "machine_info", "shared_mesh_dir", "gl_draw_loop",
 ]
 
@@ -527,6 +528,10 @@ def _run_child(cmd, env, cwd=None, timeout=900) -> tuple:
     return wall, proc.stdout
 
 
+def _cache_files(folder) -> dict:
+    return {str(p): p.stat().st_mtime_ns for p in Path(folder).rglob("*") if p.is_file()}
+
+
 def measure_jit(interpolation: str = "perspective") -> dict:
     """Compile time in fresh processes: cold with an empty ``NUMBA_CACHE_DIR`` (every kernel
     compiled), then warm with the same directory (every kernel loaded from the cache). Each
@@ -534,6 +539,7 @@ def measure_jit(interpolation: str = "perspective") -> dict:
     out = {}
     with tempfile.TemporaryDirectory(prefix="rasterkern-jit-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        before = _cache_files(cache)
         for key in ("cold", "warm"):
             wall, stdout = _run_child([sys.executable, "-c", _JIT_CHILD, interpolation], env)
             line = [ln for ln in stdout.splitlines() if ln.startswith("RKBENCH ")]
@@ -541,6 +547,10 @@ def measure_jit(interpolation: str = "perspective") -> dict:
                 raise RuntimeError("compile-time child printed no result")
             res = json.loads(line[-1][len("RKBENCH "):])
             res["process_wall_s"] = wall
+            after = _cache_files(cache)
+            # cache files this process wrote: all of them cold; none when the warm one only loads
+            res["cache_files_written"] = sum(1 for k, v in after.items() if before.get(k) != v)
+            before = after
             out[key] = res
     out["cache"] = "fresh NUMBA_CACHE_DIR (temporary directory), cold then warm"
     out["scene"] = "icosphere level 2, 48x32, phong then gouraud, flat, wireframe"
@@ -768,6 +778,10 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
             results["jit"] = measure_jit(config.interpolation)
             j = results["jit"]
             log(f"  cold {j['cold']['total_s']:.1f} s, warm {j['warm']['total_s']:.2f} s")
+            if j["warm"]["cache_files_written"]:
+                notes.append(f"the warm compile-time process wrote {j['warm']['cache_files_written']} "
+                             f"cache file(s): some kernels were compiled again (were the sources "
+                             f"edited during the run?)")
         except Exception as exc:
             results["jit"] = {"skipped": f"failed: {exc}"}
             notes.append(f"compile-time measurement failed: {exc}")
@@ -983,6 +997,103 @@ def format_report(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _fmt_scaling(row) -> str:
+    if not row:
+        return "-"
+    return f"{row['t1_ms']:.1f} → {row['t2_ms']:.1f} ms (×{row['speedup']:.2f})"
+
+
+def format_markdown(results: dict) -> str:
+    """The headline of a run as Markdown tables (what the README's "What shading costs" shows)."""
+    m = results["machine"]
+    head = results.get("headline")
+    lines = []
+    add = lines.append
+    add(f"Machine: {m['cpu_model']} ({', '.join(m['cpu_simd']) or 'no SIMD flags read'}), "
+        f"{m['usable_cpus']} cores, {m['numba_threads']} Numba threads ({m['numba_threading_layer']}); "
+        f"Python {m['python']}, numba {m['numba']}, llvmlite {m['llvmlite']}, numpy {m['numpy']}; "
+        f"{m['gl_renderer'] or 'no llvmpipe'}. Load average {m['loadavg_start']} at the start, "
+        f"{m['loadavg_end']} at the end.")
+    if results.get("command"):
+        add(f"Command: `{results['command']}`.")
+    if not head:
+        return "\n".join(lines)
+    hc = [c for c in results["cases"] if c["mesh"] == head["mesh"] and c["size"] == head["size"]]
+    label = hc[0]["label"] if hc else head["mesh"]
+    th = results.get("threads", {})
+    speed = {r["mode"]: r for r in th.get("rasterkern", [])}
+    gl_speed = {r["mode"]: r for r in th.get("llvmpipe", [])} if isinstance(th.get("llvmpipe"), list) else {}
+    add("")
+    add(f"**{label}, {hc[0]['faces']:,} triangles, {head['size'][0]}×{head['size'][1]}** "
+        f"(median of {results['config']['repeats']} frames, IQR in brackets):")
+    add("")
+    add("| mode | ms/frame | covered px | ns/covered px | llvmpipe ms | rasterkern/llvmpipe | "
+        "PSNR vs llvmpipe | 1 → 2 threads (rasterkern) | 1 → 2 threads (llvmpipe) |")
+    add("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for c in hc:
+        g = c.get("llvmpipe")
+        s = speed.get(c["mode"])
+        gs = gl_speed.get(c["mode"])
+        add(f"| {c['mode']} | {c['median_ms']:.1f} ({c['iqr_ms']:.1f}) | {c['covered_px']:,} | "
+            f"{_fmt(c['ns_per_covered_px'], '.0f')} | "
+            f"{_fmt(g['median_ms'] if g else None, '.1f')} | "
+            f"{_fmt(c.get('ratio_rk_over_llvmpipe'), '.2f')} | "
+            f"{_fmt_db(g['psnr_db']) if g else '-'} | "
+            f"{_fmt_scaling(s)} | {_fmt_scaling(gs)} |")
+    add("")
+    add("Where the time goes (ms, median per stage; *setup* includes clipping, *other* is the "
+        "frame time outside the stages: Python glue):")
+    add("")
+    add("| mode | " + " | ".join((*STAGES, "other")) + " | total |")
+    add("|---|" + "---:|" * (len(STAGES) + 2))
+    for c in hc:
+        st = c["stages_ms"]
+        add(f"| {c['mode']} | " + " | ".join(f"{st[s]:.1f}" for s in (*STAGES, "other"))
+            + f" | {c['median_ms']:.1f} |")
+    ratios = results["phong_over_gouraud"]
+    r = ratios.get("headline")
+    add("")
+    if r:
+        text = (f"Phong / Gouraud: **{r['per_frame']:.2f}×** per frame, "
+                f"**{_fmt(r.get('raster_per_covered_px'))}×** per covered pixel in the raster stage")
+        if "model_b_phong_over_gouraud" in ratios:
+            text += f", {ratios['model_b_phong_over_gouraud']:.2f}× in the fitted per-pixel cost b"
+        if "llvmpipe_per_frame" in r:
+            text += f"; llvmpipe {r['llvmpipe_per_frame']:.2f}× per frame"
+        add(text + f" (the lecture: ≈{ratios['lecture_claim']:.0f}×).")
+    add("")
+    fits = results["cost_model"]
+    n = max((f.get("n_cases", 0) for f in fits.values()), default=0)
+    add(f"Cost model `time ≈ a·triangles + b·covered_px + c`, least squares over {n} cases "
+        f"(meshes × sizes):")
+    add("")
+    add("| mode | a (ns/triangle) | b (ns/covered px) | c (ms) | R² |")
+    add("|---|---:|---:|---:|---:|")
+    for mode, f in fits.items():
+        if f.get("fitted"):
+            add(f"| {mode} | {f['a_ns_per_triangle']:.1f} | {f['b_ns_per_pixel']:.2f} | "
+                f"{f['c_ms']:.2f} | {f['r2']:.3f} |")
+        else:
+            add(f"| {mode} | - | - | - | {f.get('reason')} |")
+    j, e = results.get("jit", {}), results.get("end_to_end", {})
+    add("")
+    if "cold" in j:
+        add(f"JIT, each in a new process: cold (empty `NUMBA_CACHE_DIR`) **{j['cold']['total_s']:.1f} s** "
+            f"to the first frame in all four algorithms, warm (cache hit) **{j['warm']['total_s']:.2f} s** "
+            f"(of which import {j['warm']['import_s']:.2f} s).")
+    if "median_ms" in e:
+        add(f"End to end, warm: `{e['command']}` ({e['scene']}) takes **{e['median_ms'] / 1e3:.2f} s** "
+            f"wall time, process start to file written.")
+    npy = results.get("peers", {}).get("numpy", {})
+    if npy.get("available"):
+        parts = ", ".join(f"{c['mode']} {c['numpy']['median_ms']:.0f} ms vs "
+                          f"{c['rasterkern']['median_ms']:.2f} ms (×{1 / c['ratio_rk_over_peer']:.0f}, "
+                          f"PSNR {_fmt_db(c['numpy']['psnr_db'])})" for c in npy["cases"])
+        add(f"numpy reference rasterizer, {npy['cases'][0]['label']} "
+            f"({npy['cases'][0]['faces']:,} triangles) at {npy['size'][0]}×{npy['size'][1]}: {parts}.")
+    return "\n".join(lines)
+
+
 def _require_matplotlib():
     try:
         import matplotlib
@@ -1082,7 +1193,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="the small set: 1k mesh and bunny at 256x256 and 1920x1080, 3 frames "
                         "(under a minute on 2 cores)")
     p.add_argument("--out", default="bench-results", metavar="DIR",
-                   help="folder for bench.json and bench.png (default: bench-results)")
+                   help="folder for bench.json, bench.md (tables) and bench.png "
+                        "(default: bench-results)")
     p.add_argument("--modes", metavar="LIST", help=f"comma-separated, from {','.join(MODES)}")
     p.add_argument("--sizes", metavar="LIST",
                    help="comma-separated WxH (or N for NxN, 1080p, 4k); "
@@ -1167,8 +1279,11 @@ def run(args) -> int:
     command = " ".join(["rasterkern", *argv[argv.index("bench"):]]) if "bench" in argv else None
     results = run_benchmark(cfg, log=log, command=command)
     json_path = write_json(results, out / "bench.json")
+    md_path = out / "bench.md"
+    md_path.write_text(format_markdown(results) + "\n", encoding="utf-8")
     print(format_report(results))
     print(f"\nwrote {json_path}")
+    print(f"wrote {md_path}")
     if not args.no_chart:
         print(f"wrote {write_chart(results, out / 'bench.png')}")
     print(f"({results['wall_s']:.1f} s)")

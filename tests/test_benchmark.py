@@ -95,6 +95,15 @@ def test_quick_bench_writes_json_with_the_expected_structure(quick_run):
     assert e2e["command"] == "rasterkern render -o out.png" and _finite_positive(e2e["median_ms"])
 
 
+def test_quick_bench_writes_markdown_tables(quick_run):
+    _, out = quick_run
+    md = (out / "bench.md").read_text(encoding="utf-8")
+    assert md.startswith("Machine: ")
+    assert "| mode | ms/frame |" in md and "| mode | a (ns/triangle) |" in md
+    for mode in bm.MODES:
+        assert f"| {mode} |" in md
+
+
 def test_quick_bench_peers_did_the_same_work(quick_run):
     _, out = quick_run
     data = _strict_json(out / "bench.json")
