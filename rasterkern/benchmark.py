@@ -51,6 +51,7 @@ __all__ = [
 
 MODES = ("wireframe", "flat", "gouraud", "phong", "mixed")
 PEER_MODES = ("flat", "gouraud", "phong")
+# Frame.info["timings"] keys in pipeline order (a stage the renderer does not report is left out)
 STAGES = ("clear", "vertex", "setup", "binning", "raster", "resolve")
 SIZE_ALIASES = {"256": (256, 256), "1024": (1024, 1024), "1080p": (1920, 1080),
                 "4k": (3840, 2160), "2160p": (3840, 2160)}
@@ -319,27 +320,34 @@ def time_frames(renderer, scene, *, repeats: int, warmup: int, interpolation: st
                 threads: int | None = None):
     """Render ``scene`` ``warmup`` times untimed, then ``repeats`` times timed, reusing
     ``renderer``. Returns (summary of the frame times, per-stage medians in ms with "other" =
-    frame time not inside a stage, the last frame — which shares the renderer's buffers)."""
+    frame time not inside a stage, the last frame — which shares the renderer's buffers). If the
+    renderer resolves depth lazily, the summary's ``depth_on_access_ms`` is the time of the
+    first ``frame.depth`` read of the last frame (not part of the frame time)."""
     kw = {"interpolation": interpolation, "threads": threads}
     frame = None
     for _ in range(max(0, int(warmup))):
         frame = renderer.render(scene, **kw)
     totals = []
-    stages = {k: [] for k in STAGES}
-    other = []
+    per_frame = []
     with _no_gc():
         for _ in range(max(1, int(repeats))):
             t0 = time.perf_counter()
             frame = renderer.render(scene, **kw)
             dt = time.perf_counter() - t0
             totals.append(dt)
-            tm = frame.info["timings"]
-            for k in STAGES:
-                stages[k].append(float(tm.get(k, 0.0)))
-            other.append(dt - sum(float(tm.get(k, 0.0)) for k in STAGES))
-    split = {k: float(np.median(v)) * 1e3 for k, v in stages.items()}
-    split["other"] = float(np.median(other)) * 1e3
-    return summarize(totals), split, frame
+            per_frame.append(dict(frame.info["timings"]))
+    # the stages the renderer reports, in pipeline order
+    keys = [k for k in STAGES if any(k in t for t in per_frame)]
+    keys += [k for t in per_frame for k in t if k not in keys]
+    split = {k: float(np.median([t.get(k, 0.0) for t in per_frame])) * 1e3 for k in keys}
+    split["other"] = float(np.median([dt - sum(t.values()) for dt, t in zip(totals, per_frame)])) * 1e3
+    summary = summarize(totals)
+    if "resolve" not in keys:
+        # the renderer resolves view depth lazily, on the first read of frame.depth
+        t0 = time.perf_counter()
+        frame.depth
+        summary["depth_on_access_ms"] = (time.perf_counter() - t0) * 1e3
+    return summary, split, frame
 
 
 # ------------------------------------------------------------------------------------ peers
@@ -930,13 +938,14 @@ def format_report(results: dict) -> str:
     head = results.get("headline")
     if head:
         add("")
+        hc = [c for c in results["cases"] if c["mesh"] == head["mesh"] and c["size"] == head["size"]]
+        keys = _stage_keys(hc)
         add(f"Stage split, {head['mesh']} {head['size'][0]}x{head['size'][1]} (ms, medians):")
-        add(f"  {'mode':<9} " + " ".join(f"{s:>8}" for s in (*STAGES, "other")) + f" {'total':>8}")
-        for c in results["cases"]:
-            if c["mesh"] == head["mesh"] and c["size"] == head["size"]:
-                st = c["stages_ms"]
-                add(f"  {c['mode']:<9} " + " ".join(f"{st[s]:>8.2f}" for s in (*STAGES, "other"))
-                    + f" {c['median_ms']:>8.2f}")
+        add(f"  {'mode':<9} " + " ".join(f"{s:>8}" for s in keys) + f" {'total':>8}")
+        for c in hc:
+            st = c["stages_ms"]
+            add(f"  {c['mode']:<9} " + " ".join(f"{st.get(s, 0.0):>8.2f}" for s in keys)
+                + f" {c['median_ms']:>8.2f}")
 
     add("")
     add("Cost model  time = a*triangles + b*covered_px + c  (least squares over the cases):")
@@ -997,6 +1006,13 @@ def format_report(results: dict) -> str:
     return "\n".join(lines)
 
 
+def _stage_keys(cases) -> list:
+    keys = []
+    for c in cases:
+        keys += [k for k in c["stages_ms"] if k not in keys and k != "other"]
+    return keys + ["other"]
+
+
 def _fmt_scaling(row) -> str:
     if not row:
         return "-"
@@ -1044,12 +1060,18 @@ def format_markdown(results: dict) -> str:
     add("Where the time goes (ms, median per stage; *setup* includes clipping, *other* is the "
         "frame time outside the stages: Python glue):")
     add("")
-    add("| mode | " + " | ".join((*STAGES, "other")) + " | total |")
-    add("|---|" + "---:|" * (len(STAGES) + 2))
+    keys = _stage_keys(hc)
+    add("| mode | " + " | ".join(keys) + " | total |")
+    add("|---|" + "---:|" * (len(keys) + 1))
     for c in hc:
         st = c["stages_ms"]
-        add(f"| {c['mode']} | " + " | ".join(f"{st[s]:.1f}" for s in (*STAGES, "other"))
+        add(f"| {c['mode']} | " + " | ".join(f"{st.get(s, 0.0):.1f}" for s in keys)
             + f" | {c['median_ms']:.1f} |")
+    lazy = [c["depth_on_access_ms"] for c in hc if "depth_on_access_ms" in c]
+    if lazy:
+        add("")
+        add(f"View depth is resolved only when `frame.depth` is read, which adds "
+            f"{np.median(lazy):.1f} ms at this size (not in the frame times above).")
     ratios = results["phong_over_gouraud"]
     r = ratios.get("headline")
     add("")
@@ -1131,8 +1153,8 @@ def write_chart(results: dict, path) -> Path:
 
     ax = axes[0, 1]
     bottom = np.zeros(len(hc))
-    for stage in (*STAGES, "other"):
-        vals = np.array([max(c["stages_ms"][stage], 0.0) for c in hc])
+    for stage in _stage_keys(hc):
+        vals = np.array([max(c["stages_ms"].get(stage, 0.0), 0.0) for c in hc])
         ax.bar(x, vals, 0.6, bottom=bottom, label=stage)
         bottom += vals
     ax.set_xticks(x, modes)

@@ -66,7 +66,7 @@ def test_quick_bench_writes_json_with_the_expected_structure(quick_run):
         for key in ("median_ms", "q1_ms", "q3_ms", "min_ms", "max_ms", "ns_per_covered_px"):
             assert _finite_positive(c[key]), (key, c[key])
         assert c["min_ms"] <= c["median_ms"] <= c["max_ms"]
-        assert set(c["stages_ms"]) == set(bm.STAGES) | {"other"}
+        assert {"clear", "vertex", "setup", "binning", "raster", "other"} <= set(c["stages_ms"])
     # Same geometry and camera: every filled mode covers the same pixels.
     for mesh in ("ico1", "ico2"):
         for size in ([40, 32], [64, 48]):
