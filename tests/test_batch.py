@@ -1,0 +1,625 @@
+"""Batch rendering: job files, frame expansion, resumability under SIGINT/SIGKILL, failures,
+local workers and Dask giving the same bytes, memory, GIF/MP4 and contact sheets."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+import trimesh
+
+import rasterkern as rk
+from rasterkern import batch
+from rasterkern.output import to_uint8
+from rasterkern.scenefile import SceneError
+
+SPOT = Path(rk.__file__).resolve().parent / "data" / "spot.obj"
+REPO = Path(__file__).resolve().parents[1]
+
+
+# ------------------------------------------------------------------------------------- helpers
+def write_job(folder: Path, text: str, name: str = "job.toml") -> Path:
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def cli(*args, cwd=None, **kwargs) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    return subprocess.run([sys.executable, "-m", "rasterkern", "batch", *map(str, args)], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300, **kwargs)
+
+
+def manifest_lines(outdir: Path) -> list:
+    """Every complete line of the manifest, parsed (a torn last line is left out)."""
+    raw = (outdir / batch.MANIFEST).read_bytes()
+    lines = raw.split(b"\n")
+    if not raw.endswith(b"\n"):
+        lines = lines[:-1]  # a line cut off by SIGKILL
+    return [json.loads(line) for line in lines if line.strip()]
+
+
+def temp_files(outdir: Path) -> list:
+    return [p for p in outdir.rglob("*") if ".tmp" in p.name]
+
+
+def sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def assert_complete(outdir: Path, job: batch.Job) -> list:
+    """Every frame of ``job`` is on disk, decodes, has the manifest's checksum; one line per id."""
+    lines = manifest_lines(outdir)
+    ids = [e["id"] for e in lines]
+    assert len(ids) == len(set(ids)), "a frame appears twice in the manifest"
+    entries = {e["id"]: e for e in lines}
+    for spec in job.specs:
+        e = entries[spec.id]
+        assert e["status"] == "ok", e
+        path = outdir / spec.id
+        assert sha256(path) == e["sha256"]
+        img = iio.imread(path)
+        assert img.shape == (spec.size[1], spec.size[0], 3)
+    assert temp_files(outdir) == []
+    return lines
+
+
+def wait_for_lines(outdir: Path, n: int, proc, timeout: float = 120.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        try:
+            if (outdir / batch.MANIFEST).read_bytes().count(b"\n") >= n:
+                return
+        except FileNotFoundError:
+            pass
+        if proc.poll() is not None:
+            raise AssertionError(f"batch ended before {n} frames: {proc.stderr.read()}")
+        time.sleep(0.003)
+    raise AssertionError("no progress")
+
+
+def obj_files(folder: Path) -> None:
+    """Tiny meshes: a box, a squashed icosphere, and a file that is not a mesh."""
+    folder.mkdir()
+    trimesh.creation.box(extents=(1.0, 0.6, 0.4)).export(folder / "box.obj")
+    ball = trimesh.creation.icosphere(subdivisions=1)
+    ball.apply_scale((1.0, 0.5, 0.8))
+    ball.export(folder / "ball.obj")
+
+
+# --------------------------------------------------------------------------- job file validation
+@pytest.mark.parametrize("text, key", [
+    ("[[inputs]]\nprimitive = 'icosphere'\ncolour = 1\n", "inputs[0].colour"),
+    ("[[inputs]]\nmesh = 'nowhere.obj'\n", "inputs[0].mesh"),
+    ("[[inputs]]\nmesh = 'meshes/*.ply'\n", "inputs[0].mesh"),
+    ("[[inputs]]\nscene = 'missing.toml'\n", "inputs[0].scene"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\nframes = 'ten'\n", "cameras[0].frames"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\n", "cameras[0].frames"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'orbit'\n", "cameras[0].kind"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\nframes = 3\nelevation = 90\n",
+     "cameras[0].elevation"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\nkeyframes = [{ target = [0, 0, 0] }]\n",
+     "cameras[0].keyframes[0].eye"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nmaterial = { ks = [0.1, -0.5] }\n", "sweep.material.ks[1]"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nshading = 'flat'\n", "sweep.shading"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[overrides]]\nshading = 'toon'\n", "overrides[0].shading"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[defaults]\nsize = [64]\n", "defaults.size"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[defaults]\nparams = { segments = 3 }\n", "defaults.params.segments"),
+    ("[[inputs]]\nmesh = 'meshes/box.obj'\n[defaults]\nparams = { subdivisions = 3 }\n", "defaults.params"),
+    ("[[inputs]]\nprimitive = 'icosphere'\noutput = '{input}_{frame}.png'\n", "inputs[0].output"),
+    ("output = '{input}_{angle}.png'\n[[inputs]]\nprimitive = 'icosphere'\n", "output"),
+    ("output = '{input}.png'\n[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\nframes = 2\n",
+     "output"),
+    ("output = '{input}_{frame}.txt'\n[[inputs]]\nprimitive = 'icosphere'\n", "output"),
+    ("[[inputs]]\nmesh = 'meshes/*.obj'\nname = 'one'\n", "inputs[0].name"),
+    ("frames = 3\n[[inputs]]\nprimitive = 'icosphere'\n", "frames"),
+])
+def test_bad_job_names_the_key(tmp_path, text, key):
+    obj_files(tmp_path / "meshes")
+    path = write_job(tmp_path, text)
+    with pytest.raises(SceneError) as info:
+        batch.load_job(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: {key}:"), message
+    assert "\n" not in message
+
+
+def test_cli_bad_job_is_one_line_exit_2(tmp_path):
+    path = write_job(tmp_path, "[[inputs]]\nmesh = 'missing.obj'\n")
+    r = cli(path, "-o", tmp_path / "out")
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("rasterkern: error: ") and "inputs[0].mesh" in lines[0]
+
+
+# ---------------------------------------------------------------------------- frame expansion
+def test_expansion_is_inputs_x_overrides_x_cameras_x_frames(tmp_path):
+    obj_files(tmp_path / "meshes")
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+mesh = "meshes/*.obj"
+[[inputs]]
+primitive = "torus"
+name = "ring"
+[[cameras]]
+name = "turn"
+kind = "turntable"
+frames = 5
+[[cameras]]
+name = "front"
+eye = [0.0, 0.0, 4.0]
+[sweep]
+shading = ["flat", "phong"]
+material = { shininess = [8.0, 64.0, 256.0] }
+""")
+    job = batch.load_job(path)
+    assert len(job.specs) == 3 * 6 * (5 + 1)
+    ids = [s.id for s in job.specs]
+    assert len(set(ids)) == len(ids)
+    assert ids[0] == "ball_turn_flat-shininess8_0000.png"   # glob matches sorted, named by stem
+    assert "ring_front_phong-shininess256_0000.png" in ids
+    assert "box_turn_phong-shininess64_0004.png" in ids
+    spec = next(s for s in job.specs if s.id == "box_turn_phong-shininess64_0004.png")
+    assert spec.params == {"shading": "phong", "material": {"shininess": 64.0}}
+    assert (spec.frame, spec.frames, spec.size) == (4, 5, (32, 24))
+    # a sweep of 2 x 3 and 5 + 1 frames per input: override-major order within an input
+    assert [s.override for s in job.specs[:12:6]] == ["flat-shininess8", "flat-shininess64"]
+
+
+def test_turntable_cameras_follow_the_closed_form(tmp_path):
+    path = write_job(tmp_path, """
+[[inputs]]
+primitive = "icosphere"
+params = { radius = 1.0, center = [1.0, 2.0, 3.0] }
+[[cameras]]
+kind = "turntable"
+frames = 8
+elevation = 30.0
+distance = 2.0
+fov_y = 40.0
+""")
+    job = batch.load_job(path)
+    scene = batch._load_input(job.specs[0].source, None)
+    c = scene.bounds.mean(axis=0)
+    r = np.linalg.norm(scene.bounds[1] - scene.bounds[0]) / 2.0
+    dist = 2.0 * r / math.sin(math.radians(20.0)) * 1.05
+    for spec in job.specs:
+        cam = batch.resolve_camera(spec.view, spec.frame, scene, (32, 24))
+        theta = 2.0 * math.pi * spec.frame / 8       # full turn: frame 8 would repeat frame 0
+        el = math.radians(30.0)
+        expected = c + dist * np.array([math.cos(el) * math.sin(theta), math.sin(el), math.cos(el) * math.cos(theta)])
+        np.testing.assert_allclose(cam.eye, expected, atol=1e-9)
+        np.testing.assert_allclose(cam.target, c, atol=1e-12)
+        assert (cam.width, cam.height, cam.fov_y) == (32, 24, 40.0)
+
+
+def test_path_passes_through_its_keyframes(tmp_path):
+    path = write_job(tmp_path, """
+[[inputs]]
+primitive = "icosphere"
+[[cameras]]
+name = "lin"
+kind = "path"
+frames = 9
+interpolation = "linear"
+keyframes = [{ eye = [0.0, 0.0, 4.0] }, { eye = [4.0, 0.0, 0.0], fov_y = 20.0 }, { eye = [0.0, 4.0, 4.0], frame = 8 }]
+[[cameras]]
+name = "smooth"
+kind = "path"
+frames = 9
+keyframes = [{ eye = [0.0, 0.0, 4.0], frame = 0 }, { eye = [4.0, 0.0, 0.0], frame = 2 },
+             { eye = [0.0, 4.0, 4.0], frame = 8 }]
+""")
+    with pytest.raises(SceneError, match="cameras\\[0\\].keyframes: give 'frame'"):
+        batch.load_job(path)
+    text = path.read_text().replace("fov_y = 20.0 }, { eye = [0.0, 4.0, 4.0], frame = 8 }",
+                                    "fov_y = 20.0 }, { eye = [0.0, 4.0, 4.0] }")
+    job = batch.load_job(write_job(tmp_path, text))
+    scene = batch._load_input(job.specs[0].source, None)
+    cams = {(s.camera, s.frame): batch.resolve_camera(s.view, s.frame, scene, (16, 16)) for s in job.specs}
+    # linear, evenly spaced keyframes at frames 0, 4 and 8
+    np.testing.assert_allclose(cams["lin", 0].eye, (0, 0, 4))
+    np.testing.assert_allclose(cams["lin", 4].eye, (4, 0, 0))
+    np.testing.assert_allclose(cams["lin", 8].eye, (0, 4, 4))
+    np.testing.assert_allclose(cams["lin", 2].eye, (2, 0, 2))
+    assert cams["lin", 4].fov_y == 20.0 and cams["lin", 2].fov_y == 30.0
+    # Catmull-Rom through keyframes at frames 0, 2 and 8
+    np.testing.assert_allclose(cams["smooth", 2].eye, (4, 0, 0), atol=1e-12)
+    np.testing.assert_allclose(cams["smooth", 8].eye, (0, 4, 4), atol=1e-12)
+    assert not np.allclose(cams["smooth", 5].eye, (2, 2, 2))   # curved, not the chord's midpoint
+
+
+# -------------------------------------------------------------------------------- the frames
+def test_batch_frame_equals_a_direct_render(tmp_path):
+    """A turntable frame of the batch is the frame rk.render gives for the same camera and the
+    scene's lights turned about the axis by the same angle (built here from the closed form)."""
+    path = write_job(tmp_path, f"""
+size = [48, 36]
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+material = {{ ka = 0.1, kd = 0.7, ks = 0.2, shininess = 16.0 }}
+[[cameras]]
+kind = "turntable"
+frames = 6
+elevation = 15.0
+""")
+    job = batch.load_job(path)
+    summary = batch.run(job, tmp_path / "out", progress="quiet")
+    assert summary.ok and summary.rendered == 6
+    mesh = rk.Mesh.from_trimesh(trimesh.load(SPOT, process=False))
+    b = mesh.bounds
+    c, r = b.mean(axis=0), np.linalg.norm(b[1] - b[0]) / 2.0
+    dist = r / math.sin(math.radians(20.0)) * 1.05
+    base_lights = rk.scene.default_lights_for(b)
+    for k in (0, 2, 5):
+        theta, el = 2.0 * math.pi * k / 6, math.radians(15.0)
+        rot = np.array([[math.cos(theta), 0.0, math.sin(theta)], [0.0, 1.0, 0.0],
+                        [-math.sin(theta), 0.0, math.cos(theta)]])   # about +Y, right-handed
+        eye = c + rot @ (dist * np.array([0.0, math.sin(el), math.cos(el)]))
+        cam = rk.Camera(eye=tuple(eye), target=tuple(c), up=(0, 1, 0), fov_y=40.0, width=48, height=36,
+                        near=max(dist - 2 * r, dist * 1e-3), far=dist + 2 * r)
+        lights = [rk.PointLight(tuple(c + rot @ (np.array(base_lights[0].position) - c)), base_lights[0].intensity),
+                  rk.DirectionalLight(tuple(rot @ np.array(base_lights[1].direction)), base_lights[1].intensity)]
+        frame = rk.render(mesh, cam, lights=lights, material=rk.Material(ka=0.1, kd=0.7, ks=0.2, shininess=16.0),
+                          ambient=0.2, shading="phong")
+        written = iio.imread(tmp_path / "out" / f"spot_turntable_base_{k:04d}.png")
+        assert frame.mask.sum() > 100
+        np.testing.assert_array_equal(written, to_uint8(frame.color))
+
+
+def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
+    obj_files(tmp_path / "meshes")
+    (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+mesh = "meshes/*.obj"
+[[cameras]]
+kind = "turntable"
+frames = 3
+[sweep]
+shading = ["gouraud", "wireframe"]
+""")
+    job = batch.load_job(path)
+    batch.run(job, tmp_path / "out", progress="quiet")
+    got = list(batch.frames(job, on_error="skip"))
+    assert [s.id for s, _ in got] == [s.id for s in job.specs if not s.input.startswith("zz_bad")]
+    for spec, frame in got:
+        assert frame.color.shape == (24, 32, 3)
+        np.testing.assert_array_equal(iio.imread(tmp_path / "out" / spec.id), to_uint8(frame.color))
+    assert not np.array_equal(got[0][1].color, got[1][1].color)   # frames own their arrays
+    with pytest.raises(batch.FrameError, match="zz_bad.*inputs\\[0\\].mesh"):
+        list(batch.frames(job))
+
+
+# ------------------------------------------------------------------------- interrupt and resume
+KILL_JOB = """
+size = [64, 48]
+[[inputs]]
+primitive = "icosphere"
+params = { subdivisions = 4, radius = 1.0 }
+material = { ks = 0.4, shininess = 24.0 }
+[[cameras]]
+kind = "turntable"
+frames = 240
+elevation = 25.0
+"""
+
+
+def test_sigint_stops_between_frames_and_rerun_completes(tmp_path):
+    path = write_job(tmp_path, KILL_JOB)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rasterkern", "batch", str(path), "-o", str(out),
+                             "--threads", "1"], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for_lines(out, 5, proc)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    first = manifest_lines(out)
+    assert 5 <= len(first) < 240, "the batch was not stopped midway"
+    # a clean stop: every finished frame has its line, no frame file without one, no temp files
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == sorted(e["id"] for e in first)
+    assert temp_files(out) == []
+    assert (out / batch.MANIFEST).read_bytes().endswith(b"\n")
+
+    r = cli(path, "-o", out, "--threads", "1")
+    assert r.returncode == 0, r.stderr
+    assert f"{len(first)} already complete" in r.stderr
+    job = batch.load_job(path)
+    final = {e["id"]: e for e in assert_complete(out, job)}
+    assert len(final) == 240
+    for e in first:   # frames of the first run were skipped, not rendered again
+        assert final[e["id"]]["worker"]["pid"] == e["worker"]["pid"]
+        assert final[e["id"]]["time"] == e["time"]
+
+
+def test_sigkill_leaves_no_partial_frames_and_rerun_repairs(tmp_path):
+    path = write_job(tmp_path, KILL_JOB)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rasterkern", "batch", str(path), "-o", str(out),
+                             "--workers", "2"], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    wait_for_lines(out, 6, proc)
+    os.killpg(proc.pid, signal.SIGKILL)      # the parent and its workers, at once
+    proc.communicate(timeout=60)
+    lines = manifest_lines(out)
+    assert 6 <= len(lines) < 240
+    for p in out.glob("*.png"):               # whatever is visible under a frame's name is whole
+        assert iio.imread(p).shape == (48, 64, 3)
+    # what a kill in the middle of a write leaves, made certain: a torn manifest line, a temp
+    # file; and a frame damaged on disk afterwards
+    with open(out / batch.MANIFEST, "ab") as fh:
+        fh.write(b'{"id": "icosphere_turntable_base_0239.png", "status": "o')
+    (out / ".icosphere_turntable_base_0100.png.99999.tmp.png").write_bytes(b"\x89PNG half")
+    damaged = out / lines[2]["id"]
+    damaged.write_bytes(damaged.read_bytes()[:-40])
+
+    r = cli(path, "-o", out, "--threads", "1")
+    assert r.returncode == 0, r.stderr
+    job = batch.load_job(path)
+    final = {e["id"]: e for e in assert_complete(out, job)}
+    assert final[lines[2]["id"]]["time"] >= lines[2]["time"]
+    assert final[lines[2]["id"]]["worker"]["pid"] != lines[2]["worker"]["pid"]   # rendered again
+    assert final[lines[3]["id"]]["worker"]["pid"] == lines[3]["worker"]["pid"]   # kept
+
+
+def test_changed_or_missing_frames_are_rendered_again(tmp_path):
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+primitive = "icosphere"
+[[cameras]]
+kind = "turntable"
+frames = 4
+[[overrides]]
+name = "shiny"
+material = { shininess = 8.0 }
+""")
+    out = tmp_path / "out"
+    assert batch.run(path, out, progress="quiet").rendered == 4
+    (out / "icosphere_turntable_shiny_0001.png").unlink()
+    s = batch.run(path, out, progress="quiet")
+    assert (s.skipped, s.rendered) == (3, 1)
+    before = sha256(out / "icosphere_turntable_shiny_0000.png")
+    write_job(tmp_path, path.read_text().replace("shininess = 8.0", "shininess = 2.0"))
+    s = batch.run(path, out, progress="quiet")     # same names, other parameters: all again
+    assert (s.skipped, s.rendered) == (0, 4)
+    assert sha256(out / "icosphere_turntable_shiny_0000.png") != before
+    assert batch.run(path, out, progress="quiet", force=True).rendered == 4
+    assert_complete(out, batch.load_job(path))
+
+
+def test_manifest_ignores_a_torn_last_line(tmp_path):
+    p = tmp_path / batch.MANIFEST
+    p.write_text('{"id": "a.png", "status": "ok"}\n{"id": "b.png", "status": "failed"}\n{"id": "a.png", "st')
+    m = batch.Manifest(p)
+    assert set(m.entries) == {"a.png", "b.png"} and m.dropped == 1
+    m.compact(["b.png"])
+    assert [json.loads(line)["id"] for line in p.read_text().splitlines()] == ["b.png", "a.png"]
+
+
+# ------------------------------------------------------------------------------------ failures
+def test_one_bad_mesh_fails_alone(tmp_path):
+    obj_files(tmp_path / "meshes")
+    (tmp_path / "meshes" / "broken.obj").write_text("this is not a mesh\nv 1 2\nf 9 9 9\n")
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+mesh = "meshes/*.obj"
+[[cameras]]
+kind = "turntable"
+frames = 3
+""")
+    out = tmp_path / "out"
+    r = cli(path, "-o", out)
+    assert r.returncode == 1
+    assert "3 failed" in r.stderr and "broken.obj" in r.stderr
+    entries = {e["id"]: e for e in manifest_lines(out)}
+    assert len(entries) == 9
+    for fid, e in entries.items():
+        if fid.startswith("broken_"):
+            assert e["status"] == "failed" and "inputs[0].mesh" in e["error"] and "broken.obj" in e["error"]
+            assert not (out / fid).exists()
+        else:
+            assert e["status"] == "ok" and sha256(out / fid) == e["sha256"]
+    r2 = cli(path, "-o", out)                 # the failures are tried again, the rest skipped
+    assert r2.returncode == 1 and "6 already complete" in r2.stderr and "3 failed" in r2.stderr
+
+
+# ------------------------------------------------------------------------------------- parallel
+PARALLEL_JOB = f"""
+size = [40, 30]
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+[[inputs]]
+primitive = "torus"
+params = {{ major_segments = 24, minor_segments = 12 }}
+[[cameras]]
+kind = "turntable"
+frames = 3
+[[cameras]]
+name = "ortho"
+type = "orthographic"
+eye = [0.5, 1.5, 3.0]
+target = [0.0, 0.0, 0.0]
+view_height = 2.5
+[sweep]
+shading = ["flat", "gouraud", "phong"]
+"""
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("parallel")
+    path = write_job(folder, PARALLEL_JOB)
+    summary = batch.run(path, folder / "one", workers=1, progress="quiet")
+    assert summary.ok and summary.rendered == 24
+    return path, folder / "one"
+
+
+def same_bytes(a: Path, b: Path, job) -> None:
+    for spec in job.specs:
+        assert (a / spec.id).read_bytes() == (b / spec.id).read_bytes(), spec.id
+
+
+def test_two_workers_give_the_same_bytes(reference_run, tmp_path):
+    path, one = reference_run
+    proc = subprocess.Popen([sys.executable, "-m", "rasterkern", "batch", str(path), "-o", str(tmp_path / "two"),
+                             "--workers", "2"], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err
+    assert "2 worker processes" in err
+    same_bytes(one, tmp_path / "two", batch.load_job(path))
+    pids = {e["worker"]["pid"] for e in manifest_lines(tmp_path / "two")}
+    assert proc.pid not in pids      # rendered by the workers, written by the parent
+
+
+def test_local_cluster_gives_the_same_bytes(reference_run, tmp_path):
+    pytest.importorskip("distributed", reason="dask.distributed not installed (pip install 'rasterkern[dask]')")
+    path, one = reference_run
+    summary = batch.run(path, tmp_path / "dask", dask="local", workers=2, progress="quiet")
+    assert summary.ok and summary.rendered == 24 and "Dask" in summary.executor
+    same_bytes(one, tmp_path / "dask", batch.load_job(path))
+    assert_complete(tmp_path / "dask", batch.load_job(path))
+
+
+def test_memory_is_flat_over_a_200_frame_turntable(tmp_path):
+    path = write_job(tmp_path, f"""
+size = [32, 24]
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+[[cameras]]
+kind = "turntable"
+frames = 200
+""")
+    r = cli(path, "-o", tmp_path / "out", "--threads", "1", "-q")
+    assert r.returncode == 0, r.stderr
+    entries = sorted(manifest_lines(tmp_path / "out"), key=lambda e: e["index"])
+    assert len(entries) == 200 and len({e["worker"]["pid"] for e in entries}) == 1
+    rss20, rss200 = entries[19]["worker"]["rss"], entries[199]["worker"]["rss"]
+    if rss20 is None:
+        pytest.skip("RSS not measurable on this platform")
+    assert abs(rss200 - rss20) < 3 * 2 ** 20, (rss20, rss200)
+
+
+# --------------------------------------------------------------------- animations, contact sheet
+def test_gif_and_mp4_have_one_frame_per_frame(tmp_path):
+    path = write_job(tmp_path, f"""
+size = [32, 24]
+fps = 12
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+[[cameras]]
+kind = "turntable"
+frames = 12
+[[cameras]]
+name = "still"
+""")
+    import importlib.util
+    mp4 = importlib.util.find_spec("imageio_ffmpeg") is not None   # else: pip install 'rasterkern[video]'
+    summary = batch.run(path, tmp_path / "out", gif=True, mp4=mp4, progress="quiet")
+    assert summary.ok
+    gif = tmp_path / "out" / "spot_turntable_base.gif"
+    assert sorted(p.name for p in summary.outputs) == ["spot_turntable_base.gif"] + (
+        ["spot_turntable_base.mp4"] if mp4 else [])
+    frames = iio.imread(gif, index=None)
+    assert frames.shape == (12, 24, 32, 3)
+    first = iio.imread(tmp_path / "out" / "spot_turntable_base_0000.png").astype(int)
+    assert np.abs(frames[0].astype(int) - first).mean() < 4.0   # a 256-colour palette of frame 0
+    assert not (tmp_path / "out" / "spot_still_base.gif").exists()   # one frame is no animation
+    if not mp4:
+        return
+    import imageio.v2 as iio2
+    reader = iio2.get_reader(tmp_path / "out" / "spot_turntable_base.mp4")
+    try:
+        assert reader.count_frames() == 12
+        assert reader.get_meta_data()["fps"] == 12
+    finally:
+        reader.close()
+
+
+def test_contact_sheet_lays_out_a_sweep(tmp_path):
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+primitive = "torus"
+[[cameras]]
+name = "front"
+eye = [0.0, 2.0, 3.0]
+[sweep]
+shading = ["flat", "phong"]
+material = { shininess = [4.0, 32.0, 256.0] }
+""")
+    summary = batch.run(path, tmp_path / "out", contact_sheet=True, progress="quiet")
+    sheet_path = tmp_path / "out" / "torus_front_sheet.png"
+    assert summary.outputs == [sheet_path]
+    sheet = iio.imread(sheet_path)
+    gap, label = 2, 13
+    assert sheet.shape == (gap + 2 * (24 + label + gap), gap + 3 * (32 + gap), 3)   # 2 rows x 3 columns
+    for i, spec in enumerate(batch.load_job(path).specs):
+        r, c = divmod(i, 3)
+        y, x = gap + r * (24 + label + gap), gap + c * (32 + gap)
+        np.testing.assert_array_equal(sheet[y:y + 24, x:x + 32], iio.imread(tmp_path / "out" / spec.id))
+    assert sheet[gap + 24:gap + 24 + label].max() > 150                          # labels are drawn
+
+
+# --------------------------------------------------------------------------- scene-file inputs
+def test_scene_file_input_with_overrides_on_named_objects(tmp_path):
+    from dataclasses import replace
+
+    from rasterkern.scenefile import default_scene_path
+    path = write_job(tmp_path, f"""
+size = [48, 36]
+[[inputs]]
+scene = "{default_scene_path().as_posix()}"
+[[overrides]]
+name = "matte"
+objects = ["spot"]
+material = {{ ks = 0.0, color = [0.2, 0.8, 0.3] }}
+[[overrides]]
+name = "flat"
+shading = "flat"
+[[overrides]]
+name = "nobody"
+objects = ["teapot"]
+shading = "flat"
+""")
+    summary = batch.run(path, tmp_path / "out", progress="quiet", threads=1)
+    assert (summary.rendered, summary.failed) == (2, 1)
+    entry = batch.read_manifest(tmp_path / "out")["default_default_nobody_0000.png"]
+    assert entry["status"] == "failed" and "no object named 'teapot'" in entry["error"]
+    scene = rk.load_scene(default_scene_path())
+    cam = scene.camera.with_size(48, 36)
+    spot, floor = scene.objects
+    matte = rk.Scene(objects=[rk.SceneObject(spot.mesh, replace(spot.material, ks=0.0, color=(0.2, 0.8, 0.3)),
+                                             spot.shading, spot.transform, spot.name), floor],
+                     lights=scene.lights, ambient=scene.ambient, background=scene.background)
+    expected = {"matte": rk.render(matte, cam), "flat": rk.render(scene, cam, shading="flat")}
+    for name, frame in expected.items():
+        written = iio.imread(tmp_path / "out" / f"default_default_{name}_0000.png")
+        np.testing.assert_array_equal(written, to_uint8(frame.color))
+
+
+def test_a_busy_output_folder_is_refused(tmp_path):
+    fcntl = pytest.importorskip("fcntl", reason="no POSIX file locks here")
+    path = write_job(tmp_path, "size = [16, 16]\n[[inputs]]\nprimitive = 'icosphere'\n")
+    (tmp_path / "out").mkdir()
+    with open(tmp_path / "out" / batch.LOCK_FILE, "a") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        with pytest.raises(batch.BatchError, match="in use by another batch"):
+            batch.run(path, tmp_path / "out", progress="quiet")
+    assert batch.run(path, tmp_path / "out", progress="quiet").rendered == 1
