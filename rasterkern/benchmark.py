@@ -642,6 +642,9 @@ def machine_info(gl_renderer: str | None = None) -> dict:
         "numba_num_threads_max": int(numba.config.NUMBA_NUM_THREADS),
         "numba_threading_layer": layer,
         "gl_renderer": gl_renderer,
+        "env": {k: os.environ[k] for k in ("NUMBA_NUM_THREADS", "NUMBA_THREADING_LAYER",
+                                           "OMP_WAIT_POLICY", "OMP_NUM_THREADS", "LP_NUM_THREADS")
+                if k in os.environ},
         "loadavg": _loadavg(),
     }
 
