@@ -9,8 +9,12 @@ numpy in, numpy out::
     frame.color   # (H, W, 3) float32
 """
 
-from .camera import Camera, OrthographicCamera
-from .render import Frame, Renderer, render
+from ._cache import invalidate_stale as _invalidate_stale_kernels
+
+_invalidate_stale_kernels()
+
+from .camera import Camera, OrthographicCamera  # noqa: E402
+from .render import Frame, Renderer, render  # noqa: E402
 from .scene import (DirectionalLight, Material, Mesh, PointLight, Scene, SceneObject, as_mesh,
                     camera_for, transform_matrix)
 
