@@ -433,7 +433,7 @@ def _check_primitive_params(ctx, prim, params, key, prim_key=None) -> None:
 _COMMON_CAM = {"name", "kind", "type", "width", "height", "near", "far", "fov_y", "view_height"}
 _CAM_KEYS = {
     "scene": {"name", "kind", "width", "height"},
-    "fixed": _COMMON_CAM | {"eye", "target", "up"},
+    "fixed": _COMMON_CAM | {"eye", "target", "up", "units"},
     "turntable": _COMMON_CAM | {"frames", "axis", "elevation", "start", "degrees", "distance", "target",
                                 "rotate_lights"},
     "path": _COMMON_CAM | {"frames", "keyframes", "interpolation", "loop", "units"},
@@ -484,11 +484,21 @@ def _camera_desc(ctx, t, key, index) -> dict:
             ctx.fail(f"{key}.{k}", f"must be > 0, got {v!r}")
     if "fov_y" in t and not t["fov_y"] < 180:
         ctx.fail(f"{key}.fov_y", f"must be < 180 degrees, got {t['fov_y']!r}")
-    if kind == "fixed":
-        table = {k: v for k, v in t.items() if k not in ("name", "kind")}
+    units = ctx.string(t, "units", key, "world", ("world", "object"))
+    if kind == "fixed" and units == "world":
+        table = {k: v for k, v in t.items() if k not in ("name", "kind", "units")}
         ctx.call(lambda: _camera(ctx, dict(table), key, _DUMMY_SCENE), key)
         d["table"] = table
         return d
+    if kind == "fixed":
+        # in object units a fixed camera is a path of one keyframe
+        if "eye" not in t:
+            ctx.fail(f"{key}.eye", "missing (units = \"object\" places the eye in object radii from the centre)")
+        for k in ("eye", "target", "up"):
+            ctx.vector(t, k, key)
+        t = {"frames": 1, "interpolation": "linear", "units": "object",
+             "keyframes": [{k: t[k] for k in ("eye", "target", "up", "fov_y", "view_height") if k in t}],
+             **{k: t[k] for k in ("type", "near", "far")  if k in t}}
     d["frames"] = _int(ctx, t, "frames", key, None, lo=1)
     if d["frames"] is None:
         ctx.fail(f"{key}.frames", "missing: the number of frames")
@@ -521,7 +531,7 @@ def _camera_desc(ctx, t, key, index) -> dict:
     # path
     d["interpolation"] = ctx.string(t, "interpolation", key, "smooth", ("linear", "smooth"))
     d["loop"] = _bool(ctx, t, "loop", key, False)
-    d["units"] = ctx.string(t, "units", key, "world", ("world", "object"))
+    d["units"] = units
     kfs = t.get("keyframes")
     if kfs is None:
         ctx.fail(f"{key}.keyframes", "missing: an array of tables like { eye = [x, y, z] }")
@@ -730,7 +740,7 @@ def resolve_camera(view: dict, frame: int, scene, size):
     if kind == "scene":
         cam = scene.camera if scene.camera is not None else camera_for(scene.bounds)
         return cam.with_size(width, height)
-    if kind == "fixed":
+    if kind == "fixed" and "keyframes" not in view:
         ctx = _JobContext("job", Path("."))
         table = dict(view["table"], width=width, height=height)
         return _camera(ctx, table, view["key"], scene)
@@ -817,7 +827,10 @@ def _path_at(view, frame, center, radius):
         v = np.asarray(kf[name], dtype=np.float64)
         return center + radius * v if obj else v
 
-    default_extent = view.get("view_height", 2.1 * radius) if ortho else view.get("fov_y", 40.0)
+    if ortho:
+        default_extent = view["view_height"] * (radius if obj else 1.0) if "view_height" in view else 2.1 * radius
+    else:
+        default_extent = view.get("fov_y", 40.0)
 
     def extent(kf):
         v = kf.get("view_height" if ortho else "fov_y")
@@ -1736,8 +1749,7 @@ def _contact_sheets(job, outdir, manifest, reporter) -> list:
     for name, specs in _groups(job.specs, lambda s: job.sheet.format(input=s.input, camera=s.camera,
                                                                      override=s.override)).items():
         if len(specs) > MAX_SHEET_CELLS:
-            reporter.note(f"contact sheet {name}: showing the first {MAX_SHEET_CELLS} of {len(specs)} frames",
-                          always=True)
+            reporter.note(f"contact sheet {name}: showing the first {MAX_SHEET_CELLS} of {len(specs)} frames")
             specs = specs[:MAX_SHEET_CELLS]
         varying = [f for f in _FIELDS if len({getattr(s, f) for s in specs}) > 1]
         order = [f for f in ("frame", "override", "input", "camera") if f in varying]

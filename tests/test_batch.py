@@ -623,3 +623,27 @@ def test_a_busy_output_folder_is_refused(tmp_path):
         with pytest.raises(batch.BatchError, match="in use by another batch"):
             batch.run(path, tmp_path / "out", progress="quiet")
     assert batch.run(path, tmp_path / "out", progress="quiet").rendered == 1
+
+
+def test_fixed_camera_in_object_units(tmp_path):
+    path = write_job(tmp_path, """
+[[inputs]]
+primitive = "ellipsoid"
+params = { radii = [2.0, 1.0, 0.5], center = [5.0, 0.0, 0.0] }
+[[cameras]]
+name = "side"
+units = "object"
+eye = [3.0, 0.0, 0.0]
+target = [0.0, 0.5, 0.0]
+type = "orthographic"
+view_height = 1.5
+""")
+    job = batch.load_job(path)
+    scene = batch._load_input(job.specs[0].source, None)
+    c = scene.bounds.mean(axis=0)
+    r = np.linalg.norm(scene.bounds[1] - scene.bounds[0]) / 2.0
+    cam = batch.resolve_camera(job.specs[0].view, 0, scene, (20, 10))
+    np.testing.assert_allclose(cam.eye, c + r * np.array([3.0, 0.0, 0.0]))
+    np.testing.assert_allclose(cam.target, c + r * np.array([0.0, 0.5, 0.0]))
+    assert cam.orthographic and math.isclose(cam.view_height, 1.5 * r)
+    assert cam.near < 2.0 * r < 4.0 * r < cam.far      # the whole box lies between the planes
