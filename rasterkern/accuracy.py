@@ -47,7 +47,7 @@ import gc
 import math
 import statistics
 import time
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -57,7 +57,8 @@ __all__ = [
     "Algorithm", "ALGORITHMS", "DEFAULT_ALGORITHMS", "register_algorithm",
     "SurfaceCase", "SURFACES", "SHININESS", "SIZES",
     "LIGHT_SETUP", "lights", "material", "AMBIENT",
-    "AnalyticCache", "StudyPoint", "run_study", "measure_point", "time_frames",
+    "AnalyticCache", "StudyPoint", "Timing", "run_study", "measure_point", "time_frames",
+    "time_interleaved",
     "pareto_front", "pareto_fronts", "cheapest", "triangles_to_match", "conclusions",
     "format_conclusions", "format_front",
     "PrecisionRow", "precision_study", "InterpolationRow", "interpolation_study",
@@ -311,10 +312,13 @@ class StudyPoint:
     shininess: float
     width: int
     height: int
-    time_ms: float          # median of the repeats
+    time_ms: float          # wall time per frame, median of the samples
+    time_ms_q1: float       # first and third quartile of the samples
+    time_ms_q3: float
     time_ms_min: float
     time_ms_max: float
-    repeats: int
+    cpu_ms: float           # process CPU time per frame (all threads), median
+    repeats: int            # timed samples
     threads: int
     rmse: float
     psnr: float
@@ -331,52 +335,114 @@ class StudyPoint:
         return (self.width, self.height)
 
 
-def time_frames(render: Callable[[], object], repeats: int = 5, min_time: float = 0.0,
-                max_repeats: int = 50) -> tuple:
-    """Call ``render`` once to warm up, then ``repeats`` times (more, up to ``max_repeats``,
-    until ``min_time`` seconds have been spent). Returns (median, min, max seconds, count,
-    last result). ``repeats=0`` renders once, untimed (times NaN, count 0)."""
-    result = render()
-    if repeats <= 0:
-        return math.nan, math.nan, math.nan, 0, result
-    times = []
+@dataclass
+class Timing:
+    """Samples of one timed render (seconds): wall clock and process CPU time."""
+
+    wall: list = field(default_factory=list)
+    cpu: list = field(default_factory=list)
+
+    def summary_ms(self) -> dict:
+        if not self.wall:
+            nan = math.nan
+            return dict(time_ms=nan, time_ms_q1=nan, time_ms_q3=nan, time_ms_min=nan,
+                        time_ms_max=nan, cpu_ms=nan, repeats=0)
+        q1, med, q3 = np.percentile(np.asarray(self.wall) * 1e3, [25, 50, 75])
+        return dict(time_ms=float(med), time_ms_q1=float(q1), time_ms_q3=float(q3),
+                    time_ms_min=min(self.wall) * 1e3, time_ms_max=max(self.wall) * 1e3,
+                    cpu_ms=statistics.median(self.cpu) * 1e3, repeats=len(self.wall))
+
+
+def time_interleaved(renders: Sequence[Callable[[], object]], rounds: int = 5,
+                     min_time: float = 0.01, max_burst: int = 10) -> list:
+    """Time several render calls fairly on a busy machine.
+
+    Each call is made once untimed (warm-up); then ``rounds`` rounds, each making every call
+    in turn, ``b`` times back to back, with ``b`` chosen from the warm-up so a burst lasts at
+    least ``min_time`` seconds (1 <= b <= ``max_burst``). Every call is timed on its own, so a
+    point's samples are spread over the whole measurement and a burst of load from other
+    processes hits every point alike. Garbage collection is off while timing.
+
+    Returns one :class:`Timing` per call.
+    """
+    bursts = []
+    for render in renders:
+        t0 = time.perf_counter()
+        render()
+        dt = time.perf_counter() - t0
+        bursts.append(int(min(max_burst, max(1, math.ceil(min_time / max(dt, 1e-9))))))
+    out = [Timing() for _ in renders]
     was_enabled = gc.isenabled()
+    gc.collect()
     gc.disable()
     try:
-        start = time.perf_counter()
-        while len(times) < repeats or (time.perf_counter() - start < min_time and len(times) < max_repeats):
-            t0 = time.perf_counter()
-            result = render()
-            times.append(time.perf_counter() - t0)
+        for _ in range(max(0, int(rounds))):
+            for render, burst, timing in zip(renders, bursts, out):
+                for _ in range(burst):
+                    c0 = time.process_time()
+                    t0 = time.perf_counter()
+                    render()
+                    timing.wall.append(time.perf_counter() - t0)
+                    timing.cpu.append(time.process_time() - c0)
     finally:
         if was_enabled:
             gc.enable()
-    return statistics.median(times), min(times), max(times), len(times), result
+    return out
+
+
+def time_frames(render: Callable[[], object], repeats: int = 5, min_time: float = 0.0,
+                max_repeats: int = 50) -> tuple:
+    """Time one render call: once untimed (warm-up), then ``repeats`` times (more, up to
+    ``max_repeats``, until ``min_time`` seconds have been spent). Returns (:class:`Timing`,
+    last result). ``repeats=0`` renders once, untimed (no samples)."""
+    result = render()
+    timing = Timing()
+    if repeats <= 0:
+        return timing, result
+    was_enabled = gc.isenabled()
+    gc.collect()
+    gc.disable()
+    try:
+        start = time.perf_counter()
+        while (len(timing.wall) < repeats
+               or (time.perf_counter() - start < min_time and len(timing.wall) < max_repeats)):
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            result = render()
+            timing.wall.append(time.perf_counter() - t0)
+            timing.cpu.append(time.process_time() - c0)
+    finally:
+        if was_enabled:
+            gc.enable()
+    return timing, result
+
+
+def _point(case: SurfaceCase, level: int, alg: Algorithm, shininess: float, frame, triangles: int,
+           timing: Timing, cache: AnalyticCache) -> StudyPoint:
+    from .metrics import compare
+    w, h = frame.width, frame.height
+    ref, ref_mask = cache.image(case, w, h, shininess)
+    m = compare(frame.color, frame.mask, ref, ref_mask)
+    return StudyPoint(
+        surface=case.name, level=level, tessellation=case.labels[level], triangles=int(triangles),
+        rasterized=int(frame.info["triangles"]), algorithm=alg.name, shininess=float(shininess),
+        width=w, height=h, **timing.summary_ms(), threads=int(frame.info["threads"]),
+        rmse=m.rmse, psnr=m.psnr, max_abs=m.max_abs, mean_abs=m.mean_abs, iou=m.iou,
+        highlight_peak_error=m.highlight_peak_error, highlight_pos_error=m.highlight_pos_error,
+        n_common=m.n_common)
 
 
 def measure_point(case, level: int, algorithm, shininess: float, renderer, mesh, *,
                   cache: AnalyticCache, repeats: int = 5, min_time: float = 0.0,
-                  threads: int | None = None, triangles: int | None = None) -> StudyPoint:
-    """Time one algorithm on one mesh (``renderer`` sets the size) and compare the last frame
-    with the cached analytic image."""
-    from .metrics import compare
+                  threads: int | None = None) -> StudyPoint:
+    """Time one algorithm on one mesh (``renderer`` sets the size; see :func:`time_frames`)
+    and compare the last frame with the cached analytic image."""
     case = _case(case)
     alg = _algorithm(algorithm)
-    w, h = renderer.width, renderer.height
-    scene = alg.scene(mesh, material(shininess), case.camera(w, h), lights(), AMBIENT)
-    med, lo, hi, count, frame = time_frames(lambda: alg.render(renderer, scene, threads),
-                                            repeats, min_time)
-    ref, ref_mask = cache.image(case, w, h, shininess)
-    m = compare(frame.color, frame.mask, ref, ref_mask)
-    return StudyPoint(
-        surface=case.name, level=level, tessellation=case.labels[level],
-        triangles=int(triangles if triangles is not None else len(mesh.faces)),
-        rasterized=int(frame.info["triangles"]), algorithm=alg.name, shininess=float(shininess),
-        width=w, height=h, time_ms=med * 1e3, time_ms_min=lo * 1e3, time_ms_max=hi * 1e3,
-        repeats=count, threads=int(frame.info["threads"]), rmse=m.rmse, psnr=m.psnr,
-        max_abs=m.max_abs, mean_abs=m.mean_abs, iou=m.iou,
-        highlight_peak_error=m.highlight_peak_error, highlight_pos_error=m.highlight_pos_error,
-        n_common=m.n_common)
+    scene = alg.scene(mesh, material(shininess), case.camera(renderer.width, renderer.height),
+                      lights(), AMBIENT)
+    timing, frame = time_frames(lambda: alg.render(renderer, scene, threads), repeats, min_time)
+    return _point(case, level, alg, shininess, frame, len(mesh.faces), timing, cache)
 
 
 def _mesh(case: SurfaceCase, level: int):
@@ -387,10 +453,15 @@ def _mesh(case: SurfaceCase, level: int):
 
 def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DEFAULT_ALGORITHMS,
               shininess: Iterable[float] = SHININESS, sizes: Iterable = SIZES,
-              levels: int | Sequence[int] | None = None, repeats: int = 5, min_time: float = 0.05,
+              levels: int | Sequence[int] | None = None, repeats: int = 5, min_time: float = 0.01,
               threads: int | None = None, cache: AnalyticCache | None = None,
               progress: Callable[[str], None] | None = None) -> list:
     """Measure every point of the study.
+
+    For each surface and image size, one :class:`rasterkern.Renderer` renders every
+    (level, algorithm, shininess) scene; the scenes are timed together, interleaved (see
+    :func:`time_interleaved`), then each is rendered once more and compared with the
+    analytic image.
 
     Args:
         surfaces: names (or :class:`SurfaceCase` objects) of :data:`SURFACES`.
@@ -398,9 +469,10 @@ def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DE
         shininess: exponents n.
         sizes: image sizes, each an int (square) or (width, height).
         levels: None for every level, an int k for the first k levels, or level indices.
-        repeats: minimum timed renders per point (after a warm-up render); 0 renders each
-            point once, untimed (time NaN), for accuracy-only runs;
-        min_time: ... and at least this many seconds of them (at most 50 renders).
+        repeats: timing rounds (each point gets at least this many samples); 0 skips timing
+            (times NaN), for accuracy-only runs.
+        min_time: seconds a point's burst of renders lasts at least, per round (at most 10
+            renders a burst).
         threads: kernel threads (default: Numba's setting).
         cache: analytic images to reuse (a new cache if None).
         progress: called with a line of text per surface, size and level.
@@ -419,27 +491,37 @@ def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DE
     points = []
     for case in cases:
         idx = _levels(case, levels)
+        meshes = {level: _mesh(case, level) for level in idx}
         for w, h in size_list:
             renderer = rk.Renderer(w, h)
+            cam = case.camera(w, h)
             t0 = time.perf_counter()
             for n in ns:
                 cache.image(case, w, h, n)
             if progress:
                 progress(f"{case.name} {w}x{h}: analytic reference {time.perf_counter() - t0:.1f} s")
-            for level in idx:
-                t0 = time.perf_counter()
-                mesh = _mesh(case, level)
-                for alg in algs:
-                    for n in ns:
-                        points.append(measure_point(case, level, alg, n, renderer, mesh, cache=cache,
-                                                    repeats=repeats, min_time=min_time,
-                                                    threads=threads))
+            jobs = [(level, alg, n, alg.scene(meshes[level], material(n), cam, lights(), AMBIENT))
+                    for level in idx for alg in algs for n in ns]
+            renders = [(lambda alg=alg, scene=scene: alg.render(renderer, scene, threads))
+                       for _, alg, _, scene in jobs]
+            t0 = time.perf_counter()
+            if repeats > 0:
+                timings = time_interleaved(renders, repeats, min_time)
                 if progress:
-                    best = {a.name: max(p.psnr for p in points[-len(algs) * len(ns):]
-                                        if p.algorithm == a.name) for a in algs}
-                    text = ", ".join(f"{k} {v:.1f}" for k, v in best.items())
+                    progress(f"{case.name} {w}x{h}: timed {len(jobs)} points in "
+                             f"{time.perf_counter() - t0:.1f} s")
+            else:
+                timings = [Timing() for _ in jobs]
+            for (level, alg, n, _), render, timing in zip(jobs, renders, timings):
+                frame = render()
+                points.append(_point(case, level, alg, n, frame, len(meshes[level].faces), timing, cache))
+            if progress:
+                for level in idx:
+                    pts = [p for p in points[-len(jobs):] if p.level == level]
+                    best = ", ".join(f"{a.name} {max(p.psnr for p in pts if p.algorithm == a.name):.1f}"
+                                     for a in algs)
                     progress(f"{case.name} {w}x{h} {case.labels[level]} ({case.triangles(level)} tris): "
-                             f"best PSNR {text} dB [{time.perf_counter() - t0:.1f} s]")
+                             f"best PSNR {best} dB")
     pareto_fronts(points)
     return points
 

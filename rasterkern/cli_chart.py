@@ -19,7 +19,7 @@ import time
 # --quick: a small set for CI and tests (seconds, not minutes)
 QUICK = {"surfaces": ("sphere", "torus"), "levels": 4, "shininess": (8.0, 32.0, 128.0),
          "sizes": ((128, 128),), "repeats": 3, "min_time": 0.0, "precision_levels": 3}
-FULL = {"repeats": 5, "min_time": 0.1, "precision_levels": 5}
+FULL = {"repeats": 7, "min_time": 0.01, "precision_levels": 5}
 
 
 def _float_list(text: str) -> tuple:
@@ -100,7 +100,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--levels", type=_positive_int, metavar="N",
                    help="only the N coarsest tessellation levels of each surface")
     p.add_argument("--repeats", type=_positive_int, metavar="N",
-                   help="timed renders per point, at least (default: 5; the median is charted)")
+                   help="timing rounds: every point is timed N times or more, interleaved with the "
+                        "others (default: 7; the median is charted)")
     p.add_argument("--threads", type=_positive_int, metavar="N", help="kernel threads (default: all cores)")
     p.add_argument("--precision-levels", type=_nonnegative_int, metavar="N",
                    help="levels for the float32-vs-float64 study (slow float64 reference; default 5, "
@@ -158,7 +159,7 @@ def run(args) -> int:
     sizes_txt = ", ".join(f"{w}x{h}" for w, h in cfg["sizes"])
     say(f"speed against accuracy: surfaces {', '.join(cfg['surfaces'])}; algorithms "
         f"{', '.join(algorithms)}; n = {', '.join(f'{n:g}' for n in cfg['shininess'])}; sizes {sizes_txt}; "
-        f"{threads} threads, median of >= {cfg['repeats']} renders")
+        f"{threads} threads, median of >= {cfg['repeats']} interleaved renders per point")
     say(f"load average before: {_load()}")
     t0 = time.perf_counter()
     cache = acc.AnalyticCache()

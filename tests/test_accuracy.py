@@ -195,8 +195,8 @@ def test_cheapest_and_triangles_to_match():
 def test_algorithm_registry_accepts_new_entries():
     class Doubled(acc.Algorithm):
         def render(self, renderer, scene, threads=None):
-            frame = super().render(renderer, scene, threads)
-            frame.color[...] *= 2.0
+            frame = super().render(renderer, scene, threads).copy()
+            frame.color *= 2.0
             return frame
 
     acc.register_algorithm(Doubled("phong-doubled", "phong"))
