@@ -15,6 +15,8 @@ _invalidate_stale_kernels()
 
 from .camera import Camera, OrthographicCamera  # noqa: E402
 from .render import Frame, Renderer, render  # noqa: E402
+from .shader_kernels import ShaderError  # noqa: E402
+from .shaders import shader  # noqa: E402
 from .scene import (DirectionalLight, Material, Mesh, PointLight, Scene, SceneObject, as_mesh,
                     camera_for, transform_matrix)
 
@@ -23,7 +25,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Camera", "OrthographicCamera", "PointLight", "DirectionalLight", "Material", "Mesh",
     "SceneObject", "Scene", "Renderer", "Frame", "render", "load_scene", "as_mesh", "camera_for",
-    "transform_matrix", "__version__",
+    "transform_matrix", "shader", "ShaderError", "__version__",
 ]
 
 

@@ -31,7 +31,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .reflection import shade, view_vector
+from .reflection import view_vector
+from .shaders import phong as pixel_shader  # SHADER-IMPORT
 from .triangle_setup import BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, PHONG, _ceil_int
 
 _ZERO = np.float32(0.0)
@@ -53,170 +54,183 @@ def _inverse_slope(xa, ya, xb, yb):
 @njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
-                   lights, material, view, color, zbuf, face_id, dirty):
-    """Rasterise and shade every binned triangle of one object into the frame buffer.
+                   lights, material, view, camera, color, zbuf, face_id, dirty):
+    """Rasterise and shade every binned triangle of one object into the frame buffer, with
+    the built-in reflection model (see :func:`fill_band` for the arguments)."""
+    for bnd in prange(n_bands):
+        fill_band(mode, write_color, bnd, band_height, band_start, bins,
+                  tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+                  lights, material, view, camera, color, zbuf, face_id, dirty)
+
+
+@njit(cache=True, error_model="numpy")
+def fill_band(mode, write_color, bnd, band_height, band_start, bins,
+              tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+              lights, material, view, camera, color, zbuf, face_id, dirty):
+    """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
+    ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
+    for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
 
     Args:
         mode: FLAT, GOURAUD or PHONG (WIREFRAME fills depth only, for hidden-line removal).
         write_color: if False only depth is written (hidden-line occluder), face_id set to -1.
-        band_height, n_bands: the band layout; band_start: (n_bands + 1,) and bins: (E,) int32
-            from binning.
+        band_height: rows per band; band_start: (n_bands + 1,) and bins: (E,) int32 from binning.
         tri_*: the setup records (see :mod:`rasterkern.triangle_setup`).
         face_offset: added to face indices written to ``face_id`` (objects share one buffer).
-        lights, material, view: packed reflection-model inputs.
+        lights, material, view: packed reflection-model inputs; camera: packed shader camera.
         color: (H, W, 3) float32, zbuf: (H, W) float32 depth keys (larger is nearer),
-        face_id: (H, W) int32 — updated in place.
+        face_id: (H, W) int32 — updated in place, rows of this band only.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
             here so the next clear can stop there.
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
-    for bnd in prange(n_bands):
-        band_lo = bnd * band_height
-        band_hi = min(band_lo + band_height, height)
-        for k in range(band_start[bnd], band_start[bnd + 1]):
-            t = bins[k]
-            row0 = max(tri_rows[t, 0], band_lo)
-            row1 = min(tri_rows[t, 1], band_hi)
-            if row0 >= row1:
+    band_lo = bnd * band_height
+    band_hi = min(band_lo + band_height, height)
+    for k in range(band_start[bnd], band_start[bnd + 1]):
+        t = bins[k]
+        row0 = max(tri_rows[t, 0], band_lo)
+        row1 = min(tri_rows[t, 1], band_hi)
+        if row0 >= row1:
+            continue
+        x0 = tri_xy[t, 0]
+        y0 = tri_xy[t, 1]
+        x1 = tri_xy[t, 2]
+        y1 = tri_xy[t, 3]
+        x2 = tri_xy[t, 4]
+        y2 = tri_xy[t, 5]
+        s02 = _inverse_slope(x0, y0, x2, y2)
+        s01 = _inverse_slope(x0, y0, x1, y1)
+        s12 = _inverse_slope(x1, y1, x2, y2)
+        long_left = x0 + (y1 - y0) * s02 < x1
+        fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
+        planes = tri_planes[t]
+        fnx = tri_normal[t, 0]
+        fny = tri_normal[t, 1]
+        fnz = tri_normal[t, 2]
+        for row in range(row0, row1):
+            yc = row + 0.5
+            xlong = x0 + (yc - y0) * s02
+            if yc < y1:
+                xshort = x0 + (yc - y0) * s01
+            else:
+                xshort = x1 + (yc - y1) * s12
+            if long_left:
+                xs = _ceil_int(xlong - 0.5)
+                xe = _ceil_int(xshort - 0.5)
+            else:
+                xs = _ceil_int(xshort - 0.5)
+                xe = _ceil_int(xlong - 0.5)
+            if xs < 0:
+                xs = 0
+            if xe > width:
+                xe = width
+            if xs >= xe:
                 continue
-            x0 = tri_xy[t, 0]
-            y0 = tri_xy[t, 1]
-            x1 = tri_xy[t, 2]
-            y1 = tri_xy[t, 3]
-            x2 = tri_xy[t, 4]
-            y2 = tri_xy[t, 5]
-            s02 = _inverse_slope(x0, y0, x2, y2)
-            s01 = _inverse_slope(x0, y0, x1, y1)
-            s12 = _inverse_slope(x1, y1, x2, y2)
-            long_left = x0 + (y1 - y0) * s02 < x1
-            fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
-            planes = tri_planes[t]
-            fnx = tri_normal[t, 0]
-            fny = tri_normal[t, 1]
-            fnz = tri_normal[t, 2]
-            for row in range(row0, row1):
-                yc = row + 0.5
-                xlong = x0 + (yc - y0) * s02
-                if yc < y1:
-                    xshort = x0 + (yc - y0) * s01
-                else:
-                    xshort = x1 + (yc - y1) * s12
-                if long_left:
-                    xs = _ceil_int(xlong - 0.5)
-                    xe = _ceil_int(xshort - 0.5)
-                else:
-                    xs = _ceil_int(xshort - 0.5)
-                    xe = _ceil_int(xlong - 0.5)
-                if xs < 0:
-                    xs = 0
-                if xe > width:
-                    xe = width
-                if xs >= xe:
-                    continue
-                if xs < dirty[row, 0]:
-                    dirty[row, 0] = xs
-                if xe > dirty[row, 1]:
-                    dirty[row, 1] = xe
-                ddx = np.float32(xs + 0.5 - x0)
-                ddy = np.float32(yc - y0)
-                zrow = zbuf[row]
-                frow = face_id[row]
-                crow = color[row]
-                key = planes[0, 0] + planes[0, 1] * ddx + planes[0, 2] * ddy
-                dkey = planes[0, 1]
-                if not write_color:
-                    for x in range(xs, xe):
-                        if key > zrow[x]:
-                            zrow[x] = key
-                            frow[x] = fid
-                        key += dkey
-                elif mode == FLAT:
-                    r = planes[2, 0]
-                    g = planes[3, 0]
-                    b = planes[4, 0]
-                    for x in range(xs, xe):
-                        if key > zrow[x]:
-                            zrow[x] = key
-                            frow[x] = fid
-                            crow[x, 0] = r
-                            crow[x, 1] = g
-                            crow[x, 2] = b
-                        key += dkey
-                elif mode == GOURAUD:
-                    q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
-                    dq = planes[1, 1]
-                    ir = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
-                    ig = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
-                    ib = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
-                    dir_ = planes[2, 1]
-                    dig = planes[3, 1]
-                    dib = planes[4, 1]
-                    for x in range(xs, xe):
-                        if key > zrow[x]:
-                            zrow[x] = key
-                            frow[x] = fid
-                            iq = _ONE / q
-                            crow[x, 0] = ir * iq
-                            crow[x, 1] = ig * iq
-                            crow[x, 2] = ib * iq
-                        key += dkey
-                        q += dq
-                        ir += dir_
-                        ig += dig
-                        ib += dib
-                else:  # PHONG
-                    q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
-                    dq = planes[1, 1]
-                    nx = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
-                    ny = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
-                    nz = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
-                    px = planes[5, 0] + planes[5, 1] * ddx + planes[5, 2] * ddy
-                    py = planes[6, 0] + planes[6, 1] * ddx + planes[6, 2] * ddy
-                    pz = planes[7, 0] + planes[7, 1] * ddx + planes[7, 2] * ddy
-                    dnx = planes[2, 1]
-                    dny = planes[3, 1]
-                    dnz = planes[4, 1]
-                    dpx = planes[5, 1]
-                    dpy = planes[6, 1]
-                    dpz = planes[7, 1]
-                    for x in range(xs, xe):
-                        if key > zrow[x]:
-                            zrow[x] = key
-                            frow[x] = fid
-                            # the stepped normal is N·q: divide by q first, so the length
-                            # test applies to N itself at any depth (and N·q cannot overflow
-                            # when squared)
-                            iq = _ONE / q
-                            mx = nx * iq
-                            my = ny * iq
-                            mz = nz * iq
-                            len2 = mx * mx + my * my + mz * mz
-                            if len2 > _MIN_NORMAL2:
-                                inv = _ONE / math.sqrt(len2)
-                                ux = mx * inv
-                                uy = my * inv
-                                uz = mz * inv
-                            else:
-                                ux = fnx
-                                uy = fny
-                                uz = fnz
-                            wx = px * iq
-                            wy = py * iq
-                            wz = pz * iq
-                            vx, vy, vz = view_vector(wx, wy, wz, view)
-                            r, g, b = shade(ux, uy, uz, wx, wy, wz, vx, vy, vz, lights, material)
-                            crow[x, 0] = r
-                            crow[x, 1] = g
-                            crow[x, 2] = b
-                        key += dkey
-                        q += dq
-                        nx += dnx
-                        ny += dny
-                        nz += dnz
-                        px += dpx
-                        py += dpy
-                        pz += dpz
+            if xs < dirty[row, 0]:
+                dirty[row, 0] = xs
+            if xe > dirty[row, 1]:
+                dirty[row, 1] = xe
+            ddx = np.float32(xs + 0.5 - x0)
+            ddy = np.float32(yc - y0)
+            zrow = zbuf[row]
+            frow = face_id[row]
+            crow = color[row]
+            key = planes[0, 0] + planes[0, 1] * ddx + planes[0, 2] * ddy
+            dkey = planes[0, 1]
+            if not write_color:
+                for x in range(xs, xe):
+                    if key > zrow[x]:
+                        zrow[x] = key
+                        frow[x] = fid
+                    key += dkey
+            elif mode == FLAT:
+                r = planes[2, 0]
+                g = planes[3, 0]
+                b = planes[4, 0]
+                for x in range(xs, xe):
+                    if key > zrow[x]:
+                        zrow[x] = key
+                        frow[x] = fid
+                        crow[x, 0] = r
+                        crow[x, 1] = g
+                        crow[x, 2] = b
+                    key += dkey
+            elif mode == GOURAUD:
+                q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
+                dq = planes[1, 1]
+                ir = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
+                ig = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
+                ib = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
+                dir_ = planes[2, 1]
+                dig = planes[3, 1]
+                dib = planes[4, 1]
+                for x in range(xs, xe):
+                    if key > zrow[x]:
+                        zrow[x] = key
+                        frow[x] = fid
+                        iq = _ONE / q
+                        crow[x, 0] = ir * iq
+                        crow[x, 1] = ig * iq
+                        crow[x, 2] = ib * iq
+                    key += dkey
+                    q += dq
+                    ir += dir_
+                    ig += dig
+                    ib += dib
+            else:  # PHONG
+                q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
+                dq = planes[1, 1]
+                nx = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
+                ny = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
+                nz = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
+                px = planes[5, 0] + planes[5, 1] * ddx + planes[5, 2] * ddy
+                py = planes[6, 0] + planes[6, 1] * ddx + planes[6, 2] * ddy
+                pz = planes[7, 0] + planes[7, 1] * ddx + planes[7, 2] * ddy
+                dnx = planes[2, 1]
+                dny = planes[3, 1]
+                dnz = planes[4, 1]
+                dpx = planes[5, 1]
+                dpy = planes[6, 1]
+                dpz = planes[7, 1]
+                for x in range(xs, xe):
+                    if key > zrow[x]:
+                        zrow[x] = key
+                        frow[x] = fid
+                        # the stepped normal is N·q: divide by q first, so the length
+                        # test applies to N itself at any depth (and N·q cannot overflow
+                        # when squared)
+                        iq = _ONE / q
+                        mx = nx * iq
+                        my = ny * iq
+                        mz = nz * iq
+                        len2 = mx * mx + my * my + mz * mz
+                        if len2 > _MIN_NORMAL2:
+                            inv = _ONE / math.sqrt(len2)
+                            ux = mx * inv
+                            uy = my * inv
+                            uz = mz * inv
+                        else:
+                            ux = fnx
+                            uy = fny
+                            uz = fnz
+                        wx = px * iq
+                        wy = py * iq
+                        wz = pz * iq
+                        vx, vy, vz = view_vector(wx, wy, wz, view)
+                        r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
+                                               lights, material, camera)
+                        crow[x, 0] = r
+                        crow[x, 1] = g
+                        crow[x, 2] = b
+                    key += dkey
+                    q += dq
+                    nx += dnx
+                    ny += dny
+                    nz += dnz
+                    px += dpx
+                    py += dpy
+                    pz += dpz
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -15,11 +15,11 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
 * ``lights``: (L, 7) float32 rows ``[kind, x, y, z, r, g, b]``; kind 0 is a point light with
   (x, y, z) its position, kind 1 a directional light with (x, y, z) the unit vector *towards*
   the light (L = −direction of travel); r, g, b its intensity Ii.
-* ``material``: (14,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m]`` where
+* ``material``: (22,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m, p0..p7]`` where
   A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
   2**20 (then x^n is computed by repeated squaring, a handful of multiplies instead of a pow
   call; its float32 rounding is of the same order as pow's, see :func:`specular_power`) and
-  −1 otherwise.
+  −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
 * ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
   an orthographic camera whose unit view vector V is (x, y, z) everywhere.
 """
@@ -168,16 +168,18 @@ def pack_lights(lights) -> np.ndarray:
 
 
 def pack_material(material: Material, ambient) -> np.ndarray:
-    """(14,) float32 packed material, with the ambient term ka·Ia·C folded in."""
+    """(22,) float32 packed material, with the ambient term ka·Ia·C folded in."""
     ia = np.asarray(ambient, dtype=np.float64)
     c = np.asarray(material.color, dtype=np.float64)
-    out = np.empty(14, dtype=np.float32)
+    out = np.zeros(22, dtype=np.float32)
     out[0:4] = (material.ka, material.kd, material.ks, material.shininess)
     out[4:7] = c
     out[7:10] = material.specular_color
     out[10:13] = material.ka * ia * c
     n = material.shininess
     out[13] = n if (n == int(n) and n <= MAX_SQUARING_EXPONENT) else -1.0
+    params = getattr(material, "shader_params", ())
+    out[14:14 + len(params)] = params
     return out
 
 

@@ -18,6 +18,7 @@ from .camera import Camera, OrthographicCamera
 from .framebuffer import Framebuffer
 from .output import save_image
 from .reflection import pack_lights, pack_material, pack_view
+from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
                     default_lights_for, iter_lights)
 from .validate import positive_int, rgb
@@ -133,7 +134,7 @@ class Renderer:
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
                ambient=None, shading: str | None = None, interpolation: str = "perspective",
                cull_backfaces: bool = True, wireframe: str = "hidden",
-               threads: int | None = None) -> Frame:
+               threads: int | None = None, shader=None) -> Frame:
         """Render ``scene`` (an :class:`rk.Scene`, or a mesh: rk.Mesh, trimesh.Trimesh,
         trimesh.Scene or a (vertices, faces) pair).
 
@@ -150,9 +151,11 @@ class Renderer:
             cull_backfaces: drop faces seen from behind; if False they are lit with flipped normals.
             wireframe: "hidden" (edges depth-tested against the object's own surface) or "all".
             threads: number of threads for the kernels (default: Numba's setting).
+            shader: a shading function (or built-in shader name) for every object, replacing
+                their materials' own; see :mod:`rasterkern.shaders`.
         """
         scene = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
-                          shading=shading)
+                          shading=shading, shader=shader)
         check_interpolation(interpolation)
         if wireframe not in WIREFRAME_STYLES:
             raise ValueError(f"wireframe must be one of {', '.join(WIREFRAME_STYLES)}; got {wireframe!r}")
@@ -193,6 +196,7 @@ class Renderer:
         clip_matrix = cam.clip_matrix()
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
+        camera_block = pack_camera(cam)
         guard = 1.0 + 2.0 * GUARD_MARGIN / max(self.width, self.height)
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
@@ -214,15 +218,17 @@ class Renderer:
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
                                       world, normals, clip)
+            kernels = _kernels_for(obj, mode)
             if mode == ts.GOURAUD:
                 front = ws.get("int_front", (nv, 3), np.float32)
-                vertex.shade_vertices(world, normals, np.float32(1.0), packed_lights, material, view, front)
+                kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
+                                       view, camera_block, front)
                 if obj_cull:
                     back = front
                 else:
                     back = ws.get("int_back", (nv, 3), np.float32)
-                    vertex.shade_vertices(world, normals, np.float32(-1.0), packed_lights, material,
-                                          view, back)
+                    kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
+                                           material, view, camera_block, back)
             else:
                 front = back = ws.get("int_none", (1, 3), np.float32)
             timings["vertex"] += time.perf_counter() - t
@@ -266,16 +272,16 @@ class Renderer:
                         raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
                                               tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
                                               face_offset, packed_lights, material, view,
-                                              fb.color, fb.zbuf, fb.face_id, fb.dirty)
+                                              camera_block, fb.color, fb.zbuf, fb.face_id, fb.dirty)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
                                       fb.dirty)
                 else:
-                    raster.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
-                                          tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
-                                          face_offset, packed_lights, material, view,
-                                          fb.color, fb.zbuf, fb.face_id, fb.dirty)
+                    kernels.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
+                                           tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
+                                           face_offset, packed_lights, material, view,
+                                           camera_block, fb.color, fb.zbuf, fb.face_id, fb.dirty)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
@@ -294,7 +300,25 @@ class Renderer:
                      resolve_depth=resolve_depth, renderer=self, serial=self._serial)
 
 
-def _as_scene(scene, *, camera, lights, material, ambient, shading) -> Scene:
+class _BuiltinKernels:
+    """The built-in reflection model's kernels (what a shader's generated module also offers)."""
+    fill_triangles = staticmethod(raster.fill_triangles)
+    shade_vertices = staticmethod(vertex.shade_vertices)
+
+
+def _kernels_for(obj: SceneObject, mode: int):
+    """The kernels that shade ``obj``: the built-in ones, or those compiled for its shader."""
+    shader = obj.material.shader
+    if shader is None or mode in (ts.WIREFRAME,):
+        return _BuiltinKernels
+    if mode == ts.FLAT:
+        raise ValueError(f"object {obj.name or ''!r}: a shader runs per pixel (shading='phong') or per "
+                         "vertex (shading='gouraud'), not with flat shading")
+    from .shader_kernels import kernels_for
+    return kernels_for(shader)
+
+
+def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None) -> Scene:
     """Wrap whatever ``render`` was given in a Scene, applying the overrides."""
     if shading is not None:
         check_shading(shading)
@@ -305,6 +329,15 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading) -> Scene:
         is_tscene = isinstance(scene, trimesh.Scene)
     except ImportError:  # pragma: no cover
         is_tscene = False
+    if shader is not None:
+        from dataclasses import replace
+        from .shader_kernels import check_shader
+        shader = check_shader(shader)
+        base = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
+                         shading=shading)
+        base.objects = [SceneObject(o.mesh, replace(o.material, shader=shader), o.shading,
+                                    o.transform, o.name) for o in base.objects]
+        return base
     if isinstance(scene, Scene):
         objects = scene.objects
         if shading is not None or material is not None:
@@ -323,7 +356,7 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading) -> Scene:
 def render(scene, camera=None, *, lights=None, material: Material | None = None, ambient=None,
            shading: str | None = None, interpolation: str = "perspective",
            cull_backfaces: bool = True, wireframe: str = "hidden",
-           threads: int | None = None) -> Frame:
+           threads: int | None = None, shader=None) -> Frame:
     """Render one frame; see :meth:`Renderer.render` for the arguments.
 
     The image size comes from the camera (the scene's, or ``camera``); without any camera a
@@ -339,7 +372,8 @@ def render(scene, camera=None, *, lights=None, material: Material | None = None,
     renderer = Renderer(width, height)
     frame = renderer.render(scene, camera, lights=lights, material=material, ambient=ambient,
                             shading=shading, interpolation=interpolation,
-                            cull_backfaces=cull_backfaces, wireframe=wireframe, threads=threads)
+                            cull_backfaces=cull_backfaces, wireframe=wireframe, threads=threads,
+                            shader=shader)
     # the renderer is private to this call: the frame takes over its buffers, writable
     fb = renderer.framebuffer
     resolve_into_buffer = frame._resolve_depth

@@ -81,6 +81,10 @@ class Material:
         specular_color: S, RGB, scales the specular term.
         normalize: if True, enforce the lecture's ka + kd + ks = 1 by *rescaling* the three
             coefficients proportionally (an all-zero triple is rejected).
+        shader: a shading function used instead of the built-in model (Gouraud: per vertex,
+            Phong: per pixel) — a Numba function (see :mod:`rasterkern.shaders`) or the name of
+            a built-in one: "phong", "blinn_phong", "toon", "normals", "depth".
+        shader_params: up to 8 numbers handed to the shader (material slots p0..p7).
     """
 
     ka: float = 0.1
@@ -90,6 +94,8 @@ class Material:
     color: object = (1.0, 1.0, 1.0)
     specular_color: object = (1.0, 1.0, 1.0)
     normalize: bool = False
+    shader: object = None
+    shader_params: tuple = ()
 
     def __post_init__(self) -> None:
         ka = nonnegative_number(self.ka, "material ka")
@@ -106,6 +112,13 @@ class Material:
         object.__setattr__(self, "shininess", nonnegative_number(self.shininess, "material shininess"))
         object.__setattr__(self, "color", tuple(rgb(self.color, "material color")))
         object.__setattr__(self, "specular_color", tuple(rgb(self.specular_color, "material specular_color")))
+        from .shader_kernels import check_shader
+        object.__setattr__(self, "shader", check_shader(self.shader))
+        params = tuple(finite_number(v, f"material shader_params[{i}]")
+                       for i, v in enumerate(self.shader_params))
+        if len(params) > 8:
+            raise ValueError(f"material shader_params holds at most 8 numbers, got {len(params)}")
+        object.__setattr__(self, "shader_params", params)
 
     @property
     def is_specular(self) -> bool:

@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .reflection import shade, view_vector
+from .reflection import view_vector
+from .shaders import phong as vertex_shader  # SHADER-IMPORT
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -61,13 +62,15 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def shade_vertices(world, normals, sign, lights, material, view, intensity_out):
-    """Gouraud's per-vertex intensities.
+def shade_vertices(world, normals, sign, lights, material, view, camera, intensity_out):
+    """Gouraud's per-vertex intensities: ``vertex_shader`` at every vertex (the built-in
+    reflection model here; a module compiled for a user's shader imports that one instead).
 
     Args:
         world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit normals.
         sign: float32, +1 for the front side, -1 to light the back side (normals flipped).
-        lights, material, view: packed as in :mod:`rasterkern.reflection`.
+        lights, material, view: packed as in :mod:`rasterkern.reflection`; camera: packed
+            shader camera (:func:`rasterkern.shaders.pack_camera`).
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
@@ -76,8 +79,8 @@ def shade_vertices(world, normals, sign, lights, material, view, intensity_out):
         py = world[i, 1]
         pz = world[i, 2]
         vx, vy, vz = view_vector(px, py, pz, view)
-        r, g, b = shade(sign * normals[i, 0], sign * normals[i, 1], sign * normals[i, 2],
-                        px, py, pz, vx, vy, vz, lights, material)
+        r, g, b = vertex_shader((sign * normals[i, 0], sign * normals[i, 1], sign * normals[i, 2]),
+                                (px, py, pz), (vx, vy, vz), lights, material, camera)
         intensity_out[i, 0] = r
         intensity_out[i, 1] = g
         intensity_out[i, 2] = b
