@@ -386,7 +386,7 @@ def test_uv_sphere_and_torus_counts():
 
 
 def test_registry_and_defaults():
-    assert set(P.PRIMITIVES) == {"icosphere", "uv_sphere", "torus", "ellipsoid"}
+    assert set(P.PRIMITIVES) == {"icosphere", "uv_sphere", "torus", "ellipsoid", "plane"}
     assert P.defaults("torus")["minor_radius"] == 0.35
     np.testing.assert_array_equal(P.make("icosphere", subdivisions=1).faces, P.icosphere(1).faces)
 
