@@ -44,7 +44,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-cull", action="store_true", help="draw back faces (lit with flipped normals)")
     p.add_argument("--wireframe", choices=("hidden", "all"), default="hidden",
                    help="wireframe edges hidden by the surface (default) or all edges")
+    p.add_argument("--shader", metavar="MODULE:FUNCTION",
+                   help="shade with this function (imports and runs that module: an explicit "
+                        "opt-in), or a built-in shader: phong, blinn_phong, toon, normals, depth")
     p.add_argument("--stats", action="store_true", help="print triangle counts and stage timings")
+
+
+def load_shader(spec: str):
+    """A built-in shader name, or ``module:function`` imported from the current directory or
+    the module path (this runs the module's code: the user asked for it by name)."""
+    from .shaders import BUILTIN
+    if spec in BUILTIN:
+        return spec
+    module, sep, func = spec.partition(":")
+    if not sep or not module or not func:
+        raise ValueError(f"--shader must be a built-in name ({', '.join(BUILTIN)}) or MODULE:FUNCTION, got {spec!r}")
+    import importlib
+    if "" not in sys.path:
+        sys.path.insert(0, "")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"--shader {spec}: cannot import module {module!r}: {exc}") from None
+    fn = getattr(mod, func, None)
+    if fn is None:
+        raise ValueError(f"--shader {spec}: module {module!r} has no function {func!r}")
+    return fn
 
 
 def run(args) -> int:
@@ -59,9 +84,10 @@ def run(args) -> int:
     scene = load_scene(args.scene if args.scene else default_scene_path())
     if args.size:
         scene.camera = scene.camera.with_size(*args.size)
+    shader = load_shader(args.shader) if args.shader else None
     t1 = time.perf_counter()
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,
-                      cull_backfaces=not args.no_cull, wireframe=args.wireframe)
+                      cull_backfaces=not args.no_cull, wireframe=args.wireframe, shader=shader)
     t2 = time.perf_counter()
     frame.save(args.output)
     t3 = time.perf_counter()

@@ -84,15 +84,28 @@ def _probe(shader) -> None:
     try:
         out = call(shader, vec, vec, vec, np.zeros((1, 7), f32), np.zeros(22, f32), np.zeros(10, f32))
     except NumbaError as exc:
-        reason = " ".join(str(exc).split())
-        if len(reason) > 600:
-            reason = reason[:600] + " ..."
         raise ShaderError(
-            f"shader {name!r} does not compile as a rasterkern shader: it must run in Numba's "
+            f"shader {name!r} does not compile as a rasterkern shader (it must run in Numba's "
             f"nopython mode, take (n, p, v, lights, material, camera) and return three numbers "
-            f"(r, g, b). Numba says: {reason}") from None
+            f"r, g, b): {_numba_reason(exc)}") from None
     if len(out) != 3:
         raise ShaderError(f"shader {name!r} must return three numbers (r, g, b)")
+
+
+def _numba_reason(exc) -> str:
+    """The informative part of a Numba compile error: its first lines that are not pipeline
+    banners, 'During:' trails or source excerpts."""
+    keep = []
+    for line in str(exc).splitlines():
+        text = line.strip()
+        if (not text or text.startswith(("Failed in ", "During:", "File ", "<source elided>", "^"))
+                or line.startswith("    ")):
+            continue
+        keep.append(" ".join(text.split()))
+        if len(keep) == 2:
+            break
+    reason = " ".join(keep) or " ".join(str(exc).split())
+    return reason if len(reason) <= 400 else reason[:400] + " ..."
 
 
 def _source_key(shader) -> str:
