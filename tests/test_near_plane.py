@@ -1,0 +1,192 @@
+"""The near plane: meshes crossing it are clipped, not wrapped around; meshes behind the eye (or
+nearer than `near`, or beyond `far`) draw nothing; a camera inside a closed mesh sees its inside
+with culling off and nothing with culling on."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import rasterkern as rk
+from rasterkern import primitives
+
+from conftest import (DEFAULT_AMBIENT, DEFAULT_MATERIAL, INTERPOLATIONS, MODES,
+                      check_against_reference, icosphere_mesh, render_references, render_rk,
+                      to_view)
+
+NEAR_RTOL = 1e-5   # depth >= near * (1 - NEAR_RTOL): float32 1/w at the clipped edge
+# Triangles that straddle the eye are clipped to polygons whose depth key 1/w runs from 1/near
+# at the cut to nearly 1/far: a float32 plane (value at a corner + gradients) then carries an
+# absolute error of a few ulps of 1/near, which is a larger *relative* error where 1/w is small.
+# Measured over 40 random scenes like test_random_triangles_around_the_eye: depth 2.3e-5
+# relative, Phong colour 6.7e-5; bounds with margin:
+AROUND_EYE_DEPTH_RTOL = 6e-5
+AROUND_EYE_COLOR_TOL = 2e-4
+
+
+def floor_mesh(size=30.0, segments=6):
+    pl = primitives.plane(size=size, segments=segments, center=(0.0, -1.0, 0.0))
+    return rk.Mesh(pl.vertices, pl.faces, normals=pl.normals)
+
+
+def low_camera(ortho=False, w=96, h=80):
+    """A camera just above a large floor that extends far behind it: the floor's triangles
+    cross the near plane, several have corners behind the eye (w < 0)."""
+    common = dict(eye=(0.3, -0.6, 2.0), target=(0.0, -0.8, -3.0), up=(0.0, 1.0, 0.0), width=w,
+                  height=h, near=0.25, far=40.0)
+    if ortho:
+        return rk.OrthographicCamera(view_height=3.0, **common)
+    return rk.Camera(fov_y=70.0, **common)
+
+
+def lights():
+    return [rk.PointLight((1.0, 1.0, 0.0), (1.0, 0.9, 0.7)), rk.DirectionalLight((0.2, -1.0, -0.4), 0.3)]
+
+
+def _assert_crosses_near(mesh, cam, transform=None):
+    v = mesh.vertices if transform is None else mesh.vertices @ transform[:3, :3].T + transform[:3, 3]
+    depth = -to_view(cam, v)[:, 2]
+    tri_depth = depth[mesh.faces]
+    crossing = (tri_depth.min(axis=1) < cam.near) & (tri_depth.max(axis=1) > cam.near)
+    assert crossing.sum() >= 2, "scene does not exercise near clipping"
+    return tri_depth
+
+
+@pytest.mark.parametrize("ortho", [False, True], ids=["persp", "ortho"])
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+@pytest.mark.parametrize("mode", MODES)
+def test_floor_crossing_near_plane_matches_reference(mode, interpolation, ortho):
+    mesh = floor_mesh()
+    cam = low_camera(ortho)
+    tri_depth = _assert_crosses_near(mesh, cam)
+    if not ortho:
+        assert (tri_depth < 0.0).any(), "some corners should be behind the eye"
+    obj = rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)
+    frame = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, interpolation=interpolation)
+    if not ortho:   # (parallel rays starting below the floor's level miss its front)
+        assert frame.mask[-1].all(), "the floor should fill the bottom row"
+    assert frame.depth[frame.mask].min() >= cam.near * (1.0 - NEAR_RTOL)
+    assert np.isfinite(frame.color).all()
+    check_against_reference([obj], cam, lights(), DEFAULT_AMBIENT, interpolation=interpolation,
+                            min_pixels=1500, what="floor")
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_sphere_sliced_by_near_plane(mode):
+    """The near plane cuts through a sphere: with culling off the inside shows through the cut,
+    lit with flipped normals, as the reference draws it; depth never below near."""
+    mesh = icosphere_mesh(3)
+    # eye 1.6 from the centre: the front cap's view depth runs from 0.6 (middle) to about 0.7
+    # (image corners), so near = 0.65 cuts a hole in it
+    cam = rk.Camera(eye=(0.2, 0.1, 1.5873), target=(0.0, 0.0, 0.0), fov_y=60.0, width=80, height=64,
+                    near=0.65, far=10.0)
+    _assert_crosses_near(mesh, cam)
+    obj = rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)
+    for cull in (True, False):
+        frame = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=cull)
+        assert frame.depth[frame.mask].min() >= cam.near * (1.0 - NEAR_RTOL)
+        check_against_reference([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=cull,
+                                min_pixels=300, what=f"sliced sphere cull={cull}")
+    # culling off shows back faces through the hole the near plane cuts
+    on = render_rk([obj], cam, lights(), DEFAULT_AMBIENT)
+    off = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False)
+    assert off.mask.sum() > on.mask.sum() + 200
+
+
+def test_random_triangles_around_the_eye():
+    """Triangles scattered all around the camera (in front, behind, straddling the eye plane):
+    the reference clips them in clip space; rasterkern must agree pixel for pixel."""
+    rng = np.random.default_rng(21)
+    cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=75.0, width=80, height=64,
+                    near=0.2, far=20.0)
+    for k in range(6):
+        n = 30
+        centres = rng.uniform(-2.0, 2.0, (n, 1, 3))
+        v = (centres + rng.normal(0.0, 1.2, (n, 3, 3))).reshape(-1, 3)
+        nrm = rng.normal(size=v.shape)
+        mesh = rk.Mesh(v, np.arange(3 * n).reshape(-1, 3), normals=nrm)
+        for mode in MODES:
+            obj = rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)
+            frame = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False)
+            assert frame.depth[frame.mask].min() >= cam.near * (1.0 - NEAR_RTOL)
+            check_against_reference([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False,
+                                    min_pixels=100, what=f"around the eye {k}",
+                                    depth_rtol=AROUND_EYE_DEPTH_RTOL, color_tol=AROUND_EYE_COLOR_TOL)
+
+
+# ------------------------------------------------------------------------- nothing to draw
+def _assert_empty(frame, what):
+    assert not frame.mask.any(), f"{what}: {frame.mask.sum()} pixels drawn"
+    assert (frame.face_id == -1).all()
+    assert np.isinf(frame.depth).all()
+    assert not frame.color.any(), f"{what}: colour written"
+
+
+@pytest.mark.parametrize("mode", ["wireframe", "flat", "gouraud", "phong"])
+@pytest.mark.parametrize("cull", [True, False])
+def test_mesh_behind_the_camera_renders_nothing(mode, cull):
+    """A sphere behind the eye — placed where a projection that ignored the sign of w would
+    mirror it into the middle of the image — and a sphere beyond the far plane."""
+    cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=60.0, width=64, height=48,
+                    near=0.1, far=8.0)
+    behind = icosphere_mesh(2, radius=0.8, center=(0.0, 0.0, 3.0))
+    beyond = icosphere_mesh(2, radius=0.8, center=(0.0, 0.0, -12.0))
+    for mesh, what in ((behind, "behind"), (beyond, "beyond far")):
+        frame = rk.render(mesh, camera=cam, lights=lights(), shading=mode, cull_backfaces=cull,
+                          wireframe="all" if mode == "wireframe" and not cull else "hidden")
+        _assert_empty(frame, what)
+        assert frame.info["triangles"] == 0
+    # the same sphere in front of the camera is drawn (the scene is not empty by accident)
+    front = icosphere_mesh(2, radius=0.8, center=(0.0, 0.0, -3.0))
+    assert rk.render(front, camera=cam, lights=lights(), shading=mode).mask.sum() > 200
+
+
+def test_mesh_between_eye_and_near_plane_renders_nothing():
+    cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=60.0, width=64, height=48,
+                    near=1.0, far=8.0)
+    v = np.array([[-0.5, -0.5, -0.5], [0.5, -0.5, -0.5], [0.0, 0.5, -0.5]])     # at depth 0.5
+    mesh = rk.Mesh(v, [[0, 1, 2]], normals=np.tile([0.0, 0.0, 1.0], (3, 1)))
+    for mode in MODES:
+        _assert_empty(rk.render(mesh, camera=cam, lights=lights(), shading=mode,
+                                cull_backfaces=False), "nearer than near")
+
+
+def test_orthographic_mesh_behind_the_eye_renders_nothing():
+    cam = rk.OrthographicCamera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), view_height=3.0,
+                                width=64, height=48, near=0.1, far=8.0)
+    behind = icosphere_mesh(2, radius=0.8, center=(0.0, 0.0, 2.0))
+    _assert_empty(rk.render(behind, camera=cam, cull_backfaces=False), "ortho behind")
+
+
+# -------------------------------------------------------------------------- inside a sphere
+@pytest.mark.parametrize("mode", MODES)
+def test_camera_inside_a_sphere(mode):
+    """From inside, every face is a back face: culling on shows nothing; culling off fills the
+    whole image with the inside, lit with flipped normals (a light at the eye lights it)."""
+    mesh = icosphere_mesh(3, radius=4.0)
+    cam = rk.Camera(eye=(0.3, -0.2, 0.5), target=(1.0, 0.4, -2.0), fov_y=70.0, width=80, height=64,
+                    near=0.1, far=20.0)
+    light = [rk.PointLight(cam.eye, (1.0, 0.9, 0.8))]
+    mat = rk.Material(ka=0.1, kd=0.7, ks=0.2, shininess=10.0)
+    _assert_empty(rk.render(mesh, camera=cam, lights=light, material=mat, shading=mode),
+                  "inside, culling on")
+    frame = rk.render(mesh, camera=cam, lights=light, material=mat, shading=mode,
+                      cull_backfaces=False, ambient=0.2)
+    assert frame.mask.all()
+    ambient_only = 0.1 * 0.2
+    assert (frame.color > ambient_only + 0.1).all(), "inside faces must be lit through flipped normals"
+    # distance to the sphere is between 4 - |eye| and 4 + |eye| (view depth <= distance)
+    assert frame.depth.max() <= 4.0 + np.linalg.norm(cam.eye)
+    obj = rk.SceneObject(mesh, mat, mode)
+    check_against_reference([obj], cam, light, 0.2, cull_backfaces=False, min_pixels=4000,
+                            what="inside")
+
+
+def test_orthographic_camera_inside_a_sphere():
+    mesh = icosphere_mesh(3, radius=4.0)
+    cam = rk.OrthographicCamera(eye=(0.0, 0.0, 0.0), target=(0.3, 0.2, -1.0), view_height=2.0,
+                                width=64, height=48, near=0.1, far=20.0)
+    frame = rk.render(mesh, camera=cam, cull_backfaces=False, shading="gouraud")
+    assert frame.mask.all()
+    check_against_reference([rk.SceneObject(mesh, rk.Material(), "gouraud")], cam, lights(), 0.2,
+                            cull_backfaces=False, min_pixels=3000, what="ortho inside")
