@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 import rasterkern as rk
 from rasterkern import primitives
 
-from conftest import (DEFAULT_AMBIENT, DEFAULT_MATERIAL, INTERPOLATIONS, MODES, bounds_sphere,
+from conftest import (COLOR_TOL, DEFAULT_AMBIENT, DEFAULT_MATERIAL, INTERPOLATIONS, MODES, bounds_sphere,
                       camera_for_mesh, check_against_reference, default_lights, framing_camera,
                       front_facing, icosphere_mesh, load_mesh, plane_depth_at, project,
                       random_direction, random_lights, random_material, render_references, unit)
@@ -400,3 +400,88 @@ def test_wireframe_hidden_back_faces_need_culling_off():
     # and the silhouette is outlined
     outline = solid & ~ndimage.binary_erosion(solid)
     assert frame.mask[outline].mean() > 0.5
+
+
+def _wire_and_solid():
+    """A Phong sphere and, in front of part of it, a square drawn as hidden-line wireframe."""
+    sphere = icosphere_mesh(2)
+    q = primitives.plane(size=1.5, segments=2)
+    square = rk.Mesh(q.vertices, q.faces, normals=q.normals)
+    solid = rk.SceneObject(sphere, rk.Material(), "phong", name="sphere")
+    wire = rk.SceneObject(square, rk.Material(color=(0.0, 1.0, 0.0)), "wireframe",
+                          rk.transform_matrix(translate=(0.4, 0.0, 1.3), rotate=(90.0, 0.0, 0.0)),
+                          name="square")
+    cam = rk.Camera(eye=(0.0, 0.0, 4.0), width=64, height=48)
+    return solid, wire, cam
+
+
+def test_hidden_wireframe_over_solid_draws_its_lines():
+    solid, wire, cam = _wire_and_solid()
+    lights = [rk.PointLight((2.0, 2.0, 3.0), 1.0)]
+    for objects in ([solid, wire], [wire, solid]):
+        frame = rk.render(rk.Scene(objects=objects, lights=lights, ambient=0.2, camera=cam))
+        start = len(solid.mesh.faces) if objects[0] is solid else 0
+        wire_ids = (frame.face_id >= start) & (frame.face_id < start + len(wire.mesh.faces))
+        assert wire_ids.sum() > 40, "the square's edges are in front and must show"
+        assert (frame.color[wire_ids] == np.float32([0.0, 1.0, 0.0])).all()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known bug: the depth-only fill of a hidden-line wireframe object writes the shared z-buffer "
+    "and face_id = -1 but no colour, so earlier objects keep their colour with mask False and "
+    "depth inf, and later objects behind it vanish: the frame depends on object order"))
+def test_hidden_wireframe_and_solid_frame_is_consistent_and_order_free():
+    solid, wire, cam = _wire_and_solid()
+    lights = [rk.PointLight((2.0, 2.0, 3.0), 1.0)]
+    a = rk.render(rk.Scene(objects=[solid, wire], lights=lights, ambient=0.2, camera=cam))
+    b = rk.render(rk.Scene(objects=[wire, solid], lights=lights, ambient=0.2, camera=cam))
+    for frame in (a, b):
+        drawn = frame.color.any(axis=2)
+        assert not (drawn & ~frame.mask).any(), "colour drawn where the mask says nothing is"
+        assert np.isfinite(frame.depth[drawn]).all()
+    np.testing.assert_array_equal(a.color, b.color)
+
+
+# ------------------------------------------------------------------- affine and the guard band
+def _wide_affine_triangle(corner_y):
+    """A 1024 x 16 image and one triangle over all of it whose third corner lies ``corner_y``
+    pixels down (the clipper's guard band reaches 8192 px beyond the image along its longer
+    side, proportionally less — 128 px here — along the shorter one)."""
+    W, H = 1024, 16
+    cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=4.0, width=W, height=H,
+                    near=0.5, far=50.0)
+    P = cam.projection_matrix()
+    screen = [(-100.0, -10.0), (2.03 * W, -10.0), (-100.0, corner_y)]
+    v = np.array([[(2 * sx / W - 1) * d / P[0, 0], (1 - 2 * sy / H) * d / P[1, 1], -d]
+                  for (sx, sy), d in zip(screen, (2.0, 6.0, 3.0))])
+    if not front_facing(cam, v[None])[0]:
+        v = v[[0, 2, 1]]
+    n = np.array([[0.3, 0.2, 1.0], [-0.5, 0.4, 1.0], [0.1, -0.6, 1.0]])
+    return rk.Mesh(v, [[0, 1, 2]], normals=n), cam
+
+
+# spans of ~1024 px drift by up to N * 2**-24 in colour and 2 * N * 2**-24 in relative depth
+# (see test_incremental); plus the direct-evaluation tolerance
+SPAN_1024_TOL = dict(color_tol=COLOR_TOL + 1024 * 2.0 ** -24, depth_rtol=2 * 1024 * 2.0 ** -24)
+
+
+@pytest.mark.parametrize("mode", ["gouraud", "phong"])
+def test_affine_large_triangle_inside_the_guard_band(mode):
+    mesh, cam = _wide_affine_triangle(64.0)
+    obj = rk.SceneObject(mesh, rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=20.0), mode)
+    check_against_reference([obj], cam, [rk.DirectionalLight((0.1, -0.2, -1.0), 1.0)], 0.2,
+                            interpolation="affine", min_pixels=16000, what="affine inside guard",
+                            **SPAN_1024_TOL)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known bug: a triangle reaching beyond the guard band is clipped in clip space and its new "
+    "corners get perspective-correct attribute weights, so 'affine' no longer interpolates over "
+    "the screen-space triangle (Phong off by ~0.29 here)"))
+@pytest.mark.parametrize("mode", ["gouraud", "phong"])
+def test_affine_large_triangle_beyond_the_guard_band(mode):
+    mesh, cam = _wide_affine_triangle(384.0)
+    obj = rk.SceneObject(mesh, rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=20.0), mode)
+    check_against_reference([obj], cam, [rk.DirectionalLight((0.1, -0.2, -1.0), 1.0)], 0.2,
+                            interpolation="affine", min_pixels=16000, what="affine beyond guard",
+                            **SPAN_1024_TOL)
