@@ -25,9 +25,16 @@ class UserError(Exception):
     """An error in what the user asked for; printed as one line, exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """Reports a bad option like every other user error: one line, exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"rasterkern: error: {message} (see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="rasterkern",
         description="CPU software rasterizer: flat, Gouraud and Phong shading, Numba kernels.")
     parser.add_argument("--version", action="version", version=f"rasterkern {__version__}")
