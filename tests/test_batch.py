@@ -292,7 +292,7 @@ frames = 3
 shading = ["gouraud", "wireframe"]
 """)
     job = batch.load_job(path)
-    batch.run(job, tmp_path / "out", progress="quiet")
+    batch.run(job, tmp_path / "out", progress="quiet", threads=1)
     got = list(batch.frames(job, on_error="skip"))
     assert [s.id for s, _ in got] == [s.id for s in job.specs if not s.input.startswith("zz_bad")]
     for spec, frame in got:
