@@ -1,0 +1,260 @@
+"""`rasterkern render`: the built-in scene, a TOML scene with a mesh file relative to the scene
+and a primitive, output formats, and bad input — one `rasterkern: error:` line naming the key
+or file, exit status 2, no traceback (unless --debug)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+import rasterkern as rk
+from rasterkern.cli import main as cli_main
+
+from conftest import project
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "rasterkern", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=600)
+
+
+def read_png(path):
+    import imageio.v3 as iio
+    with open(path, "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n", "not a PNG file"
+    return iio.imread(path)
+
+
+# An octahedron, counter-clockwise seen from outside (written by hand: no shared files needed).
+OCTAHEDRON_OBJ = textwrap.dedent("""\
+    v 1 0 0
+    v -1 0 0
+    v 0 1 0
+    v 0 -1 0
+    v 0 0 1
+    v 0 0 -1
+    f 1 3 5
+    f 3 2 5
+    f 2 4 5
+    f 4 1 5
+    f 3 1 6
+    f 2 3 6
+    f 4 2 6
+    f 1 4 6
+    """)
+
+CAMERA = """
+[camera]
+eye = [0.0, 0.5, 4.0]
+target = [0.0, 0.0, 0.0]
+fov_y = 40.0
+width = 64
+height = 48
+near = 0.5
+far = 20.0
+"""
+
+LIGHTS = """
+[[lights]]
+type = "point"
+position = [2.0, 3.0, 4.0]
+intensity = [1.0, 0.9, 0.8]
+
+[[lights]]
+type = "directional"
+direction = [-0.3, -0.5, -1.0]
+intensity = 0.3
+"""
+
+OBJECTS = """
+[[objects]]
+name = "oct"
+mesh = "meshes/oct.obj"
+shading = "flat"
+transform = { translate = [-0.9, 0.0, 0.0], scale = 0.6 }
+material = { ka = 0.2, kd = 0.7, ks = 0.1, shininess = 8.0, color = [0.9, 0.3, 0.2] }
+
+[[objects]]
+name = "ball"
+primitive = "icosphere"
+params = { subdivisions = 2, radius = 0.6, center = [0.9, 0.0, 0.0] }
+shading = "phong"
+material = { ka = 0.1, kd = 0.5, ks = 0.4, shininess = 40.0, color = [0.2, 0.5, 0.9] }
+"""
+
+
+def write_scene(folder, text=None, *, top="ambient = [0.2, 0.2, 0.25]\n", camera=CAMERA,
+                lights=LIGHTS, objects=OBJECTS, name="scene.toml"):
+    (folder / "meshes").mkdir(exist_ok=True)
+    (folder / "meshes" / "oct.obj").write_text(OCTAHEDRON_OBJ)
+    path = folder / name
+    path.write_text(text if text is not None else top + camera + lights + objects)
+    return path
+
+
+# ------------------------------------------------------------------------------- rendering
+def test_default_scene_renders_a_png(tmp_path):
+    out = tmp_path / "default.png"
+    res = run_cli("render", "-o", out, "--size", "80x60")
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr
+    img = read_png(out)
+    assert img.shape == (60, 80, 3) and img.dtype == np.uint8
+    # the built-in scene has a background colour, a matte floor and a glossy object
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50, "image looks empty"
+    assert str(out) in res.stdout
+
+
+def test_toml_scene_mesh_relative_to_the_file_and_a_primitive(tmp_path):
+    scene_dir = tmp_path / "scenes"
+    scene_dir.mkdir()
+    path = write_scene(scene_dir)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    res_png = run_cli("render", path, "-o", tmp_path / "s.png", cwd=elsewhere)
+    assert res_png.returncode == 0, res_png.stderr
+    res_npy = run_cli("render", path, "-o", tmp_path / "s.npy", cwd=elsewhere)
+    assert res_npy.returncode == 0, res_npy.stderr
+    color = np.load(tmp_path / "s.npy")
+    assert color.dtype == np.float32 and color.shape == (48, 64, 3)
+    png = read_png(tmp_path / "s.png")
+    np.testing.assert_array_equal(png, (np.clip(color, 0, 1) * 255 + 0.5).astype(np.uint8))
+    # the file's scene, loaded through the API, is the same frame
+    scene = rk.load_scene(path)
+    assert [o.name for o in scene.objects] == ["oct", "ball"]
+    frame = rk.render(scene)
+    np.testing.assert_array_equal(frame.color, color)
+    # each object is where its transform / parameters put it
+    (oct_px, ball_px), _ = project(scene.camera, np.array([[-0.9, 0.0, 0.0], [0.9, 0.0, 0.0]]))
+    n_oct = len(scene.objects[0].mesh.faces)
+    assert 0 <= frame.face_id[int(oct_px[1]), int(oct_px[0])] < n_oct
+    assert frame.face_id[int(ball_px[1]), int(ball_px[0])] >= n_oct
+    assert np.allclose(frame.color[int(oct_px[1]), int(oct_px[0])][1:] / frame.color[
+        int(oct_px[1]), int(oct_px[0])][0], (0.3 / 0.9, 0.2 / 0.9), atol=0.05), "flat red octahedron"
+
+
+def test_cli_options_shading_size_and_formats(tmp_path):
+    path = write_scene(tmp_path)
+    out = tmp_path / "wire.npy"
+    assert cli_main(["render", str(path), "-o", str(out), "--shading", "wireframe",
+                     "--size", "40x30", "--wireframe", "all", "--interpolation", "affine"]) == 0
+    color = np.load(out)
+    assert color.shape == (30, 40, 3)
+    lines = color.any(axis=2)
+    assert 0.02 < lines.mean() < 0.5, "a wireframe covers some, not most, pixels"
+    out_bmp = tmp_path / "s.bmp"
+    assert cli_main(["render", str(path), "-o", str(out_bmp), "--no-cull"]) == 0
+    import imageio.v3 as iio
+    assert iio.imread(out_bmp).shape == (48, 64, 3)
+
+
+# ------------------------------------------------------------------------------ bad input
+BAD_SCENES = {
+    "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
+    "unknown camera key": (dict(camera=CAMERA + "fov = 40.0\n"), ["camera.fov", "unknown key"]),
+    "unknown material key": (dict(objects=OBJECTS.replace("ka = 0.2,", "shine = 3.0, ka = 0.2,")),
+                             ["objects[0].material.shine"]),
+    "wrong type intensity": (dict(lights=LIGHTS.replace("intensity = 0.3", 'intensity = "bright"')),
+                             ["lights[1].intensity", "bright"]),
+    "wrong type width": (dict(camera=CAMERA.replace("width = 64", "width = 64.5")), ["camera.width", "64.5"]),
+    "wrong type eye": (dict(camera=CAMERA.replace("eye = [0.0, 0.5, 4.0]", "eye = [0.0, 0.5]")), ["camera.eye"]),
+    "negative ks": (dict(objects=OBJECTS.replace("ks = 0.1", "ks = -0.5")),
+                    ["objects[0].material", "ks", "-0.5"]),
+    "fov out of range": (dict(camera=CAMERA.replace("fov_y = 40.0", "fov_y = 200.0")), ["camera", "fov_y", "200"]),
+    "far before near": (dict(camera=CAMERA.replace("far = 20.0", "far = 0.1")), ["camera", "far"]),
+    "zero width": (dict(camera=CAMERA.replace("width = 64", "width = 0")), ["camera", "width", "0"]),
+    "absurd size": (dict(camera=CAMERA.replace("width = 64", "width = 100000")), ["camera", "too large"]),
+    "eye equals target": (dict(camera=CAMERA.replace("eye = [0.0, 0.5, 4.0]", "eye = [0.0, 0.0, 0.0]")),
+                          ["camera", "same point"]),
+    "subdivisions out of range": (dict(objects=OBJECTS.replace("subdivisions = 2", "subdivisions = 99")),
+                                  ["objects[1]", "subdivisions", "99"]),
+    "unknown primitive": (dict(objects=OBJECTS.replace('"icosphere"', '"dodecahedron"')),
+                          ["objects[1]", "dodecahedron"]),
+    "missing mesh file": (dict(objects=OBJECTS.replace("meshes/oct.obj", "meshes/missing.obj")),
+                          ["objects[0].mesh", "missing.obj"]),
+    "unknown shading": (dict(objects=OBJECTS.replace('shading = "flat"', 'shading = "toon"')),
+                        ["objects[0].shading", "toon"]),
+    "negative ambient": (dict(top="ambient = -1.0\n"), ["ambient", "-1"]),
+    "unknown light type": (dict(lights=LIGHTS.replace('type = "point"', 'type = "spot"')), ["lights[0].type", "spot"]),
+    "zero scale": (dict(objects=OBJECTS.replace("scale = 0.6", "scale = 0.0")), ["objects[0].transform", "scale"]),
+    "no objects": (dict(objects=""), ["objects"]),
+    "mesh and primitive": (dict(objects=OBJECTS.replace('primitive = "icosphere"',
+                                                        'primitive = "icosphere"\nmesh = "meshes/oct.obj"')),
+                           ["objects[1]", "mesh", "primitive"]),
+    "invalid toml": (dict(text="ambient = [0.2,\n[camera\n"), ["scene.toml", "not valid TOML"]),
+}
+
+
+def _one_error_line(err, needles):
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1, f"expected one line, got:\n{err}"
+    assert lines[0].startswith("rasterkern: error:"), lines[0]
+    for needle in needles:
+        assert needle in lines[0], f"{needle!r} not named in: {lines[0]}"
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("case", sorted(BAD_SCENES))
+def test_bad_scene_file_gives_one_line(case, tmp_path, capsys):
+    kwargs, needles = BAD_SCENES[case]
+    path = write_scene(tmp_path, **kwargs)
+    out = tmp_path / "out.png"
+    code = cli_main(["render", str(path), "-o", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2
+    _one_error_line(captured.err, needles)
+    assert not out.exists(), "no image may be written for a bad scene"
+
+
+def test_unreadable_mesh_file_names_the_file(tmp_path, capsys):
+    path = write_scene(tmp_path)
+    (tmp_path / "meshes" / "oct.obj").write_bytes(b"\x00\x01 this is not a mesh \xff\n")
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["oct.obj"])
+
+
+@pytest.mark.parametrize("args,needles", [
+    (["--size", "64by48"], ["--size", "64by48"]),
+    (["--size", "0x10"], ["--size", "0x10"]),
+    (["--threads", "0"], ["--threads"]),
+    (["--shading", "toon"], ["--shading", "toon"]),
+])
+def test_bad_options_give_one_line(args, needles, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["render", "-o", str(tmp_path / "o.png"), *args])
+    assert exc.value.code == 2
+    _one_error_line(capsys.readouterr().err, needles)
+
+
+@pytest.mark.parametrize("args,needles", [
+    (["-o", "out.xyz"], ["out.xyz", ".xyz"]),
+    (["-o", "no/such/folder/out.png"], ["no/such/folder"]),
+    (["missing_scene.toml", "-o", "out.png"], ["missing_scene.toml", "not found"]),
+])
+def test_bad_paths_give_one_line(args, needles, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli_main(["render", *args]) == 2
+    _one_error_line(capsys.readouterr().err, needles)
+
+
+def test_errors_in_a_subprocess_and_debug_traceback(tmp_path):
+    """The same through the real entry point: exit status 2, one line, no traceback — and with
+    --debug the traceback is shown."""
+    path = write_scene(tmp_path, **BAD_SCENES["negative ks"][0])
+    procs = [subprocess.Popen([sys.executable, "-m", "rasterkern", *args], cwd=tmp_path,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for args in (["render", str(path), "-o", "o.png"],
+                          ["render", str(path), "-o", "o.png", "--debug"],
+                          ["render", "-o", "o.png", "--size", "12"])]
+    (out1, err1), (out2, err2), (out3, err3) = (p.communicate(timeout=600) for p in procs)
+    assert procs[0].returncode == 2
+    _one_error_line(err1, ["objects[0].material", "-0.5"])
+    assert procs[1].returncode != 0
+    assert "Traceback" in err2 and "ks" in err2
+    assert procs[2].returncode == 2
+    _one_error_line(err3, ["--size", "12"])
+    assert not (tmp_path / "o.png").exists()
