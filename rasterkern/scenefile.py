@@ -33,7 +33,8 @@ _CAMERA_KEYS = {"type", "eye", "target", "up", "fov_y", "view_height", "width", 
 _POINT_KEYS = {"type", "position", "intensity"}
 _DIRECTIONAL_KEYS = {"type", "direction", "intensity"}
 _OBJECT_KEYS = {"name", "mesh", "primitive", "params", "material", "shading", "transform", "crease_angle"}
-_MATERIAL_KEYS = {"ka", "kd", "ks", "shininess", "color", "specular_color", "normalize"}
+_MATERIAL_KEYS = {"ka", "kd", "ks", "shininess", "color", "specular_color", "normalize", "shader",
+                  "shader_params"}
 _TRANSFORM_KEYS = {"translate", "rotate", "scale", "matrix"}
 
 
@@ -203,6 +204,21 @@ def _material(ctx: _Context, md, key: str) -> Material:
         if not isinstance(md["normalize"], bool):
             ctx.fail(f"{key}.normalize", f"must be true or false, got {md['normalize']!r}")
         kwargs["normalize"] = md["normalize"]
+    if "shader" in md:
+        # built-in shaders only: a scene file never imports or runs code
+        from .shaders import BUILTIN
+        v = md["shader"]
+        if not isinstance(v, str) or v not in BUILTIN:
+            ctx.fail(f"{key}.shader", f"must be a built-in shader ({', '.join(BUILTIN)}), got {v!r}; "
+                     "a shader from a Python module is an explicit opt-in: rasterkern render "
+                     "--shader MODULE:FUNCTION, or rk.Material(shader=...)")
+        kwargs["shader"] = v
+    if "shader_params" in md:
+        v = md["shader_params"]
+        if (not isinstance(v, list)
+                or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in v)):
+            ctx.fail(f"{key}.shader_params", f"must be a list of up to 8 numbers, got {v!r}")
+        kwargs["shader_params"] = tuple(float(x) for x in v)
     return ctx.call(lambda: Material(**kwargs), key)
 
 
