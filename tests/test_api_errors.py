@@ -1,0 +1,323 @@
+"""The Python API: bad input gives a ValueError/TypeError naming the problem (Numba does no
+bounds checks, so nothing bad may reach a kernel); odd but valid input renders without NaNs;
+trimesh inputs; Renderer reuse; two Python threads rendering at once."""
+
+from __future__ import annotations
+
+import threading
+import warnings
+
+import numpy as np
+import pytest
+
+import rasterkern as rk
+from rasterkern import primitives
+
+from conftest import (DEFAULT_MATERIAL, compare_frames, framing_camera, icosphere_mesh, project,
+                      render_references)
+
+_T = primitives.icosphere(1)
+V, F, N = _T.vertices, _T.faces, _T.normals
+CAM = rk.Camera(width=32, height=24)
+
+
+def with_value(a, index, value):
+    a = np.array(a, dtype=np.float64)
+    a[index] = value
+    return a
+
+
+# (label, call, exception type, substrings the message must contain)
+BAD_INPUT = [
+    ("nan vertex", lambda: rk.Mesh(with_value(V, (3, 1), np.nan), F), ValueError, ["vertex 3", "finite"]),
+    ("inf vertex", lambda: rk.Mesh(with_value(V, (5, 0), np.inf), F), ValueError, ["vertex 5", "finite"]),
+    ("nan vertex via render", lambda: rk.render((with_value(V, (7, 2), np.nan), F), camera=CAM),
+     ValueError, ["vertex 7"]),
+    ("-inf vertex via trimesh", lambda: rk.render(__import__("trimesh").Trimesh(
+        with_value(V, (2, 2), -np.inf), F, process=False), camera=CAM), ValueError, ["vertex 2"]),
+    ("nan normal", lambda: rk.Mesh(V, F, normals=with_value(N, (2, 2), np.nan)), ValueError, ["normal 2"]),
+    ("inf normal", lambda: rk.Mesh(V, F, normals=with_value(N, (9, 0), np.inf)), ValueError, ["normal 9"]),
+    ("normals wrong shape", lambda: rk.Mesh(V, F, normals=N[:5]), ValueError, ["normals", "shape"]),
+    ("face index too large", lambda: rk.Mesh(V, np.vstack([F, [[0, 1, len(V)]]])), ValueError,
+     ["face 80", "out of range", str(len(V))]),
+    ("face index negative", lambda: rk.Mesh(V, np.vstack([[[0, -1, 2]], F])), ValueError,
+     ["face 0", "out of range", "-1"]),
+    ("quads", lambda: rk.Mesh(V, np.zeros((3, 4), dtype=int)), ValueError, ["(F, 3)", "triang"]),
+    ("flat face list", lambda: rk.Mesh(V, np.arange(9)), ValueError, ["(F, 3)"]),
+    ("ragged faces", lambda: rk.Mesh(V, [[0, 1, 2], [0, 1]]), ValueError, ["faces"]),
+    ("fractional faces", lambda: rk.Mesh(V, F + 0.5), ValueError, ["integer"]),
+    ("bool faces", lambda: rk.Mesh(V, F > 3), ValueError, ["integer"]),
+    ("2d vertices", lambda: rk.Mesh(V[:, :2], F), ValueError, ["(V, 3)"]),
+    ("no faces", lambda: rk.Mesh(V, np.zeros((0, 3), dtype=int)), ValueError, ["empty"]),
+    ("no vertices", lambda: rk.Mesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=int)), ValueError, ["empty"]),
+    ("empty trimesh", lambda: rk.render(__import__("trimesh").Trimesh(), camera=CAM), ValueError, ["empty"]),
+    ("empty trimesh scene", lambda: rk.render(__import__("trimesh").Scene(), camera=CAM), ValueError,
+     ["no triangle"]),
+    ("crease angle out of range", lambda: rk.Mesh(V, F, crease_angle=200), ValueError, ["crease_angle", "200"]),
+    ("zero width", lambda: rk.Camera(width=0, height=10), ValueError, ["width", "0"]),
+    ("negative height", lambda: rk.Camera(width=10, height=-3), ValueError, ["height", "-3"]),
+    ("float width", lambda: rk.Camera(width=32.0, height=10), TypeError, ["width", "integer"]),
+    ("absurd image", lambda: rk.Camera(width=100_000, height=100_000), ValueError, ["too large"]),
+    ("absurd side", lambda: rk.Camera(width=40_000, height=1), ValueError, ["too large"]),
+    ("zero renderer", lambda: rk.Renderer(0, 10), ValueError, ["width"]),
+    ("absurd renderer", lambda: rk.Renderer(1_000_000, 1_000_000), ValueError, ["too large"]),
+    ("eye == target", lambda: rk.Camera(eye=(1, 2, 3), target=(1, 2, 3)), ValueError, ["same point"]),
+    ("up parallel to view", lambda: rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), up=(0, 0, 2)),
+     ValueError, ["parallel"]),
+    ("up zero", lambda: rk.Camera(up=(0, 0, 0)), ValueError, ["up"]),
+    ("nan eye", lambda: rk.Camera(eye=(np.nan, 0, 3)), ValueError, ["eye", "finite"]),
+    ("inf target", lambda: rk.Camera(target=(0, np.inf, 0)), ValueError, ["target", "finite"]),
+    ("inf fov", lambda: rk.Camera(fov_y=np.inf), ValueError, ["fov_y"]),
+    ("fov 180", lambda: rk.Camera(fov_y=180.0), ValueError, ["fov_y", "180"]),
+    ("nan near", lambda: rk.Camera(near=np.nan), ValueError, ["near"]),
+    ("zero near", lambda: rk.Camera(near=0.0), ValueError, ["near"]),
+    ("far before near", lambda: rk.Camera(near=2.0, far=1.0), ValueError, ["far", "near"]),
+    ("inf far", lambda: rk.Camera(far=np.inf), ValueError, ["far"]),
+    ("ortho zero height", lambda: rk.OrthographicCamera(view_height=0.0), ValueError, ["view_height"]),
+    ("ortho nan height", lambda: rk.OrthographicCamera(view_height=np.nan), ValueError, ["view_height"]),
+    ("eye two numbers", lambda: rk.Camera(eye=(1, 2)), ValueError, ["eye", "3"]),
+    ("negative intensity", lambda: rk.PointLight((0, 0, 1), -1.0), ValueError, ["intensity", "negative"]),
+    ("negative rgb intensity", lambda: rk.DirectionalLight((0, 0, -1), (1.0, -0.1, 1.0)), ValueError,
+     ["intensity", "negative"]),
+    ("nan intensity", lambda: rk.PointLight((0, 0, 1), np.nan), ValueError, ["intensity", "finite"]),
+    ("nan light position", lambda: rk.PointLight((0, np.nan, 1)), ValueError, ["position"]),
+    ("zero light direction", lambda: rk.DirectionalLight((0, 0, 0)), ValueError, ["direction", "zero"]),
+    ("negative ambient", lambda: rk.render((V, F), camera=CAM, ambient=-1.0), ValueError, ["ambient"]),
+    ("nan ambient", lambda: rk.render((V, F), camera=CAM, ambient=np.nan), ValueError, ["ambient"]),
+    ("negative kd", lambda: rk.Material(kd=-1.0), ValueError, ["kd", "-1"]),
+    ("nan shininess", lambda: rk.Material(shininess=np.nan), ValueError, ["shininess"]),
+    ("normalize zero", lambda: rk.Material(ka=0, kd=0, ks=0, normalize=True), ValueError, ["normalize"]),
+    ("unknown shading", lambda: rk.render((V, F), camera=CAM, shading="toon"), ValueError, ["shading", "toon"]),
+    ("unknown object shading", lambda: rk.SceneObject((V, F), shading="cel"), ValueError, ["cel"]),
+    ("unknown interpolation", lambda: rk.render((V, F), camera=CAM, interpolation="linear"), ValueError,
+     ["interpolation", "linear"]),
+    ("unknown wireframe style", lambda: rk.render((V, F), camera=CAM, shading="wireframe", wireframe="x"),
+     ValueError, ["wireframe"]),
+    ("zero threads", lambda: rk.render((V, F), camera=CAM, threads=0), ValueError, ["threads"]),
+    ("too many threads", lambda: rk.render((V, F), camera=CAM, threads=10_000), ValueError, ["threads"]),
+    ("renderer size mismatch", lambda: rk.Renderer(10, 10).render((V, F), CAM), ValueError, ["32x24", "10x10"]),
+    ("singular transform", lambda: rk.SceneObject((V, F), transform=np.diag([1.0, 0.0, 1.0, 1.0])),
+     ValueError, ["transform", "singular"]),
+    ("projective transform", lambda: rk.SceneObject((V, F), transform=np.array(
+        [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 1, 1.0]])), ValueError, ["affine"]),
+    ("nan transform", lambda: rk.SceneObject((V, F), transform=with_value(np.eye(4), (0, 3), np.nan)),
+     ValueError, ["finite"]),
+    ("zero scale", lambda: rk.transform_matrix(scale=0.0), ValueError, ["scale"]),
+    ("material not a Material", lambda: rk.render((V, F), camera=CAM, material={"ka": 1}), TypeError,
+     ["material"]),
+    ("camera not a camera", lambda: rk.render((V, F), camera="front"), TypeError, ["camera"]),
+    ("light not a light", lambda: rk.render((V, F), camera=CAM, lights=[None]), TypeError, ["light 0"]),
+    ("string as mesh", lambda: rk.render("bunny.obj", camera=CAM), TypeError, ["str"]),
+    ("array as mesh", lambda: rk.render(V, camera=CAM), TypeError, ["ndarray"]),
+    ("point cloud", lambda: rk.render(__import__("trimesh").PointCloud(V), camera=CAM), TypeError,
+     ["PointCloud"]),
+    ("scene object not SceneObject", lambda: rk.Scene(objects=[(V, F)]), TypeError, ["object 0"]),
+    ("bad output extension", lambda: rk.render((V, F), camera=CAM).save("frame.abc"), ValueError, [".abc"]),
+]
+
+
+@pytest.mark.parametrize("label,call,exc,needles", BAD_INPUT, ids=[b[0] for b in BAD_INPUT])
+def test_bad_input_is_rejected_with_a_clear_message(label, call, exc, needles):
+    with pytest.raises(exc) as info:
+        call()
+    message = str(info.value)
+    for needle in needles:
+        assert needle in message, f"{label}: {needle!r} not in {message!r}"
+
+
+def test_odd_but_valid_input_renders_without_nans():
+    """Degenerate and collinear triangles, repeated vertices, zero normals, normals that cancel
+    across a triangle, a light exactly on the surface, far-apart scales."""
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0],          # a good triangle
+                  [0.2, 0.2, 0.1], [0.2, 0.2, 0.1], [0.2, 0.2, 0.1],   # a point
+                  [-1, -1, 0], [0, 0, 0.1], [1, 1, 0.2],     # collinear
+                  [-0.5, 0.5, 0.3], [0.5, -0.5, 0.3], [0.5, 0.5, 0.3]], dtype=float)
+    f = np.arange(12).reshape(-1, 3)
+    n = np.zeros_like(v)
+    n[9], n[10], n[11] = (0, 0, 1), (0, 0, -1), (1e-9, 0, 0)            # cancelling normals
+    light_on_surface = rk.PointLight((0.25, 0.25, 0.0), 1.0)
+    for scale in (1e-20, 1.0, 1e20):
+        mesh = rk.Mesh(v * scale, f, normals=n)
+        cam = rk.Camera(eye=(0.2 * scale, 0.3 * scale, 3 * scale), target=(0.2 * scale, 0.2 * scale, 0.0),
+                        width=40, height=30, near=0.1 * scale, far=10 * scale)
+        lights = [rk.PointLight(tuple(np.array(light_on_surface.position) * scale), 1.0),
+                  rk.DirectionalLight((0, 0, -1), 0.5)]
+        for mode in ("wireframe", "flat", "gouraud", "phong"):
+            for cull in (True, False):
+                frame = rk.render(mesh, camera=cam, lights=lights, shading=mode, cull_backfaces=cull)
+                assert frame.mask.sum() > 20, f"scale {scale} {mode}: nothing drawn"
+                assert np.isfinite(frame.color).all(), f"scale {scale} {mode}: non-finite colour"
+                assert np.isfinite(frame.depth[frame.mask]).all()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known bug: coordinates finite in float64 but beyond float32's range (~3.4e38) are accepted; "
+    "the float32 vertex stage turns them into inf and the frame gets NaN colours and covered "
+    "pixels with infinite depth instead of a ValueError"))
+def test_coordinates_beyond_float32_are_rejected():
+    s = 1e39
+    cam = rk.Camera(eye=(0.3 * s, 0.2 * s, 3 * s), target=(0, 0, 0), width=32, height=24,
+                    near=s, far=10 * s)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with pytest.raises(ValueError):
+            frame = rk.render((V * s, F), camera=cam, lights=[rk.PointLight((2 * s, 2 * s, 3 * s))])
+            assert np.isfinite(frame.color).all()   # (only reached when no error is raised)
+
+
+# ----------------------------------------------------------------------------- mesh inputs
+def test_trimesh_and_pair_inputs_match_rk_mesh():
+    import trimesh
+    tm = trimesh.creation.icosphere(subdivisions=2)
+    cam = framing_camera((0, 0, 0), 1.0, (0.3, 0.4, 1.0), 64, 48)
+    lights = [rk.PointLight((2, 3, 4), 1.0)]
+    kw = dict(camera=cam, lights=lights, shading="gouraud", material=DEFAULT_MATERIAL)
+    from_trimesh = rk.render(tm, **kw)
+    from_mesh = rk.render(rk.Mesh(tm.vertices, tm.faces, normals=tm.vertex_normals), **kw)
+    from_pair = rk.render((np.asarray(tm.vertices), np.asarray(tm.faces)), **kw)
+    from_list = rk.render((tm.vertices.tolist(), tm.faces.tolist()), **kw)
+    assert from_mesh.mask.sum() > 500
+    for other in (from_trimesh, from_pair, from_list):
+        np.testing.assert_array_equal(other.color, from_mesh.color)
+        np.testing.assert_array_equal(other.face_id, from_mesh.face_id)
+
+
+def _tscene():
+    import trimesh
+    scene = trimesh.Scene()
+    placements = {"ball": rk.transform_matrix(translate=(-0.9, 0.2, 0.0), scale=0.6),
+                  "box": rk.transform_matrix(translate=(0.8, -0.1, -0.3), rotate=(30, 40, 0)),
+                  "small": rk.transform_matrix(translate=(0.1, 0.9, 0.4), scale=0.3)}
+    scene.add_geometry(trimesh.creation.icosphere(subdivisions=2), node_name="ball",
+                       geom_name="sphere", transform=placements["ball"])
+    scene.add_geometry(trimesh.creation.box(extents=(0.8, 0.8, 0.8)), node_name="box",
+                       geom_name="cube", transform=placements["box"])
+    # the same geometry instanced a second time, under another transform
+    scene.graph.update(frame_to="small", frame_from=scene.graph.base_frame,
+                       matrix=placements["small"], geometry="sphere")
+    return scene, placements
+
+
+def _reference_of(tscene, cam, lights, mode):
+    """Reference objects built from each node's world transform, applied here in numpy."""
+    objects = []
+    for node in tscene.graph.nodes_geometry:
+        m, geom = tscene.graph[node]
+        g = tscene.geometry[geom]
+        v = np.asarray(g.vertices) @ m[:3, :3].T + m[:3, 3]
+        n = np.asarray(g.vertex_normals) @ np.linalg.inv(m[:3, :3])
+        objects.append(rk.SceneObject(rk.Mesh(v, g.faces, normals=n), DEFAULT_MATERIAL, mode, name=node))
+    return objects
+
+
+@pytest.mark.parametrize("via_glb", [False, True], ids=["memory", "glb"])
+def test_trimesh_scene_renders_objects_where_the_transforms_put_them(via_glb, tmp_path):
+    import trimesh
+    tscene, placements = _tscene()
+    if via_glb:
+        path = tmp_path / "scene.glb"
+        tscene.export(str(path))
+        tscene = trimesh.load(str(path))
+        assert isinstance(tscene, trimesh.Scene) and len(tscene.graph.nodes_geometry) == 3
+    cam = framing_camera((0, 0.2, 0), 1.6, (0.2, 0.3, 1.0), 96, 80)
+    lights = [rk.PointLight((2, 3, 4), (1.0, 0.9, 0.8)), rk.DirectionalLight((0, -1, -1), 0.3)]
+    frame = rk.render(tscene, camera=cam, lights=lights, material=DEFAULT_MATERIAL, shading="phong",
+                      ambient=0.2)
+    objects = _reference_of(tscene, cam, lights, "phong")
+    ref = render_references(objects, cam, lights, 0.2)
+    agreement = compare_frames(frame, ref, cam, what="trimesh scene")
+    assert agreement.compared > 1000
+    # each node's origin projects onto that node's own pixels
+    sizes = np.cumsum([0] + [len(o.mesh.faces) for o in objects])
+    for k, obj in enumerate(objects):
+        origin = tscene.graph[obj.name][0][:3, 3]
+        (x, y), _ = project(cam, origin[None])
+        fid = frame.face_id[int(y), int(x)]
+        assert sizes[k] <= fid < sizes[k + 1], f"node {obj.name} not at its transform's origin"
+    if not via_glb:
+        for name, m in placements.items():
+            np.testing.assert_allclose(tscene.graph[name][0], m)
+
+
+# --------------------------------------------------------------------------- Renderer reuse
+def _frames_to_render():
+    big = icosphere_mesh(4)
+    small = icosphere_mesh(1, radius=0.7)
+    rng = np.random.default_rng(3)
+    soup = rk.Mesh(rng.normal(size=(90, 3)), np.arange(90).reshape(-1, 3), normals=rng.normal(size=(90, 3)))
+    persp = framing_camera((0, 0, 0), 1.2, (0.3, 0.4, 1.0), 80, 64)
+    ortho = framing_camera((0, 0, 0), 1.2, (-0.5, 0.2, 1.0), 80, 64, ortho=True)
+    lights = [rk.PointLight((2, 3, 4), (1.0, 0.8, 0.7)), rk.DirectionalLight((1, -1, -1), 0.3)]
+    return [
+        dict(scene=big, camera=persp, shading="phong", lights=lights),
+        dict(scene=small, camera=ortho, shading="flat", lights=lights[:1]),
+        dict(scene=soup, camera=persp, shading="gouraud", cull_backfaces=False, lights=lights),
+        dict(scene=big, camera=ortho, shading="wireframe", wireframe="all"),
+        dict(scene=small, camera=persp, shading="phong", interpolation="affine", lights=lights),
+        dict(scene=big, camera=persp, shading="gouraud", lights=lights[1:], ambient=(0.1, 0.2, 0.3)),
+    ]
+
+
+def _assert_same(a, b, what):
+    for part in ("color", "depth", "face_id"):
+        x, y = getattr(a, part), getattr(b, part)
+        assert x.shape == y.shape and x.tobytes() == y.tobytes(), f"{what}: {part} differs"
+
+
+def test_renderer_reuse_equals_fresh_renders():
+    renderer = rk.Renderer(80, 64)
+    jobs = _frames_to_render()
+    for rounds in range(2):                  # buffers grown, then reused at their largest
+        for k, job in enumerate(jobs):
+            kw = dict(job)
+            reused = renderer.render(kw.pop("scene"), **kw).copy()
+            fresh = rk.render(**job)
+            _assert_same(reused, fresh, f"job {k} round {rounds}")
+            assert reused.mask.sum() > 100
+
+
+def test_renderer_frames_share_buffers_until_copied():
+    renderer = rk.Renderer(80, 64)
+    a, b = _frames_to_render()[:2]
+    first = renderer.render(a["scene"], a["camera"], shading=a["shading"], lights=a["lights"])
+    kept = first.copy()
+    renderer.render(b["scene"], b["camera"], shading=b["shading"], lights=b["lights"])
+    assert not np.array_equal(first.face_id, kept.face_id), "frame should share the renderer's buffers"
+    _assert_same(kept, rk.render(**a), "copied frame")
+
+
+# ----------------------------------------------------------------------------- two threads
+def test_two_python_threads_render_at_once_like_sequentially():
+    jobs = _frames_to_render()
+    expected = [rk.render(**job) for job in jobs]
+    results = {0: [], 1: []}
+    errors = []
+    barrier = threading.Barrier(2)
+
+    def worker(tid):
+        try:
+            renderer = rk.Renderer(80, 64)
+            order = jobs if tid == 0 else jobs[::-1]
+            barrier.wait()
+            for rounds in range(3):
+                for job in order:
+                    kw = dict(job)
+                    scene = kw.pop("scene")
+                    kw.setdefault("threads", 1 + tid)
+                    results[tid].append(renderer.render(scene, **kw).copy())
+        except BaseException as exc:          # surfaced below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=worker, args=(t,)) for t in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=600)
+    assert not errors, errors
+    n = len(jobs)
+    for tid in (0, 1):
+        assert len(results[tid]) == 3 * n
+        for i, frame in enumerate(results[tid]):
+            k = i % n if tid == 0 else n - 1 - i % n
+            _assert_same(frame, expected[k], f"thread {tid} frame {i} (job {k})")
+
