@@ -231,7 +231,8 @@ def test_trimesh_scene_renders_objects_where_the_transforms_put_them(via_glb, tm
     sizes = np.cumsum([0] + [len(o.mesh.faces) for o in objects])
     for k, obj in enumerate(objects):
         origin = tscene.graph[obj.name][0][:3, 3]
-        (x, y), _ = project(cam, origin[None])
+        s, _ = project(cam, origin[None])
+        x, y = s[0]
         fid = frame.face_id[int(y), int(x)]
         assert sizes[k] <= fid < sizes[k + 1], f"node {obj.name} not at its transform's origin"
     if not via_glb:
