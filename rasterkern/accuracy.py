@@ -62,7 +62,7 @@ __all__ = [
     "pareto_front", "pareto_fronts", "cheapest", "triangles_to_match", "conclusions",
     "format_conclusions", "format_front",
     "PrecisionRow", "precision_study", "InterpolationRow", "interpolation_study",
-    "write_csv", "plot_pareto", "plot_shininess", "write_outputs",
+    "write_csv", "read_points", "plot_pareto", "plot_shininess", "write_outputs",
 ]
 
 # ----------------------------------------------------------------------------------- setup
@@ -837,6 +837,21 @@ def write_csv(path, rows: Sequence) -> None:
             writer.writerow([_csv_value(d[k]) for k in names])
 
 
+def read_points(path) -> list:
+    """The :class:`StudyPoint` rows of a ``points.csv`` written by :func:`write_csv`."""
+    types = {f.name: f.type for f in fields(StudyPoint)}
+    conv = {"int": int, "float": float, "str": str, "bool": lambda v: v == "True"}
+    out = []
+    with Path(path).open(newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [k for k in types if k not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: not a points.csv of the accuracy study (missing {missing})")
+        for row in reader:
+            out.append(StudyPoint(**{k: conv[types[k]](row[k]) for k in types}))
+    return out
+
+
 def _csv_value(v):
     if isinstance(v, float):
         return f"{v:.6g}" if math.isfinite(v) else str(v)
@@ -874,7 +889,11 @@ def _plot_group(ax, group: Sequence, targets: Sequence[float] = (40.0, 50.0), la
             for p in pts:
                 ax.annotate(_fmt_tris(p.triangles), (p.time_ms, p.psnr), xytext=(3, -9),
                             textcoords="offset points", fontsize=6.5, color=colour)
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     ax.set_xscale("log")
+    ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(True, which="both", color="0.92", lw=0.6)
     if legend:
         ax.legend(fontsize=7.5, loc="best")

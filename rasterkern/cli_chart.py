@@ -5,7 +5,8 @@ exponents and image sizes, times each frame and compares it with the ray-cast id
 writes into ``--out``: ``pareto.png`` (n = 32, largest size, one panel per surface),
 ``pareto_n<n>.png`` per shininess (every size), ``points.csv`` (every point), ``fronts.txt``
 (every Pareto front), ``precision.csv`` (float32 against float64), ``interpolation.csv``
-(perspective-correct against affine) and ``summary.txt`` (what is printed).
+(perspective-correct against affine) and ``summary.txt`` (what is printed). ``--from-csv``
+redraws the charts of an earlier run's ``points.csv`` without measuring.
 """
 
 from __future__ import annotations
@@ -108,6 +109,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "0 skips it)")
     p.add_argument("--no-interpolation-study", action="store_true",
                    help="skip the perspective-correct vs affine comparison")
+    p.add_argument("--from-csv", metavar="FILE",
+                   help="measure nothing: chart, and print the fronts of, the points.csv of an "
+                        "earlier run")
 
 
 def _check_names(names, known, what) -> None:
@@ -154,20 +158,31 @@ def run(args) -> int:
     def progress(text: str) -> None:
         print(f"  {text}", file=sys.stderr, flush=True)
 
-    import numba
-    threads = args.threads or numba.config.NUMBA_NUM_THREADS
-    sizes_txt = ", ".join(f"{w}x{h}" for w, h in cfg["sizes"])
-    say(f"speed against accuracy: surfaces {', '.join(cfg['surfaces'])}; algorithms "
-        f"{', '.join(algorithms)}; n = {', '.join(f'{n:g}' for n in cfg['shininess'])}; sizes {sizes_txt}; "
-        f"{threads} threads, median of >= {cfg['repeats']} interleaved renders per point")
-    say(f"load average before: {_load()}")
-    t0 = time.perf_counter()
     cache = acc.AnalyticCache()
-    points = acc.run_study(cfg["surfaces"], algorithms=algorithms, shininess=cfg["shininess"],
-                           sizes=cfg["sizes"], levels=cfg["levels"], repeats=cfg["repeats"],
-                           min_time=cfg["min_time"], threads=args.threads, cache=cache,
-                           progress=progress)
-    say(f"{len(points)} points in {time.perf_counter() - t0:.0f} s; load average after: {_load()}")
+    if args.from_csv:
+        points = acc.read_points(args.from_csv)
+        if not points:
+            raise UserError(f"{args.from_csv}: no points")
+        cfg["surfaces"] = tuple(dict.fromkeys(p.surface for p in points))
+        cfg["sizes"] = tuple(dict.fromkeys(p.size for p in points))
+        cfg["precision_levels"] = 0
+        args.no_interpolation_study = True
+        say(f"speed against accuracy: {len(points)} points read from {args.from_csv}")
+    else:
+        import numba
+        threads = args.threads or numba.config.NUMBA_NUM_THREADS
+        sizes_txt = ", ".join(f"{w}x{h}" for w, h in cfg["sizes"])
+        say(f"speed against accuracy: surfaces {', '.join(cfg['surfaces'])}; algorithms "
+            f"{', '.join(algorithms)}; n = {', '.join(f'{n:g}' for n in cfg['shininess'])}; "
+            f"sizes {sizes_txt}; {threads} threads, median of >= {cfg['repeats']} interleaved "
+            f"renders per point")
+        say(f"load average before: {_load()}")
+        t0 = time.perf_counter()
+        points = acc.run_study(cfg["surfaces"], algorithms=algorithms, shininess=cfg["shininess"],
+                               sizes=cfg["sizes"], levels=cfg["levels"], repeats=cfg["repeats"],
+                               min_time=cfg["min_time"], threads=args.threads, cache=cache,
+                               progress=progress)
+        say(f"{len(points)} points in {time.perf_counter() - t0:.0f} s; load average after: {_load()}")
 
     ns = sorted({p.shininess for p in points})
     main_n = 32.0 if 32.0 in ns else ns[len(ns) // 2]

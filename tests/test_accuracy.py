@@ -238,6 +238,17 @@ def test_chart_quick_writes_every_output(tmp_path, capsys):
         assert {(float(r["time_ms"]), float(r["psnr"])) for r in group if r["on_front"] == "True"} == front
 
 
+    # the CSV reads back into the same points, and --from-csv redraws without measuring
+    points = acc.read_points(out / "points.csv")
+    assert [(p.algorithm, p.tessellation, p.shininess, p.psnr) for p in points] == [
+        (r["algorithm"], r["tessellation"], float(r["shininess"]), float(r["psnr"])) for r in rows]
+    again = tmp_path / "again"
+    assert cli_main(["chart", "--from-csv", str(out / "points.csv"), "--out", str(again)]) == 0
+    text2 = capsys.readouterr().out
+    assert text2.split("Pareto front:", 1)[1].split("\n\n")[0] == text.split("Pareto front:", 1)[1].split("\n\n")[0]
+    assert (again / "pareto.png").stat().st_size > 0 and not (again / "precision.csv").exists()
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["--surfaces", "cube"], "unknown surface 'cube'"),
     (["--algorithms", "raytrace"], "unknown algorithm 'raytrace'"),
