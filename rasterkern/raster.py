@@ -54,26 +54,28 @@ def _inverse_slope(xa, ya, xb, yb):
 @njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
-                   lights, material, view, camera, color, zbuf, face_id, dirty):
+                   lights, material, view, camera, background, color, zbuf, face_id, dirty):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments)."""
     for bnd in prange(n_bands):
         fill_band(mode, write_color, bnd, band_height, band_start, bins,
                   tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
-                  lights, material, view, camera, color, zbuf, face_id, dirty)
+                  lights, material, view, camera, background, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
-              lights, material, view, camera, color, zbuf, face_id, dirty):
+              lights, material, view, camera, background, color, zbuf, face_id, dirty):
     """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
     ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
     for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
 
     Args:
         mode: FLAT, GOURAUD or PHONG (WIREFRAME fills depth only, for hidden-line removal).
-        write_color: if False only depth is written (hidden-line occluder), face_id set to -1.
+        write_color: if False the surface is an invisible occluder (hidden-line wireframe): it
+            writes depth, the ``background`` colour (3,) and face_id -1, so whatever it hides is
+            hidden whichever object came first.
         band_height: rows per band; band_start: (n_bands + 1,) and bins: (E,) int32 from binning.
         tri_*: the setup records (see :mod:`rasterkern.triangle_setup`).
         face_offset: added to face indices written to ``face_id`` (objects share one buffer).
@@ -143,6 +145,9 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     if key > zrow[x]:
                         zrow[x] = key
                         frow[x] = fid
+                        crow[x, 0] = background[0]
+                        crow[x, 1] = background[1]
+                        crow[x, 2] = background[2]
                     key += dkey
             elif mode == FLAT:
                 r = planes[2, 0]

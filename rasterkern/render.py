@@ -197,6 +197,7 @@ class Renderer:
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
         camera_block = pack_camera(cam)
+        background = np.asarray(scene.background, dtype=np.float32)
         guard = 1.0 + 2.0 * GUARD_MARGIN / max(self.width, self.height)
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
@@ -272,7 +273,8 @@ class Renderer:
                         raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
                                               tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
                                               face_offset, packed_lights, material, view,
-                                              camera_block, fb.color, fb.zbuf, fb.face_id, fb.dirty)
+                                              camera_block, background, fb.color, fb.zbuf,
+                                              fb.face_id, fb.dirty)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -281,7 +283,8 @@ class Renderer:
                     kernels.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
                                            tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
                                            face_offset, packed_lights, material, view,
-                                           camera_block, fb.color, fb.zbuf, fb.face_id, fb.dirty)
+                                           camera_block, background, fb.color, fb.zbuf,
+                                           fb.face_id, fb.dirty)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})

@@ -426,10 +426,6 @@ def test_hidden_wireframe_over_solid_draws_its_lines():
         assert (frame.color[wire_ids] == np.float32([0.0, 1.0, 0.0])).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known bug: the depth-only fill of a hidden-line wireframe object writes the shared z-buffer "
-    "and face_id = -1 but no colour, so earlier objects keep their colour with mask False and "
-    "depth inf, and later objects behind it vanish: the frame depends on object order"))
 def test_hidden_wireframe_and_solid_frame_is_consistent_and_order_free():
     solid, wire, cam = _wire_and_solid()
     lights = [rk.PointLight((2.0, 2.0, 3.0), 1.0)]
