@@ -812,6 +812,12 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     machine = machine_info(gl_renderer)
     machine["loadavg_start"] = load_start
     machine["loadavg_end"] = machine.pop("loadavg")
+    cores = machine["usable_cpus"] or 1
+    busiest = max((x[0] for x in (load_start, machine["loadavg_end"]) if x), default=0.0)
+    if busiest > 0.5 * cores:
+        notes.append(f"the machine was busy (1-minute load average up to {busiest:.1f} on {cores} "
+                     f"cores): other work competed for the CPUs, so times are inflated and noisy, "
+                     f"multi-threaded ones most")
     results["machine"] = machine
     results["notes"] = notes
     results["wall_s"] = time.perf_counter() - t_start
