@@ -5,16 +5,25 @@ compiled code holds the function object's address). So the raster and vertex ker
 shader as a module-level global (``pixel_shader`` in :mod:`rasterkern.raster`, ``vertex_shader``
 in :mod:`rasterkern.vertex`, both the built-in reflection model), and for a user's shader
 rasterkern writes copies of those two modules into a cache folder, identical but for the one
-line that imports the shader, and imports the copies: the very same kernel code, specialised.
-The file names carry a hash of the shader's source and of rasterkern's kernel sources, so a
-changed shader or a new rasterkern gets new kernels, and an unchanged one is loaded from Numba's
-on-disk cache by every later process (no recompilation).
+line that imports the shader, and imports the copies: the very same kernel code, specialised,
+with the shader compiled (and usually inlined) into the loop.
+
+The file names carry a hash of everything the compiled code depends on — the shader's source,
+the whole file defining it (helpers, constants), its closure's values, its Numba options, and
+rasterkern's kernel sources — so a changed shader or a new rasterkern gets new kernels, and an
+unchanged one is loaded from Numba's on-disk cache by every later process (no recompilation).
+Helpers the shader imports from *other* files are not part of the hash (as with Numba's own
+cache): after editing one, delete the cache folder (:func:`cache_dir`).
 
 A shader defined in an importable module is imported from it by the generated file; one defined
-in ``__main__`` or a notebook is handed over through a registry (its kernels are still cached,
-keyed on its source).
-"""
+in ``__main__``, a notebook or a function is handed over through a registry (its kernels are
+still cached, keyed as above).
 
+Before the first kernel is compiled around a shader, :func:`_probe` checks it against the
+interface (six arguments, nopython mode, three real numbers returned) and raises
+:class:`ShaderError` naming it; an exception the shader raises while rendering comes out as a
+ShaderError too.
+"""
 from __future__ import annotations
 
 import hashlib
@@ -29,6 +38,7 @@ import numpy as np
 
 _REGISTRY: dict = {}
 _KERNELS: dict = {}
+_BY_OBJECT: dict = {}
 _LOCK = threading.Lock()
 
 
@@ -66,68 +76,161 @@ def cache_dir() -> Path:
     return Path(xdg) / "rasterkern" / "shaders"
 
 
-def _probe(shader) -> None:
-    """Compile the shader for the interface's argument types and check its result, so a bad
-    shader fails here with a message instead of inside a kernel."""
-    from numba import njit
-    from numba.core.errors import NumbaError
-
+# The argument types every kernel passes to a shader (see rasterkern.shaders).
+def _interface_args():
     f32 = np.float32
     vec = (f32(0.0), f32(0.0), f32(1.0))
+    return (vec, vec, vec, np.zeros((1, 7), f32), np.zeros(22, f32), np.zeros(10, f32))
 
-    @njit
-    def call(sh, n, p, v, lights, material, camera):
-        r, g, b = sh(n, p, v, lights, material, camera)
-        return np.float32(r), np.float32(g), np.float32(b)
+
+_PARAMS = ("n", "p", "v", "lights", "material", "camera")
+
+
+def _probe(shader) -> None:
+    """Check the shader against the interface before any kernel is compiled around it: it takes
+    six positional arguments, compiles in nopython mode for the kernels' argument types, and
+    returns a tuple of three real numbers. Raises ShaderError naming the shader and the reason."""
+    from numba import typeof, types
+    from numba.core.errors import NumbaError
 
     name = shader_name(shader)
+    py = shader.py_func
     try:
-        out = call(shader, vec, vec, vec, np.zeros((1, 7), f32), np.zeros(22, f32), np.zeros(10, f32))
+        sig = inspect.signature(py)
+    except (TypeError, ValueError):  # pragma: no cover - every Python function has one
+        sig = None
+    if sig is not None:
+        try:
+            sig.bind(*_PARAMS)
+        except TypeError:
+            raise ShaderError(
+                f"shader {name!r} has the signature {py.__name__}{sig}; a shader takes six "
+                f"arguments ({', '.join(_PARAMS)}) and returns (r, g, b)") from None
+    argtypes = tuple(typeof(a) for a in _interface_args())
+    try:
+        shader.compile(argtypes)
     except NumbaError as exc:
         raise ShaderError(
-            f"shader {name!r} does not compile as a rasterkern shader (it must run in Numba's "
-            f"nopython mode, take (n, p, v, lights, material, camera) and return three numbers "
-            f"r, g, b): {_numba_reason(exc)}") from None
-    if len(out) != 3:
-        raise ShaderError(f"shader {name!r} must return three numbers (r, g, b)")
+            f"shader {name!r} does not compile in Numba's nopython mode for the shader arguments "
+            f"(n, p, v, lights, material, camera): {_numba_reason(exc)}") from None
+    except Exception as exc:  # e.g. a dispatcher restricted to other explicit signatures
+        raise ShaderError(
+            f"shader {name!r} cannot be compiled for the shader arguments (n, p, v: float32 "
+            f"3-tuples; lights, material, camera: float32 arrays): {type(exc).__name__}: "
+            f"{' '.join(str(exc).split())[:300]}") from None
+    ret = shader.overloads[argtypes].signature.return_type
+    ok = (isinstance(ret, types.BaseTuple) and len(ret) == 3
+          and all(isinstance(t, (types.Float, types.Integer, types.Boolean)) for t in ret))
+    if not ok:
+        raise ShaderError(f"shader {name!r} returns {_describe_type(ret)}; a shader returns three "
+                          "real numbers r, g, b (a tuple)")
+
+
+def _describe_type(t) -> str:
+    from numba import types
+    if isinstance(t, types.BaseTuple):
+        return f"a tuple of {len(t)} ({t})"
+    if isinstance(t, types.Optional):
+        return f"None on some path ({t})"
+    if isinstance(t, types.Array):
+        return f"an array ({t})"
+    return str(t)
 
 
 def _numba_reason(exc) -> str:
-    """The informative part of a Numba compile error: its first lines that are not pipeline
-    banners, 'During:' trails or source excerpts."""
+    """The informative part of a Numba compile error, on one line: the message lines after the
+    pipeline banners (at most two), then where ("file.py", line N) it points."""
+    import re
+    text = re.sub(r"\x1b\[[0-9;]*m", "", str(exc))
     keep = []
-    for line in str(exc).splitlines():
-        text = line.strip()
-        if (not text or text.startswith(("Failed in ", "During:", "File ", "<source elided>", "^"))
-                or line.startswith("    ")):
+    where = ""
+    done = False
+    for line in text.splitlines():
+        stripped = line.strip()
+        m = re.match(r'File "([^"]+)", line (\d+)', stripped)
+        if m and not where:
+            where = f" ({Path(m.group(1)).name}, line {m.group(2)})"
+        if done:
             continue
-        keep.append(" ".join(text.split()))
-        if len(keep) == 2:
-            break
-    reason = " ".join(keep) or " ".join(str(exc).split())
-    return reason if len(reason) <= 400 else reason[:400] + " ..."
+        if m or not stripped or stripped.startswith("During:"):
+            done = bool(keep)
+        elif not stripped.startswith("Failed in "):
+            keep.append(" ".join(stripped.split()))
+            done = len(keep) == 2
+    reason = " ".join(keep) or " ".join(text.split())
+    if len(reason) > 400:
+        reason = reason[:400] + " ..."
+    return reason + where
 
 
 def _source_key(shader) -> str:
+    """What the compiled kernels depend on, hashed: the shader's module, name, source, the whole
+    file that defines it (its helpers and constants), its closure's values, its Numba options,
+    rasterkern's kernel sources and the Python version. A closure whose values cannot be
+    pickled gets a key of its own in this process (its kernels are not reused by later ones)."""
+    import pickle
+
     from ._cache import source_hash
     py = shader.py_func
     try:
         src = inspect.getsource(py)
     except (OSError, TypeError):
         src = repr(py.__code__.co_code) + repr(py.__code__.co_consts)
+    try:
+        file_text = Path(inspect.getsourcefile(py)).read_bytes()
+    except (OSError, TypeError):
+        file_text = b""
+    closure = b""
+    if py.__closure__:
+        try:
+            closure = pickle.dumps([c.cell_contents for c in py.__closure__], protocol=4)
+        except Exception:  # unpicklable captured values: never share these kernels
+            closure = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
     h = hashlib.sha1()
-    for part in (py.__module__, py.__qualname__, src, source_hash(), sys.version):
+    for part in (py.__module__, py.__qualname__, src, hashlib.sha1(file_text).hexdigest(),
+                 hashlib.sha1(closure).hexdigest(), sorted(shader.targetoptions.items()),
+                 source_hash(), sys.version):
         h.update(str(part).encode())
+        h.update(b"\0")
     return h.hexdigest()[:16]
 
 
 class ShaderKernels:
-    """The kernels compiled for one shader: ``fill_triangles`` (Phong, per pixel) and
-    ``shade_vertices`` (Gouraud, per vertex), with the built-in kernels' signatures."""
+    """The kernels compiled for one shader, called like the built-in ones: ``fill_triangles``
+    (Phong, per pixel) and ``shade_vertices`` (Gouraud, per vertex). An exception the shader
+    raises inside a kernel comes out as a :class:`ShaderError` naming the shader.
 
-    def __init__(self, raster_module, vertex_module) -> None:
-        self.fill_triangles = raster_module.fill_triangles
-        self.shade_vertices = vertex_module.shade_vertices
+    ``raster_kernel`` and ``vertex_kernel`` are the Numba dispatchers themselves (their
+    ``stats.cache_hits`` / ``stats.cache_misses`` say whether they were loaded from the disk
+    cache or compiled in this process).
+    """
+
+    def __init__(self, name: str, raster_module, vertex_module) -> None:
+        self.name = name
+        self.raster_kernel = raster_module.fill_triangles
+        self.vertex_kernel = vertex_module.shade_vertices
+
+    def fill_triangles(self, *args):
+        return self._call(self.raster_kernel, args)
+
+    def shade_vertices(self, *args):
+        return self._call(self.vertex_kernel, args)
+
+    def _call(self, kernel, args):
+        from numba.core.errors import NumbaError
+        try:
+            return kernel(*args)
+        except NumbaError as exc:
+            raise ShaderError(f"shader {self.name!r} does not compile into rasterkern's "
+                              f"{kernel.__name__} kernel: {_numba_reason(exc)}") from None
+        except Exception as exc:
+            # Numba reports an exception raised inside a parallel loop as a SystemError whose
+            # cause is the shader's own exception
+            cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ else exc
+            if isinstance(cause, TypeError) and cause is exc:
+                raise  # a call with wrong argument types: not the shader's doing
+            raise ShaderError(f"shader {self.name!r} raised {type(cause).__name__}: "
+                              f"{' '.join(str(cause).split())}") from cause
 
 
 def _specialised_source(stage: str, import_line: str) -> str:
@@ -164,33 +267,51 @@ def _load(path: Path, text: str, modname: str):
 
 
 def kernels_for(shader) -> ShaderKernels:
-    """The kernels specialised for ``shader``, generated and imported on first use."""
+    """The kernels specialised for ``shader``, generated and imported on first use (a dict
+    look-up on later calls in the same process)."""
     shader = check_shader(shader)
-    key = _source_key(shader)
+    hit = _BY_OBJECT.get(id(shader))
+    if hit is not None and hit[0] is shader:
+        return hit[1]
     with _LOCK:
-        if key in _KERNELS:
-            return _KERNELS[key]
-        py = shader.py_func
-        module = py.__module__
-        importable = (module not in ("__main__", None) and "<" not in py.__qualname__
-                      and "." not in py.__qualname__
-                      and getattr(sys.modules.get(module), py.__name__, None) is shader)
-        safe = "".join(c if c.isalnum() else "_" for c in py.__name__)[:40]
-        folder = cache_dir()
-        folder.mkdir(parents=True, exist_ok=True)
-        stem = f"rk_{safe}_{key}"
-        if not any(folder.glob(f"__pycache__/{stem}_raster.fill_triangles-*.nbi")):
-            _probe(shader)  # a clear error now rather than a failure inside a kernel compile
-        if not importable:
-            _REGISTRY[key] = shader
-        mods = []
-        for stage, alias in (("raster", "pixel_shader"), ("vertex", "vertex_shader")):
-            if importable:
-                line = f"from {module} import {py.__name__} as {alias}"
-            else:
-                line = f"from rasterkern.shader_kernels import _REGISTRY as _R\n{alias} = _R[{key!r}]"
-            text = _specialised_source(stage, line)
-            mods.append(_load(folder / f"{stem}_{stage}.py", text, f"_rasterkern_{stem}_{stage}"))
-        kernels = ShaderKernels(*mods)
-        _KERNELS[key] = kernels
+        key = _source_key(shader)
+        kernels = _KERNELS.get(key)
+        if kernels is None:
+            kernels = _generate(shader, key)
+            _KERNELS[key] = kernels
+        _BY_OBJECT[id(shader)] = (shader, kernels)  # holds the shader: its id stays unique
         return kernels
+
+
+def _generate(shader, key: str) -> ShaderKernels:
+    py = shader.py_func
+    module = py.__module__
+    importable = (module not in ("__main__", None) and "<" not in py.__qualname__
+                  and "." not in py.__qualname__
+                  and getattr(sys.modules.get(module), py.__name__, None) is shader)
+    safe = "".join(c if c.isalnum() else "_" for c in py.__name__)[:40]
+    folder = cache_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    stem = f"rk_{safe}_{key}"
+    if not importable:
+        _REGISTRY[key] = shader
+    mods = []
+    for stage, alias in (("raster", "pixel_shader"), ("vertex", "vertex_shader")):
+        if importable:
+            line = f"from {module} import {py.__name__} as {alias}"
+        else:
+            line = f"from rasterkern.shader_kernels import _REGISTRY as _R\n{alias} = _R[{key!r}]"
+        text = _specialised_source(stage, line)
+        mods.append(_load(folder / f"{stem}_{stage}.py", text, f"_rasterkern_{stem}_{stage}"))
+    kernels = ShaderKernels(shader_name(shader), *mods)
+    # Importing the generated modules compiles nothing. Unless Numba already holds their
+    # kernels on disk (then this shader compiled before), check the shader now, so a bad one
+    # fails with a message instead of inside a kernel compile.
+    cached = Path(kernels.raster_kernel.stats.cache_path)
+    if not any(cached.glob(f"{stem}_raster.fill_triangles-*.nbi")):
+        try:
+            _probe(shader)
+        except ShaderError:
+            _REGISTRY.pop(key, None)
+            raise
+    return kernels

@@ -2,8 +2,10 @@
 into the raster loop.
 
 A shader is a Numba function (decorate it with :func:`rasterkern.shader`, which is
-``numba.njit(cache=True)``, or with ``numba.njit`` yourself) of exactly this signature::
+``numba.njit(cache=True, error_model="numpy")``, or with ``numba.njit`` yourself) of exactly
+this signature::
 
+    @rk.shader
     def my_shader(n, p, v, lights, material, camera):
         # n: (nx, ny, nz) unit surface normal (float32 tuple)
         # p: (px, py, pz) world position (float32 tuple)
@@ -11,17 +13,30 @@ A shader is a Numba function (decorate it with :func:`rasterkern.shader`, which 
         # lights: (L, 7) float32 rows [kind, x, y, z, r, g, b]: kind 0 a point light at (x, y, z),
         #         kind 1 a directional light with (x, y, z) the unit vector towards the light
         # material: (22,) float32 [ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m,
-        #           p0 .. p7] — A = ka·Ia·C the ambient term, m see reflection.py, p0..p7 the
-        #           material's shader_params (zeros when not given)
+        #           p0 .. p7] — A = ka·Ia·C the ambient term, m = n when n is a whole number
+        #           (else -1, see reflection.py), p0..p7 the material's shader_params (zeros
+        #           when not given)
         # camera: (10,) float32 [eye x, y, z, orthographic (0/1), forward x, y, z, near, far, 0]
-        return r, g, b   # three numbers: the colour of the point
+        return r, g, b   # a tuple of three real numbers: the colour of the point
 
-Where it runs: with ``shading="phong"`` once per covered pixel, with the interpolated,
-renormalised normal and the interpolated position; with ``shading="gouraud"`` once per vertex,
-its result interpolated across each triangle. (Flat and wireframe do not call shaders.)
+Where it runs: with ``shading="phong"`` once per covered pixel (after the depth test), with the
+interpolated, renormalised normal and the interpolated position; with ``shading="gouraud"`` once
+per vertex, its result interpolated across each triangle. Flat shading with a shader is an
+error; wireframe ignores shaders. Back faces drawn with culling off get N flipped, as the
+built-in model does.
+
+Attach it with ``rk.Material(shader=my_shader, shader_params=(...))`` per object, or
+``rk.render(..., shader=my_shader)`` for every object; a built-in shader may be named by string.
+The first render with a new shader compiles kernels for it (seconds); they are cached on disk
+and loaded by later processes. A shader that does not fit the interface raises
+:class:`rasterkern.ShaderError` at that first render, naming it and saying why.
+
+Inside a shader: keep to float32 (``np.float32(0.5)`` constants) and scalars — no arrays
+allocated per call, no Python objects. Indexing ``lights`` beyond its ``lights.shape[0]`` rows
+or ``material``/``camera`` beyond their lengths is not checked.
 
 The built-in shaders below use exactly this interface; :func:`phong` *is* the built-in
-reflection model, and the built-in "phong" mode calls it through the same path.
+reflection model, and the built-in "phong" and "gouraud" modes call it through the same path.
 """
 
 from __future__ import annotations
@@ -40,9 +55,14 @@ _ONE = np.float32(1.0)
 _HALF = np.float32(0.5)
 
 
-def shader(fn):
-    """Decorator for shading functions: ``numba.njit(cache=True)``."""
-    return njit(cache=True, error_model="numpy")(fn)
+def shader(fn=None, **options):
+    """Decorator for shading functions: ``numba.njit(cache=True, error_model="numpy")``, so the
+    shader compiles in nopython mode, is cached on disk, and divides like numpy (x/0 gives inf
+    or nan instead of raising). ``@rk.shader(fastmath=True)`` passes further options to njit."""
+    opts = {"cache": True, "error_model": "numpy", **options}
+    if fn is None:
+        return lambda f: njit(**opts)(f)
+    return njit(**opts)(fn)
 
 
 @njit(cache=True, error_model="numpy")
@@ -93,15 +113,16 @@ def toon(n, p, v, lights, material, camera):
     """The lecture's toon shader: the diffuse term quantised into k flat bands, a hard-edged
     highlight, and a dark outline where the surface turns away from the eye.
 
-    shader_params: p0 = k, the number of diffuse bands (default 4); p1 = outline width as the
-    N·V threshold (default 0.3); p2 = highlight threshold on (R·V)^n (default 0.5).
-    Band j of k (j = 0 .. k-1) has diffuse level j/(k-1) (1 when k = 1).
+    shader_params: p0 = k, the number of diffuse bands (a whole number; default 4); p1 = outline
+    width as the N·V threshold (default 0.3; negative: no outline); p2 = highlight threshold on
+    (R·V)^n (default 0.5; negative: no highlight). Band j of k (j = 0 .. k-1) has diffuse level
+    j/(k-1) (1 when k = 1): colour A + Σ Ii·kd·C·level, plus ks·S·Ii in the highlight.
     """
-    k = material[14] if material[14] >= _ONE else np.float32(4.0)
-    edge = material[15] if material[15] > _ZERO else np.float32(0.3)
-    hard = material[16] if material[16] > _ZERO else _HALF
+    k = np.float32(math.floor(material[14])) if material[14] >= _ONE else np.float32(4.0)
+    edge = material[15] if material[15] != _ZERO else np.float32(0.3)
+    hard = material[16] if material[16] != _ZERO else _HALF
     nv = n[0] * v[0] + n[1] * v[1] + n[2] * v[2]
-    if nv < edge:
+    if edge > _ZERO and nv < edge:
         return _ZERO, _ZERO, _ZERO
     kd = material[1]
     ks = material[2]
@@ -115,7 +136,7 @@ def toon(n, p, v, lights, material, camera):
         nl = n[0] * lx + n[1] * ly + n[2] * lz
         if nl <= _ZERO:
             nl = _ZERO
-        band = math.floor(nl * k)
+        band = np.float32(math.floor(nl * k))
         if band > k - _ONE:
             band = k - _ONE
         level = band / (k - _ONE) if k > _ONE else _ONE
@@ -124,7 +145,7 @@ def toon(n, p, v, lights, material, camera):
         b += lights[i, 6] * kd * material[6] * level
         if nl > _ZERO:
             rv = np.float32(2.0) * nl * nv - (lx * v[0] + ly * v[1] + lz * v[2])
-            if rv > _ZERO and math.pow(min(rv, _ONE), material[3]) > hard:
+            if hard > _ZERO and rv > _ZERO and math.pow(min(rv, _ONE), material[3]) > hard:
                 r += lights[i, 4] * ks * material[7]
                 g += lights[i, 5] * ks * material[8]
                 b += lights[i, 6] * ks * material[9]

@@ -1,0 +1,704 @@
+"""Programmable shading: shading functions compiled into the raster and vertex kernels.
+
+* The reflection model written out through the shader interface (a user's copy, here) and the
+  built-in "phong" shader give the built-in Phong and Gouraud modes bit for bit.
+* Toon on a sphere shows exactly k diffuse levels, one highlight colour and the black outline.
+* With Gouraud a shader runs per vertex and its output is interpolated; with Phong it runs per
+  pixel on the interpolated normal — both checked against the numpy reference rasterizer with the
+  shader written in numpy in place of its reflection model.
+* Bad shaders (not nopython-compilable, wrong signature, wrong return shape, raising) give a
+  ShaderError naming the shader, in process and through the CLI (one line, exit status 2).
+* A shader defined inside a function works; closures with different values get their own kernels.
+* A second process loads the compiled kernels from disk instead of compiling them.
+* Scene files may name built-in shaders only.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+import rasterkern as rk
+from rasterkern import primitives
+from rasterkern.peers import numpy_raster
+from rasterkern.scenefile import SceneError, scene_from_dict
+from rasterkern.shader_kernels import kernels_for
+
+from conftest import compare_frames, render_references
+
+SPOT = Path(rk.__file__).resolve().parent / "data" / "spot.obj"
+
+_Z = np.float32(0.0)
+_1 = np.float32(1.0)
+_2 = np.float32(2.0)
+
+
+# ------------------------------------------------------------------ the model, as a user writes it
+@numba.njit(cache=True, error_model="numpy")
+def _power(x, n, whole):
+    """x**n: by repeated squaring when n is a whole number (material slot 13 holds it, else -1),
+    else powf — the way the reflection model evaluates (R.V)^n."""
+    if whole < _Z:
+        return math.pow(x, n)
+    k = np.int64(whole)
+    result = _1
+    base = x
+    while k > 0:
+        if k & 1:
+            result *= base
+        base *= base
+        k >>= 1
+    return result
+
+
+@rk.shader
+def user_phong(n, p, v, lights, material, camera):
+    """I = ka·Ia·C + Σ Ii·(kd·C·max(N·L, 0) + ks·S·max(R·V, 0)^n), R = 2(N·L)N − L; the specular
+    term is 0 where N·L <= 0, R·V is clamped to 1, and n = 0 gives (R·V)^0 = 1."""
+    nx, ny, nz = n
+    px, py, pz = p
+    vx, vy, vz = v
+    kd = material[1]
+    ks = material[2]
+    shininess = material[3]
+    dr = dg = db = sr = sg = sb = _Z
+    nv = nx * vx + ny * vy + nz * vz
+    for i in range(lights.shape[0]):
+        if lights[i, 0] == _Z:            # point light at (x, y, z): L = normalize(pos - P)
+            dx = lights[i, 1] - px
+            dy = lights[i, 2] - py
+            dz = lights[i, 3] - pz
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 == _Z:
+                continue
+            inv = _1 / math.sqrt(d2)
+            lx = dx * inv
+            ly = dy * inv
+            lz = dz * inv
+        else:                             # directional: (x, y, z) is the unit L already
+            lx = lights[i, 1]
+            ly = lights[i, 2]
+            lz = lights[i, 3]
+        nl = nx * lx + ny * ly + nz * lz
+        if nl <= _Z:
+            continue
+        dr += lights[i, 4] * nl
+        dg += lights[i, 5] * nl
+        db += lights[i, 6] * nl
+        rv = _2 * nl * nv - (lx * vx + ly * vy + lz * vz)     # R·V without forming R
+        if rv > _Z:
+            spec = _power(min(rv, _1), shininess, material[13])
+            sr += lights[i, 4] * spec
+            sg += lights[i, 5] * spec
+            sb += lights[i, 6] * spec
+        elif shininess == _Z:
+            sr += lights[i, 4]
+            sg += lights[i, 5]
+            sb += lights[i, 6]
+    return (material[10] + (kd * material[4] * dr + ks * material[7] * sr),
+            material[11] + (kd * material[5] * dg + ks * material[8] * sg),
+            material[12] + (kd * material[6] * db + ks * material[9] * sb))
+
+
+def _mesh(tess) -> rk.Mesh:
+    return rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
+
+
+def _spot() -> rk.Mesh:
+    import trimesh
+    return rk.as_mesh(trimesh.load(str(SPOT), process=False))
+
+
+def _hemisphere() -> rk.Mesh:
+    """The z >= 0 half of an icosphere: open, so its inside (back faces) can be seen."""
+    t = primitives.icosphere(subdivisions=3)
+    keep = t.vertices[t.faces].mean(axis=1)[:, 2] > 0.0
+    return rk.Mesh(t.vertices, t.faces[keep], normals=t.normals)
+
+
+def _bitwise_scenes():
+    lights_mixed = [rk.PointLight((2.0, 3.0, 2.5), (1.0, 0.8, 0.6)),
+                    rk.DirectionalLight((-1.0, -0.5, -0.2), (0.3, 0.4, 0.5)),
+                    rk.PointLight((-3.0, 0.5, 1.5), 0.5)]
+    glossy = rk.Material(ka=0.2, kd=0.5, ks=0.4, shininess=48.0, color=(0.9, 0.6, 0.3),
+                         specular_color=(0.8, 0.9, 1.0))
+    persp = rk.Camera(eye=(0.8, 0.6, 2.6), target=(0.0, 0.0, 0.0), fov_y=40.0, width=96, height=80,
+                      near=0.5, far=10.0)
+    sphere = _mesh(primitives.icosphere(subdivisions=3))
+    return {
+        "spot-point+directional": dict(scene=_spot(), camera=persp, lights=lights_mixed,
+                                       material=glossy, ambient=(0.3, 0.2, 0.25)),
+        "sphere-rgb-shininess20.5": dict(
+            scene=sphere, camera=persp, lights=[rk.DirectionalLight((0.3, -1.0, -0.6), (0.9, 0.5, 0.2)),
+                                                rk.PointLight((0.0, 0.0, 2.0), (0.1, 0.6, 1.0))],
+            material=rk.Material(ka=0.1, kd=0.6, ks=0.5, shininess=20.5, color=(0.2, 0.7, 0.9),
+                                 specular_color=(1.0, 0.5, 0.25)), ambient=(0.1, 0.2, 0.3)),
+        "hemisphere-inside-no-cull": dict(
+            scene=_hemisphere(), camera=rk.Camera(eye=(0.3, 0.4, -2.2), target=(0.0, 0.0, 0.0),
+                                                  width=96, height=80, near=0.3, far=10.0),
+            lights=lights_mixed, material=glossy, ambient=0.3, cull_backfaces=False),
+        "spot-orthographic-shininess0": dict(
+            scene=_spot(), camera=rk.OrthographicCamera(eye=(1.5, 1.0, 2.0), target=(0.0, 0.0, 0.0),
+                                                        view_height=1.6, width=96, height=80,
+                                                        near=0.1, far=10.0),
+            lights=lights_mixed, material=rk.Material(ka=0.1, kd=0.5, ks=0.2, shininess=0.0),
+            ambient=0.5),
+    }
+
+
+@pytest.fixture(scope="module")
+def bitwise_scenes():
+    return _bitwise_scenes()
+
+
+@pytest.mark.parametrize("mode", ["phong", "gouraud"])
+@pytest.mark.parametrize("name", list(_bitwise_scenes()))
+def test_phong_through_the_interface_equals_the_builtin_mode_bit_for_bit(bitwise_scenes, name, mode):
+    kw = bitwise_scenes[name]
+    builtin = rk.render(**kw, shading=mode)
+    assert builtin.mask.sum() > 500, "the scene must cover a fair part of the image"
+    assert len(np.unique(builtin.color[builtin.mask], axis=0)) > 100, "and be shaded, not flat"
+    for shader in (user_phong, "phong"):
+        other = rk.render(**kw, shading=mode, shader=shader)
+        assert other.color.tobytes() == builtin.color.tobytes(), f"{name}/{mode}/{shader}"
+        assert np.array_equal(other.face_id, builtin.face_id)
+    if kw.get("cull_backfaces") is False:   # the inside (back faces) is what is seen
+        culled = rk.render(**{**kw, "cull_backfaces": True}, shading=mode)
+        assert builtin.mask.sum() > 2 * culled.mask.sum()
+
+
+def test_material_shader_equals_render_shader_and_renderer():
+    kw = _bitwise_scenes()["sphere-rgb-shininess20.5"]
+    mat = kw["material"]
+    by_render = rk.render(**kw, shading="phong", shader="toon")
+    from dataclasses import replace
+    by_material = rk.render(**{**kw, "material": replace(mat, shader="toon")}, shading="phong")
+    renderer = rk.Renderer(96, 80)
+    by_renderer = renderer.render(kw["scene"], kw["camera"], lights=kw["lights"], material=mat,
+                                  ambient=kw["ambient"], shading="phong", shader="toon")
+    builtin = rk.render(**kw, shading="phong")
+    assert by_material.color.tobytes() == by_render.color.tobytes() == by_renderer.color.tobytes()
+    assert by_render.color.tobytes() != builtin.color.tobytes()
+
+
+# --------------------------------------------------------------------------------------- toon
+def _ray_sphere_normals_dot_view(camera, radius=1.0):
+    """Analytic N·V for the unit sphere at the origin, per pixel, for a camera on the +Z axis
+    looking at the origin with up +Y (view rotation = identity); nan off the sphere."""
+    from conftest import pixel_rays_view
+    rows, cols = np.mgrid[0:camera.height, 0:camera.width]
+    o, d = pixel_rays_view(camera, rows.ravel(), cols.ravel())
+    eye = np.asarray(camera.eye, float)
+    o = o + eye
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    b = np.sum(o * d, axis=1)
+    c = np.sum(o * o, axis=1) - radius * radius
+    disc = b * b - c
+    t = -b - np.sqrt(np.where(disc >= 0, disc, np.nan))
+    p = o + t[:, None] * d
+    n = p / radius
+    v = eye - p
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    return np.sum(n * v, axis=1).reshape(camera.height, camera.width)
+
+
+@pytest.mark.parametrize("k", [2, 3, 5])
+def test_toon_has_k_diffuse_levels_a_highlight_and_an_outline(k):
+    cam = rk.Camera(eye=(0.0, 0.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=35.0, width=128,
+                    height=128, near=1.0, far=10.0)
+    to_light = np.array([0.5, 0.5, math.sqrt(0.5)])     # 45 degrees off the view axis
+    light = rk.DirectionalLight(tuple(-to_light), 1.0)  # white
+    ka, kd, ks = 0.1, 0.7, 0.4
+    mat = rk.Material(ka=ka, kd=kd, ks=ks, shininess=64.0, color=(1.0, 1.0, 1.0), shader="toon",
+                      shader_params=(k, 0.3, 0.5))
+    frame = rk.render(_mesh(primitives.icosphere(subdivisions=4)), cam, lights=[light],
+                      material=mat, ambient=1.0, shading="phong")
+    covered = frame.color[frame.mask]
+    assert np.all(covered[:, 0] == covered[:, 1]) and np.all(covered[:, 1] == covered[:, 2])
+    levels, counts = np.unique(covered[:, 0], return_counts=True)
+    bands = [ka + kd * j / (k - 1) for j in range(k)]
+    highlight = ka + kd + ks
+    expected = sorted([0.0, *bands, highlight])          # outline, k bands, highlight
+    assert len(levels) == k + 2, f"k={k}: levels {levels.tolist()}"
+    np.testing.assert_allclose(levels, expected, rtol=0, atol=1e-6)
+    assert counts.min() >= 10, f"every level must cover some pixels: {dict(zip(levels, counts))}"
+    # the outline is where the surface turns away from the eye (N·V < 0.3), compared with the
+    # exact sphere (the mesh's interpolated normals differ slightly near the threshold)
+    nv = _ray_sphere_normals_dot_view(cam)
+    outline = frame.mask & (frame.color[..., 0] == 0.0)
+    inside = frame.mask & np.isfinite(nv)
+    assert np.all(nv[outline & inside] < 0.33)
+    assert np.all(outline[inside & (nv < 0.27)])
+
+
+def test_toon_outline_and_highlight_can_be_turned_off():
+    cam = rk.Camera(eye=(0.0, 0.0, 4.0), target=(0.0, 0.0, 0.0), fov_y=35.0, width=96, height=96,
+                    near=1.0, far=10.0)
+    light = rk.DirectionalLight((-0.5, -0.5, -math.sqrt(0.5)), 1.0)
+    mat = rk.Material(ka=0.1, kd=0.7, ks=0.4, shininess=64.0, shader="toon",
+                      shader_params=(3, -1.0, -1.0))
+    frame = rk.render(_mesh(primitives.icosphere(subdivisions=4)), cam, lights=[light],
+                      material=mat, ambient=1.0, shading="phong")
+    levels = np.unique(frame.color[frame.mask][:, 0])
+    np.testing.assert_allclose(levels, [0.1, 0.1 + 0.35, 0.1 + 0.7], rtol=0, atol=1e-6)
+
+
+def test_builtin_shaders_compute_in_float32():
+    from numba import typeof, types
+    from rasterkern.shader_kernels import _interface_args
+    argtypes = tuple(typeof(a) for a in _interface_args())
+    for name, fn in rk.shaders.BUILTIN.items():
+        fn.compile(argtypes)
+        assert fn.overloads[argtypes].signature.return_type == types.UniTuple(types.float32, 3), name
+
+
+def _to_lights(lights, P):
+    """(unit L towards each light, intensity) per light, float64, as the conventions define L."""
+    out = []
+    for kind, vec, rgb in lights:
+        if kind == "point":
+            L = vec - P
+            L = L / np.linalg.norm(L, axis=-1, keepdims=True)
+        else:
+            L = np.broadcast_to(-vec / np.linalg.norm(vec), P.shape)
+        out.append((L, rgb))
+    return out
+
+
+def _blinn_phong_numpy(N, P, eye, view_dir, lights, ambient, material):
+    N = np.asarray(N, float)
+    P = np.asarray(P, float)
+    V = view_dir if eye is None else eye - P
+    V = V / np.linalg.norm(V, axis=-1, keepdims=True)
+    C = material["color"]
+    S = material["specular_color"]
+    out = np.broadcast_to(material["ka"] * ambient * C, N.shape).copy()
+    for L, rgb in _to_lights(lights, P):
+        nl = np.sum(N * L, axis=-1)
+        H = L + V
+        H = H / np.linalg.norm(H, axis=-1, keepdims=True)
+        nh = np.clip(np.sum(N * H, axis=-1), 0.0, 1.0)
+        spec = np.where(nl > 0, nh ** material["shininess"], 0.0)
+        out += rgb * (material["kd"] * C * np.maximum(nl, 0.0)[..., None]
+                      + material["ks"] * S * spec[..., None])
+    return out
+
+
+def _normals_numpy(N, P, eye, view_dir, lights, ambient, material):
+    return (np.asarray(N, float) + 1.0) / 2.0
+
+
+@pytest.mark.parametrize("name", ["blinn_phong", "normals", "depth"])
+def test_builtin_shaders_against_numpy(monkeypatch, name):
+    mesh = _mesh(primitives.icosphere(subdivisions=3))
+    cam = rk.Camera(eye=(1.0, 0.8, 2.4), target=(0.0, 0.0, 0.0), fov_y=40.0, width=80, height=72,
+                    near=1.5, far=4.5)
+    lights = [rk.PointLight((2.0, 3.0, 2.5), (1.0, 0.8, 0.6)),
+              rk.DirectionalLight((-1.0, -0.5, -0.2), (0.3, 0.4, 0.5))]
+    mat = rk.Material(ka=0.2, kd=0.5, ks=0.4, shininess=24.0, color=(0.9, 0.6, 0.3),
+                      specular_color=(0.8, 0.9, 1.0), shader=name)
+    obj = rk.SceneObject(mesh, mat, "phong")
+    frame = rk.render(rk.Scene(objects=[obj], lights=lights, ambient=(0.3, 0.2, 0.25), camera=cam))
+    eye = np.asarray(cam.eye, float)
+    forward = (np.asarray(cam.target, float) - eye) / np.linalg.norm(np.subtract(cam.target, eye))
+
+    def depth_numpy(N, P, e, view_dir, lights_, ambient, material):
+        d = np.sum((np.asarray(P, float) - eye) * forward, axis=-1)
+        g = (cam.far - d) / (cam.far - cam.near)
+        return np.stack([g, g, g], axis=-1)
+
+    numpy_shader = {"blinn_phong": _blinn_phong_numpy, "normals": _normals_numpy,
+                    "depth": depth_numpy}[name]
+    monkeypatch.setattr(numpy_raster, "shade", numpy_shader)
+    ref = render_references([obj], cam, lights, (0.3, 0.2, 0.25))
+    assert compare_frames(frame, ref, cam, color_tol=1e-4).compared > 2000
+    spread = np.ptp(ref.color[ref.mask & ~ref.edge_tie], axis=0).max()
+    assert spread > 0.15, "the shader's output must vary over the image"
+
+
+# ---------------------------------------------------- where a shader runs: per vertex / per pixel
+@rk.shader
+def curvy(n, p, v, lights, material, camera):
+    """Non-linear in N, V and P, so per-vertex-then-interpolated differs from per-pixel."""
+    nz2 = n[2] * n[2]
+    nv = max(n[0] * v[0] + n[1] * v[1] + n[2] * v[2], _Z)
+    return (nz2 * nz2 * nz2, nv * nv * nv,
+            np.float32(0.5) + np.float32(0.5) * math.sin(np.float32(5.0) * p[0]))
+
+
+def curvy_numpy(N, P, eye, view_dir, lights, ambient, material):
+    """``curvy`` in float64 numpy, with the numpy reference's shading-function arguments."""
+    N = np.asarray(N, float)
+    P = np.asarray(P, float)
+    V = view_dir if eye is None else eye - P
+    V = V / np.linalg.norm(V, axis=-1, keepdims=True)
+    nv = np.maximum(np.sum(N * V, axis=-1), 0.0)
+    return np.stack([N[..., 2] ** 6, nv ** 3, 0.5 + 0.5 * np.sin(5.0 * P[..., 0])], axis=-1)
+
+
+def _coarse_scene():
+    mesh = _mesh(primitives.icosphere(subdivisions=1))   # 80 faces: interpolation shows
+    cam = rk.Camera(eye=(0.6, 0.5, 2.8), target=(0.0, 0.0, 0.0), fov_y=40.0, width=96, height=80,
+                    near=0.5, far=10.0)
+    obj = rk.SceneObject(mesh, rk.Material(shader=curvy), "phong")
+    return obj, cam
+
+
+@pytest.mark.parametrize("mode", ["gouraud", "phong"])
+def test_gouraud_runs_the_shader_per_vertex_and_phong_per_pixel(monkeypatch, mode):
+    obj, cam = _coarse_scene()
+    lights = [rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)]
+    scene_obj = rk.SceneObject(obj.mesh, obj.material, mode)
+    frame = rk.render(rk.Scene(objects=[scene_obj], lights=lights, ambient=1.0, camera=cam))
+    # the numpy reference rasterizer with the shader in place of its reflection model: for
+    # "gouraud" it evaluates at the three vertices and interpolates, for "phong" it evaluates
+    # at every pixel with the interpolated, renormalised normal
+    monkeypatch.setattr(numpy_raster, "shade", curvy_numpy)
+    own = render_references([scene_obj], cam, lights, 1.0)
+    other_mode = "phong" if mode == "gouraud" else "gouraud"
+    other = render_references([rk.SceneObject(obj.mesh, obj.material, other_mode)], cam, lights, 1.0)
+    agreement = compare_frames(frame, own, cam, color_tol=1e-4, what=f"{mode} vs reference")
+    assert agreement.compared > 2000
+    same = frame.mask & own.mask & ~own.edge_tie
+    diff = np.abs(frame.color[same] - other.color[same]).max()
+    assert diff > 0.05, f"{mode} must differ from {other_mode} on a coarse mesh (max diff {diff})"
+
+
+# -------------------------------------------------------------- shaders that are not importable
+def _local_shader():
+    """A shader defined inside a function, as in a notebook or a script's main(): not importable
+    by name, so rasterkern hands it to the generated kernels through a registry. It raises when
+    material p0 is 1 (to test error reporting from inside a kernel)."""
+    @rk.shader
+    def squared_normal(n, p, v, lights, material, camera):
+        if material[14] == _1:
+            raise ValueError("p0 is 1")
+        return n[0] * n[0], n[1] * n[1], n[2] * n[2]
+    return squared_normal
+
+
+def _squared_normal_numpy(N, P, eye, view_dir, lights, ambient, material):
+    return np.asarray(N, float) ** 2
+
+
+@pytest.mark.parametrize("mode", ["phong", "gouraud"])
+def test_shader_defined_in_a_function_works(monkeypatch, mode):
+    shader = _local_shader()
+    assert "<locals>" in shader.py_func.__qualname__
+    mesh = _mesh(primitives.icosphere(subdivisions=2))
+    cam = rk.Camera(eye=(1.0, 1.2, 2.5), target=(0.0, 0.0, 0.0), width=80, height=72, near=0.5, far=10.0)
+    lights = [rk.PointLight((2.0, 2.0, 2.0), 1.0)]
+    obj = rk.SceneObject(mesh, rk.Material(shader=shader), mode)
+    frame = rk.render(rk.Scene(objects=[obj], lights=lights, ambient=1.0, camera=cam))
+    monkeypatch.setattr(numpy_raster, "shade", _squared_normal_numpy)
+    ref = render_references([obj], cam, lights, 1.0)
+    assert compare_frames(frame, ref, cam, color_tol=1e-4).compared > 1500
+    # the same function defined again (a re-run cell) reuses the kernels compiled for it
+    assert kernels_for(_local_shader()) is kernels_for(shader)
+
+
+@pytest.mark.parametrize("mode", ["phong", "gouraud"])
+def test_exception_raised_by_a_shader_names_it(mode):
+    shader = _local_shader()
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
+    with pytest.raises(rk.ShaderError, match=r"shader '_local_shader.<locals>.squared_normal' raised "
+                                             r"ValueError: p0 is 1") as info:
+        rk.render(mesh, cam, shading=mode, material=rk.Material(shader=shader, shader_params=(1.0,)))
+    assert isinstance(info.value.__cause__, ValueError)
+    # and the next frame renders
+    assert rk.render(mesh, cam, shading=mode, shader=shader).mask.any()
+
+
+def _scaled(k):
+    @rk.shader
+    def scaled_nz(n, p, v, lights, material, camera):
+        return k * n[2], k * n[2], k * n[2]
+    return scaled_nz
+
+
+def test_closures_with_different_values_get_their_own_kernels():
+    mesh = _mesh(primitives.icosphere(subdivisions=2))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=48, height=48)
+    quarter = rk.render(mesh, cam, shading="gouraud", shader=_scaled(np.float32(0.25)))
+    half = rk.render(mesh, cam, shading="gouraud", shader=_scaled(np.float32(0.5)))
+    assert quarter.mask.sum() > 500
+    assert np.array_equal(half.color, 2 * quarter.color)   # exact: scaling by powers of two
+    assert half.color.max() > 0.45
+
+
+# ---------------------------------------------------------------------------- broken shaders
+@rk.shader
+def broken_shader(n, p, v, lights, material, camera):
+    table = {}
+    table[object()] = 1.0    # no nopython type for object()
+    return n
+
+
+@rk.shader
+def two_argument_shader(n, p):
+    return n
+
+
+@rk.shader
+def four_value_shader(n, p, v, lights, material, camera):
+    return n[0], n[1], n[2], _1
+
+
+@rk.shader
+def array_shader(n, p, v, lights, material, camera):
+    return np.array([n[0], n[1], n[2]], dtype=np.float32)
+
+
+def plain_python_shader(n, p, v, lights, material, camera):
+    return n
+
+
+@pytest.mark.parametrize("shader, message", [
+    (broken_shader, r"shader 'broken_shader' does not compile in Numba's nopython mode .*: "
+                    r"Untyped global name 'object'.*\(test_shaders.py, line \d+\)"),
+    (two_argument_shader, r"shader 'two_argument_shader' has the signature two_argument_shader\(n, p\); "
+                          r"a shader takes six arguments \(n, p, v, lights, material, camera\)"),
+    (four_value_shader, r"shader 'four_value_shader' returns a tuple of 4 .*; a shader returns three "
+                        r"real numbers r, g, b"),
+    (array_shader, r"shader 'array_shader' returns an array"),
+])
+@pytest.mark.parametrize("mode", ["phong", "gouraud"])
+def test_bad_shader_fails_at_the_first_call_naming_it(shader, message, mode):
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16)
+    for _ in range(2):   # and again: a failure is not remembered as a success
+        with pytest.raises(rk.ShaderError, match=message) as info:
+            rk.render(mesh, cam, shading=mode, shader=shader)
+        assert "\n" not in str(info.value)
+    assert isinstance(info.value, ValueError)
+
+
+def test_shader_must_be_a_numba_function_or_a_builtin_name():
+    with pytest.raises(rk.ShaderError, match=r"shader 'plain_python_shader' is not a Numba function: "
+                                             r"decorate it with @rasterkern.shader"):
+        rk.Material(shader=plain_python_shader)
+    with pytest.raises(rk.ShaderError, match=r"unknown shader 'cel'; built-in shaders: phong, "
+                                             r"blinn_phong, toon, normals, depth"):
+        rk.render(_mesh(primitives.icosphere(subdivisions=0)), shader="cel")
+
+
+def test_flat_shading_with_a_shader_is_an_error():
+    with pytest.raises(ValueError, match="shader runs per pixel .* or per vertex .*not with flat"):
+        rk.render(_mesh(primitives.icosphere(subdivisions=0)), rk.Camera(eye=(0, 0, 3), width=8, height=8),
+                  shading="flat", shader="toon")
+
+
+# ------------------------------------------------------------------------------ subprocesses
+_BAD_MODULE = textwrap.dedent('''
+    import numpy as np
+    import rasterkern as rk
+
+    @rk.shader
+    def broken(n, p, v, lights, material, camera):
+        return undefined_name(n), 0.0, 0.0
+
+    @rk.shader
+    def wrong_signature(n, p, v):
+        return n
+
+    @rk.shader
+    def wrong_return(n, p, v, lights, material, camera):
+        return n[0], n[1]
+
+    def not_jitted(n, p, v, lights, material, camera):
+        return n
+''')
+
+_SCENE = textwrap.dedent('''
+    ambient = 0.3
+    [camera]
+    eye = [0.0, 0.5, 3.0]
+    target = [0.0, 0.0, 0.0]
+    width = 64
+    height = 48
+
+    [[objects]]
+    primitive = "icosphere"
+    params = { subdivisions = 2, center = [-0.6, 0.0, 0.0], radius = 0.5 }
+    shading = "phong"
+
+    [[objects]]
+    primitive = "icosphere"
+    params = { subdivisions = 2, center = [0.6, 0.0, 0.0], radius = 0.5 }
+    shading = "gouraud"
+''')
+
+
+def _env(cache):
+    env = dict(os.environ, RASTERKERN_CACHE_DIR=str(cache))
+    env.pop("NUMBA_CACHE_DIR", None)
+    return env
+
+
+@pytest.mark.parametrize("name, message", [
+    ("broken", r"shader 'broken' does not compile in Numba's nopython mode .*NameError: name "
+               r"'undefined_name' is not defined"),
+    ("wrong_signature", r"shader 'wrong_signature' has the signature wrong_signature\(n, p, v\)"),
+    ("wrong_return", r"shader 'wrong_return' returns a tuple of 2"),
+    ("not_jitted", r"shader 'not_jitted' is not a Numba function"),
+    ("missing", r"--shader bad_shaders:missing: module 'bad_shaders' has no function 'missing'"),
+])
+def test_cli_bad_shader_is_one_line_and_exit_status_2(tmp_path, name, message):
+    (tmp_path / "bad_shaders.py").write_text(_BAD_MODULE)
+    (tmp_path / "scene.toml").write_text(_SCENE)
+    proc = subprocess.run([sys.executable, "-m", "rasterkern", "render", "scene.toml", "-o", "out.png",
+                           "--shader", f"bad_shaders:{name}"], cwd=tmp_path, env=_env(tmp_path / "cache"),
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("rasterkern: error: ")
+    import re
+    assert re.search(message, lines[0]), lines[0]
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out.png").exists()
+
+
+_RIM_MODULE = textwrap.dedent('''
+    import numpy as np
+    import rasterkern as rk
+    from rasterkern.shaders import phong
+
+    @rk.shader
+    def rim(n, p, v, lights, material, camera):
+        r, g, b = phong(n, p, v, lights, material, camera)
+        t = np.float32(1.0) - max(n[0] * v[0] + n[1] * v[1] + n[2] * v[2], np.float32(0.0))
+        t = t * t * t
+        return r + t, g + t, b + t
+''')
+
+# Renders the scene with rim (from a module) and with a shader defined in this __main__ script;
+# prints what the kernels' dispatchers say about Numba's disk cache, and saves the images.
+_REUSE_SCRIPT = textwrap.dedent('''
+    import json, sys
+    import numpy as np
+    import rasterkern as rk
+    from rasterkern.shader_kernels import kernels_for
+    from rasterkern.output import save_image
+    import rim_shader
+
+    @rk.shader
+    def local_tint(n, p, v, lights, material, camera):
+        return np.float32(0.5) * (n[0] + np.float32(1.0)), n[1] * n[1], np.float32(0.25)
+
+    scene = rk.load_scene("scene.toml")
+    stats = {}
+    for name, shader in (("rim", rim_shader.rim), ("local_tint", local_tint)):
+        frame = rk.render(scene, shader=shader)
+        save_image(f"{name}.{sys.argv[1]}.png", frame.color)
+        k = kernels_for(shader)
+        stats[name] = {kind: {"hits": sum(d.stats.cache_hits.values()),
+                              "misses": sum(d.stats.cache_misses.values())}
+                       for kind, d in (("raster", k.raster_kernel), ("vertex", k.vertex_kernel))}
+    print(json.dumps(stats))
+''')
+
+
+def test_cli_shader_option_and_a_second_process_reuses_the_compiled_kernels(tmp_path):
+    import imageio.v3 as iio
+    cache = tmp_path / "cache"
+    (tmp_path / "rim_shader.py").write_text(_RIM_MODULE)
+    (tmp_path / "scene.toml").write_text(_SCENE)
+    (tmp_path / "reuse.py").write_text(_REUSE_SCRIPT)
+    env = _env(cache)
+
+    def run(*args):
+        proc = subprocess.run([sys.executable, *args], cwd=tmp_path, env=env, capture_output=True,
+                              text=True, timeout=900)
+        assert proc.returncode == 0, proc.stderr
+        return proc.stdout
+
+    # 1. the CLI imports rim from the module the user named, compiles kernels for it
+    out = run("-m", "rasterkern", "render", "scene.toml", "-o", "cli.png", "--shader", "rim_shader:rim")
+    assert "wrote cli.png (64x48)" in out
+    pycache = cache / "shaders" / "__pycache__"
+    for kernel in ("raster.fill_triangles", "vertex.shade_vertices"):
+        assert list(pycache.glob(f"rk_rim_*_{kernel}-*.nbi")), f"no cache index for rim's {kernel}"
+        assert list(pycache.glob(f"rk_rim_*_{kernel}-*.nbc")), f"no cached code for rim's {kernel}"
+    # 2. another process: rim's kernels load from disk; local_tint (in __main__) compiles
+    first = json.loads(run("reuse.py", "1").strip().splitlines()[-1])
+    assert first["rim"] == {"raster": {"hits": 1, "misses": 0}, "vertex": {"hits": 1, "misses": 0}}
+    assert first["local_tint"] == {"raster": {"hits": 0, "misses": 1}, "vertex": {"hits": 0, "misses": 1}}
+    # 3. and a third: everything loads from disk, nothing compiles
+    second = json.loads(run("reuse.py", "2").strip().splitlines()[-1])
+    for name in ("rim", "local_tint"):
+        assert second[name] == {"raster": {"hits": 1, "misses": 0}, "vertex": {"hits": 1, "misses": 0}}
+    # the same pictures every time; rim is not the built-in model
+    cli = iio.imread(tmp_path / "cli.png")
+    assert np.array_equal(cli, iio.imread(tmp_path / "rim.1.png"))
+    assert np.array_equal(cli, iio.imread(tmp_path / "rim.2.png"))
+    assert np.array_equal(iio.imread(tmp_path / "local_tint.1.png"), iio.imread(tmp_path / "local_tint.2.png"))
+    run("-m", "rasterkern", "render", "scene.toml", "-o", "builtin.png")
+    assert not np.array_equal(cli, iio.imread(tmp_path / "builtin.png"))
+
+
+# ------------------------------------------------------------------------------- scene files
+def _scene_dict(material):
+    return {"ambient": 1.0,
+            "camera": {"eye": [0.0, 0.0, 4.0], "target": [0.0, 0.0, 0.0], "fov_y": 35.0,
+                       "width": 64, "height": 64, "near": 1.0, "far": 10.0},
+            "lights": [{"type": "directional", "direction": [-0.5, -0.5, -0.7071], "intensity": 1.0}],
+            "objects": [{"primitive": "icosphere", "params": {"subdivisions": 3},
+                         "shading": "phong", "material": material}]}
+
+
+def test_scene_file_names_a_builtin_shader_with_params():
+    material = {"ka": 0.1, "kd": 0.7, "ks": 0.4, "shininess": 64.0}
+    scene = scene_from_dict(_scene_dict({**material, "shader": "toon", "shader_params": [3, 0.3, 0.5]}))
+    mat = scene.objects[0].material
+    assert mat.shader is rk.shaders.toon and mat.shader_params == (3.0, 0.3, 0.5)
+    frame = rk.render(scene)
+    plain = scene_from_dict(_scene_dict(material))
+    direct = rk.render(plain, material=rk.Material(**material, shader="toon", shader_params=(3, 0.3, 0.5)))
+    assert frame.color.tobytes() == direct.color.tobytes()
+    assert len(np.unique(frame.color[frame.mask], axis=0)) == 3 + 2
+
+
+@pytest.mark.parametrize("value, message", [
+    ("os:system", r"objects\[0\]\.material\.shader: must be a built-in shader \(phong, blinn_phong, "
+                  r"toon, normals, depth\), got 'os:system'; a shader from a Python module is an "
+                  r"explicit opt-in"),
+    ("cel", r"objects\[0\]\.material\.shader: must be a built-in shader"),
+    (3, r"objects\[0\]\.material\.shader: must be a built-in shader .*got 3"),
+])
+def test_scene_file_cannot_name_a_module_shader(value, message):
+    with pytest.raises(SceneError, match=message):
+        scene_from_dict(_scene_dict({"shader": value}))
+
+
+def test_scene_file_never_imports_the_module_it_names(tmp_path, monkeypatch):
+    (tmp_path / "sneaky_shader_mod.py").write_text(
+        "from pathlib import Path\nPath(__file__).with_name('imported').write_text('yes')\n"
+        "def fn(*a):\n    return 0.0, 0.0, 0.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    (tmp_path / "scene.toml").write_text(
+        '[[objects]]\nprimitive = "icosphere"\nmaterial = { shader = "sneaky_shader_mod:fn" }\n')
+    with pytest.raises(SceneError, match="must be a built-in shader"):
+        rk.load_scene(tmp_path / "scene.toml")
+    assert "sneaky_shader_mod" not in sys.modules
+    assert not (tmp_path / "imported").exists()
+
+
+@pytest.mark.parametrize("value, message", [
+    ("3", r"shader_params: must be a list of up to 8 numbers, got '3'"),
+    ([1, True], r"shader_params: must be a list of up to 8 numbers"),
+    (list(range(9)), r"shader_params holds at most 8 numbers, got 9"),
+])
+def test_scene_file_shader_params_are_checked(value, message):
+    with pytest.raises(SceneError, match=message):
+        scene_from_dict(_scene_dict({"shader": "toon", "shader_params": value}))
