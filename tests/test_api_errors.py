@@ -150,19 +150,39 @@ def test_odd_but_valid_input_renders_without_nans():
                 assert np.isfinite(frame.depth[frame.mask]).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
+def _huge_scene(case):
+    s = 1e39
+    unit_cam = rk.Camera(eye=(0.3, 0.2, 3.0), width=32, height=24)
+    if case == "everything":       # mesh, camera and light all beyond float32
+        cam = rk.Camera(eye=(0.3 * s, 0.2 * s, 3 * s), target=(0, 0, 0), width=32, height=24,
+                        near=s, far=10 * s)
+        return rk.Scene([rk.SceneObject((V * s, F), shading="phong")], camera=cam,
+                        lights=[rk.PointLight((2 * s, 2 * s, 3 * s))])
+    if case == "mesh":             # one vertex of an otherwise ordinary mesh
+        return rk.Scene([rk.SceneObject((with_value(V, (4, 0), s), F), shading="gouraud")],
+                        camera=unit_cam, lights=[rk.PointLight((2, 2, 3))])
+    # a transform scaling a large (float32-representable) mesh past the range
+    return rk.Scene([rk.SceneObject((V * 1e30, F), shading="flat",
+                                    transform=rk.transform_matrix(scale=1e10))],
+                    camera=unit_cam, lights=[rk.DirectionalLight((0, 0, -1))])
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "known bug: coordinates finite in float64 but beyond float32's range (~3.4e38) are accepted; "
     "the float32 vertex stage turns them into inf and the frame gets NaN colours and covered "
     "pixels with infinite depth instead of a ValueError"))
-def test_coordinates_beyond_float32_are_rejected():
-    s = 1e39
-    cam = rk.Camera(eye=(0.3 * s, 0.2 * s, 3 * s), target=(0, 0, 0), width=32, height=24,
-                    near=s, far=10 * s)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        with pytest.raises(ValueError):
-            frame = rk.render((V * s, F), camera=cam, lights=[rk.PointLight((2 * s, 2 * s, 3 * s))])
-            assert np.isfinite(frame.color).all()   # (only reached when no error is raised)
+def test_coordinates_beyond_float32_never_give_a_silently_wrong_frame():
+    """Either a ValueError naming the problem, or a frame without NaN/inf (here: the former is
+    expected)."""
+    for case in ("everything", "mesh", "transform"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                frame = rk.render(_huge_scene(case))
+            except ValueError:
+                continue
+        assert np.isfinite(frame.color).all(), f"{case}: NaN/inf colour"
+        assert np.isfinite(frame.depth[frame.mask]).all(), f"{case}: covered pixels with inf depth"
 
 
 # ----------------------------------------------------------------------------- mesh inputs
