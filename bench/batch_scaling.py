@@ -3,7 +3,7 @@
     python bench/batch_scaling.py [--mesh PATH] [--frames 120] [--size 320x240] [--repeat 3]
 
 Each configuration renders the whole turntable (``--force``) in a fresh process, ``--repeat``
-times; the table gives the median wall time of the command (start-up, kernel cache loading and
+times, the configurations taking turns; the table gives the median wall time of the command (start-up, kernel cache loading and
 worker start included) and the median steady rate (frames after the first one, over the time
 between the first and the last frame's manifest entry). The load average before and after is
 printed with the table: on a shared machine the numbers are only as quiet as the machine was.
@@ -56,17 +56,17 @@ def main() -> None:
         # compile or load the kernels once, so no configuration pays the first compilation
         subprocess.run([sys.executable, "-m", "rasterkern", "warmup"], check=True, capture_output=True)
         load_before = os.getloadavg()
-        rows = []
-        for name, extra in CONFIGS:
-            walls, rates = [], []
-            for i in range(args.repeat):
-                out = Path(tmp) / f"out{len(rows)}_{i}"
+        walls = {name: [] for name, _ in CONFIGS}
+        rates = {name: [] for name, _ in CONFIGS}
+        for i in range(args.repeat):          # interleaved, so a change of load hits every configuration
+            for c, (name, extra) in enumerate(CONFIGS):
+                out = Path(tmp) / f"out{c}_{i}"
                 t0 = time.perf_counter()
                 subprocess.run([sys.executable, "-m", "rasterkern", "batch", str(job), "-o", str(out), "-q",
                                 "--force", *extra], check=True)
-                walls.append(time.perf_counter() - t0)
-                rates.append(_steady_rate(out))
-            rows.append((name, statistics.median(walls), statistics.median(rates)))
+                walls[name].append(time.perf_counter() - t0)
+                rates[name].append(_steady_rate(out))
+        rows = [(name, statistics.median(walls[name]), statistics.median(rates[name])) for name, _ in CONFIGS]
         load_after = os.getloadavg()
     print(f"{args.frames}-frame turntable of {args.mesh.name} at {w}x{h}, {os.cpu_count()} cores, "
           f"median of {args.repeat}; load average {load_before[0]:.2f} before, {load_after[0]:.2f} after")
