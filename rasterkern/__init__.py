@@ -9,7 +9,15 @@ numpy in, numpy out::
     frame.color   # (H, W, 3) float32
 """
 
-from ._cache import invalidate_stale as _invalidate_stale_kernels
+import os as _os
+
+# Numba's OpenMP threads spin while they wait for work; on a machine whose cores are busy with
+# other processes that makes 2-thread frames hundreds of times slower than 1-thread ones. A
+# passive wait costs microseconds per kernel launch instead. Set OMP_WAIT_POLICY yourself to
+# choose otherwise (it must be set before the first kernel runs).
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+from ._cache import invalidate_stale as _invalidate_stale_kernels  # noqa: E402
 
 _invalidate_stale_kernels()
 
