@@ -183,6 +183,7 @@ def run(args) -> int:
                                min_time=cfg["min_time"], threads=args.threads, cache=cache,
                                progress=progress)
         say(f"{len(points)} points in {time.perf_counter() - t0:.0f} s; load average after: {_load()}")
+        acc.write_csv(os.path.join(out, "points.csv"), points)  # kept if a side study fails
 
     ns = sorted({p.shininess for p in points})
     main_n = 32.0 if 32.0 in ns else ns[len(ns) // 2]
