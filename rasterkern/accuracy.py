@@ -104,25 +104,36 @@ class Algorithm:
     """One way of shading a mesh, an entry of the study.
 
     ``render`` makes one frame of ``mesh`` with ``renderer``; the default uses rasterkern's
-    built-in ``shading`` mode and ``interpolation``. A custom shader (or an automatic choice
-    of mode) is added as another entry: a subclass overriding :meth:`scene` / :meth:`render`,
-    registered with :func:`register_algorithm`.
+    ``shading`` mode and ``interpolation``, with the built-in reflection model or, if
+    ``shader`` is set, that shading function (see :mod:`rasterkern.shaders`; it replaces the
+    model, so its distance from the analytic Phong-model image includes any difference of
+    model). Anything else (an automatic choice of mode, say) is a subclass overriding
+    :meth:`scene` / :meth:`render`. Register entries with :func:`register_algorithm`.
 
     Attributes:
         name: label in the chart and the CSV.
         shading: rasterkern shading mode ("flat", "gouraud", "phong", ...).
         interpolation: "perspective" or "affine".
         description: one line for help texts.
+        shader: a shading function or a built-in shader name, or None for the built-in model.
+        shader_params: up to 8 numbers for the shader.
     """
 
     name: str
     shading: str
     interpolation: str = "perspective"
     description: str = ""
+    shader: object = None
+    shader_params: tuple = ()
 
     def scene(self, mesh, material, camera, lights, ambient):
         """The scene to render, built once per measured point (outside the timed region)."""
+        import dataclasses
+
         import rasterkern as rk
+        if self.shader is not None:
+            material = dataclasses.replace(material, shader=self.shader,
+                                           shader_params=tuple(self.shader_params))
         obj = rk.SceneObject(mesh, material, self.shading)
         return rk.Scene(objects=[obj], lights=lights, ambient=ambient, camera=camera)
 

@@ -210,6 +210,22 @@ def test_algorithm_registry_accepts_new_entries():
         del acc.ALGORITHMS["phong-doubled"]
 
 
+def test_shader_entry_measures_like_the_builtin_model():
+    # The built-in "phong" shader is the reflection model itself: as an algorithm entry it
+    # must land on the same errors as the built-in Phong mode.
+    acc.register_algorithm(acc.Algorithm("phong-via-shader", "phong", shader="phong"))
+    try:
+        pts = acc.run_study(["torus"], algorithms=["phong", "phong-via-shader"], shininess=[32.0],
+                            sizes=[64], levels=[1, 2], repeats=0, cache=CACHE)
+    finally:
+        del acc.ALGORITHMS["phong-via-shader"]
+    by = {(p.algorithm, p.level): p for p in pts}
+    for level in (1, 2):
+        a, b = by["phong", level], by["phong-via-shader", level]
+        assert b.iou == a.iou
+        assert b.rmse == pytest.approx(a.rmse, rel=1e-3)
+
+
 # -------------------------------------------------------------------------- the CLI
 
 def test_chart_quick_writes_every_output(tmp_path, capsys):
