@@ -46,6 +46,17 @@ EDGE12 = 2
 EDGE20 = 4
 BACK = 8     # the triangle is back-facing (its normals were flipped)
 
+# A sliver is a triangle whose longest edge L and doubled area 2A have L² > _SLIVER_ASPECT·2A,
+# i.e. thinner than L/2**18. Its plane gradients are ~(value change across it)/thickness, and
+# their float32 rounding times offsets along its length swamps the interpolated values (depth
+# keys off by orders of magnitude were seen). A sliver's interpolants therefore vary along its
+# longest edge only: they stay between that edge's end values, off by at most the variation
+# across the (sub-pixel) thickness.
+_SLIVER_ASPECT = 2.0**18
+# A triangle with a plane value or gradient beyond this is dropped rather than rasterised: the
+# raster's float32 arithmetic could overflow (the validated scene ranges never come close).
+_MAX_PLANE = 1e30
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _ceil_int(v):
@@ -351,6 +362,14 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     dy2 = y2 - y0
     pl = tri_planes[t]
     nslots = pl.shape[0]
+    ex12 = x2 - x1
+    ey12 = y2 - y1
+    l01 = dx1 * dx1 + dy1 * dy1
+    l02 = dx2 * dx2 + dy2 * dy2
+    l12 = ex12 * ex12 + ey12 * ey12
+    lmax = max(l01, max(l02, l12))
+    sliver = lmax > _SLIVER_ASPECT * abs(area2)
+    largest = 0.0
     q0 = 1.0 / c0[3] if (perspective_interp and not ortho) else 1.0
     q1 = 1.0 / c1[3] if (perspective_interp and not ortho) else 1.0
     q2 = 1.0 / c2[3] if (perspective_interp and not ortho) else 1.0
@@ -400,11 +419,36 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
             v0 = (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq
             v1 = (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq
             v2 = (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq
-        d1 = v1 - v0
-        d2 = v2 - v0
-        pl[s, 0] = v0
-        pl[s, 1] = (d1 * dy2 - d2 * dy1) * inv_area
-        pl[s, 2] = (d2 * dx1 - d1 * dx2) * inv_area
+        if sliver:
+            # along the longest edge only (see _SLIVER_ASPECT)
+            if lmax == l02:
+                dv = (v2 - v0) / lmax
+                gx = dv * dx2
+                gy = dv * dy2
+                p0 = v0
+            elif lmax == l01:
+                dv = (v1 - v0) / lmax
+                gx = dv * dx1
+                gy = dv * dy1
+                p0 = v0
+            else:
+                dv = (v2 - v1) / lmax
+                gx = dv * ex12
+                gy = dv * ey12
+                p0 = v1 - gx * dx1 - gy * dy1
+        else:
+            d1 = v1 - v0
+            d2 = v2 - v0
+            p0 = v0
+            gx = (d1 * dy2 - d2 * dy1) * inv_area
+            gy = (d2 * dx1 - d1 * dx2) * inv_area
+        pl[s, 0] = p0
+        pl[s, 1] = gx
+        pl[s, 2] = gy
+        largest = max(largest, abs(p0) + abs(gx) + abs(gy))
+    if not largest <= _MAX_PLANE:  # also catches NaN
+        tri_rows[t, 0] = 0
+        tri_rows[t, 1] = 0
 
 
 @njit(cache=True, error_model="numpy")
