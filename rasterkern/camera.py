@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .validate import finite_vector, positive_int, positive_number
+from .validate import MAX_MAGNITUDE, MIN_NEAR, coordinate, finite_vector, positive_int, positive_number
 
 # A frame buffer larger than this is refused before anything is allocated (colour, depth and
 # face-id buffers cost 20 bytes a pixel): 16384 x 16384 is about 5 GiB.
@@ -24,18 +24,24 @@ def _look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     forward = target - eye
     dist = float(np.linalg.norm(forward))
     if not dist > 0.0:
-        raise ValueError(f"camera: eye {tuple(eye)} and target {tuple(target)} are the same point")
+        raise ValueError(f"camera: eye {_fmt(eye)} and target {_fmt(target)} are the same point")
     f = forward / dist
+    if not np.any(up != 0.0):
+        raise ValueError("camera: up must not be the zero vector")
     side = np.cross(f, up)
     side_len = float(np.linalg.norm(side))
     if not side_len > 1e-9 * max(float(np.linalg.norm(up)), 1e-300):
-        raise ValueError(f"camera: up {tuple(up)} is parallel to the view direction {tuple(f)}")
+        raise ValueError(f"camera: up {_fmt(up)} is parallel to the view direction {_fmt(f)}")
     s = side / side_len
     u = np.cross(s, f)
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = s, u, -f
     m[0, 3], m[1, 3], m[2, 3] = -s @ eye, -u @ eye, f @ eye
     return m
+
+
+def _fmt(v) -> tuple:
+    return tuple(float(x) for x in v)
 
 
 @dataclass(frozen=True)
@@ -50,8 +56,9 @@ class _CameraBase:
     view_matrix: np.ndarray = field(init=False, repr=False, compare=False)
 
     def _validate_common(self) -> None:
-        for name in ("eye", "target", "up"):
-            object.__setattr__(self, name, tuple(finite_vector(getattr(self, name), f"camera {name}")))
+        for name in ("eye", "target"):
+            object.__setattr__(self, name, _fmt(coordinate(getattr(self, name), f"camera {name}")))
+        object.__setattr__(self, "up", _fmt(finite_vector(self.up, "camera up")))
         object.__setattr__(self, "width", positive_int(self.width, "camera width"))
         object.__setattr__(self, "height", positive_int(self.height, "camera height"))
         if self.width > MAX_SIDE or self.height > MAX_SIDE or self.width * self.height > MAX_PIXELS:
@@ -62,6 +69,12 @@ class _CameraBase:
         far = positive_number(self.far, "camera far")
         if not far > near:
             raise ValueError(f"camera: far ({far}) must be greater than near ({near})")
+        if near < MIN_NEAR:
+            raise ValueError(f"camera: near must be at least {MIN_NEAR:g} (its inverse is the "
+                             f"nearest depth key, a float32), got {near!r}")
+        if far > MAX_MAGNITUDE:
+            raise ValueError(f"camera: far must be at most {MAX_MAGNITUDE:g} (depth is float32), "
+                             f"got {far!r}")
         object.__setattr__(self, "near", near)
         object.__setattr__(self, "far", far)
         eye, target, up = (np.asarray(v, dtype=np.float64) for v in (self.eye, self.target, self.up))

@@ -21,7 +21,7 @@ from .reflection import pack_lights, pack_material, pack_view
 from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
                     default_lights_for, iter_lights)
-from .validate import positive_int, rgb
+from .validate import MAX_MAGNITUDE, positive_int, rgb
 
 BAND_HEIGHT = 8        # rows per band owned by one thread
 BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any value is exact)
@@ -159,6 +159,8 @@ class Renderer:
         check_interpolation(interpolation)
         if wireframe not in WIREFRAME_STYLES:
             raise ValueError(f"wireframe must be one of {', '.join(WIREFRAME_STYLES)}; got {wireframe!r}")
+        names = [obj.name or f"object{index}" for index, obj in enumerate(scene.objects)]
+        boxes = [_world_box(obj, name) for obj, name in zip(scene.objects, names)]
         cam = scene.camera
         if cam is None:
             cam = camera_for(scene.bounds, self.width, self.height)
@@ -172,6 +174,11 @@ class Renderer:
             if threads > numba.config.NUMBA_NUM_THREADS:
                 raise ValueError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
                                  f"(NUMBA_NUM_THREADS), got {threads}")
+        checked_lights = (iter_lights(lights) if lights is not None
+                          else scene.lights or default_lights_for(np.zeros((2, 3))))
+        for obj, name, box in zip(scene.objects, names, boxes):
+            _check_ranges(obj, name, box, cam, checked_lights, scene.ambient,
+                          interpolation == "perspective")
         scene_lights = scene.lights if scene.lights else default_lights_for(scene.bounds)
         if lights is not None:
             scene_lights = iter_lights(lights)
@@ -301,6 +308,69 @@ class Renderer:
 
         return Frame(_read_only(fb.color), _read_only(fb.face_id), info,
                      resolve_depth=resolve_depth, renderer=self, serial=self._serial)
+
+
+# Clipping a triangle at the near plane locates the cut in float64, to about 1e-16 of the
+# triangle's coordinates; divided by w = near that error is magnified 1/near times on screen.
+NEAR_PRECISION = 1e-12
+
+
+def _world_box(obj: SceneObject, name: str) -> np.ndarray:
+    """(8, 4) world-space corners of the object's bounding box; raises ValueError when they leave
+    ±MAX_MAGNITUDE (world positions are float32 in the kernels)."""
+    lo, hi = obj.mesh.bounds
+    box = np.array([[x, y, z, 1.0] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
+                    for z in (lo[2], hi[2])]) @ obj.transform.T
+    reach = float(np.abs(box[:, :3]).max())
+    if not reach <= MAX_MAGNITUDE:
+        raise ValueError(f"object {name!r}: world coordinates reach {reach:.3g}; they must lie "
+                         f"within ±{MAX_MAGNITUDE:g} (float32 range)")
+    return box
+
+
+def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspective_interp) -> None:
+    """Refuse, before any kernel runs, an object whose numbers would leave the float32 range the
+    kernels compute in (see :data:`rasterkern.validate.MAX_MAGNITUDE`), or that crosses the near
+    plane of a camera whose near distance is below NEAR_PRECISION of the object's reach.
+    ``box`` is from :func:`_world_box`."""
+    reach = float(np.abs(box[:, :3]).max())
+    q_max = 1.0  # the largest 1/w the interpolation multiplies attributes by
+    if not cam.orthographic:
+        view = box @ cam.view_matrix.T
+        depth = -view[:, 2]
+        if depth.min() < cam.near < depth.max():
+            extent = float(np.abs(view[:, :3]).max())
+            if cam.near < NEAR_PRECISION * extent:
+                raise ValueError(
+                    f"object {name!r} crosses the near plane and reaches {extent:.3g} from the eye: "
+                    f"clipping it at near = {cam.near:g} cannot place its vertices in float64 "
+                    f"(near must be at least {NEAR_PRECISION * extent:.3g}, {NEAR_PRECISION:g} of "
+                    "that reach)")
+        if perspective_interp:
+            q_max = 1.0 / max(cam.near, float(depth.min()))
+    mat = obj.material
+    if obj.shading == "phong" and reach * q_max > MAX_MAGNITUDE:
+        raise ValueError(f"object {name!r}: world positions up to {reach:.3g} seen from as near as "
+                         f"{1.0 / q_max:.3g} overflow float32 in perspective-correct interpolation "
+                         "(position/w); move the scene towards the origin or raise camera near")
+    if mat.shader is not None:
+        return
+    c = np.asarray(mat.color)
+    spec = np.asarray(mat.specular_color)
+    total = np.zeros(3)
+    for light in lights:
+        total = total + np.asarray(light.intensity)
+    ambient_term = mat.ka * np.asarray(ambient) * c
+    bound = ambient_term + total * (mat.kd * c + mat.ks * spec)
+    for label, value in (("ka·Ia·C", ambient_term), ("kd·C", mat.kd * c), ("ks·S", mat.ks * spec),
+                         ("the summed light intensity", total), ("the reflected intensity", bound)):
+        if float(value.max()) > MAX_MAGNITUDE:
+            raise ValueError(f"object {name!r}: {label} can reach {float(value.max()):.3g}, beyond "
+                             f"the float32 range the kernels compute in (at most {MAX_MAGNITUDE:g})")
+    if obj.shading == "gouraud" and float(bound.max()) * q_max > MAX_MAGNITUDE:
+        raise ValueError(f"object {name!r}: Gouraud intensities up to {float(bound.max()):.3g} seen "
+                         f"from as near as {1.0 / q_max:.3g} overflow float32 in perspective-correct "
+                         "interpolation (intensity/w); lower the intensities or raise camera near")
 
 
 class _BuiltinKernels:

@@ -14,7 +14,7 @@ from typing import Iterable, Sequence, Union
 import numpy as np
 
 from .camera import Camera, OrthographicCamera
-from .validate import finite_number, finite_vector, nonnegative_number, rgb
+from .validate import at_most, coordinate, finite_number, finite_vector, nonnegative_number, rgb
 
 SHADING_MODES = ("wireframe", "flat", "gouraud", "phong")
 INTERPOLATIONS = ("perspective", "affine")
@@ -44,7 +44,8 @@ class PointLight:
     intensity: object = 1.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "position", tuple(finite_vector(self.position, "point light position")))
+        object.__setattr__(self, "position",
+                           tuple(float(x) for x in coordinate(self.position, "point light position")))
         object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "point light intensity")))
 
 
@@ -98,9 +99,9 @@ class Material:
     shader_params: tuple = ()
 
     def __post_init__(self) -> None:
-        ka = nonnegative_number(self.ka, "material ka")
-        kd = nonnegative_number(self.kd, "material kd")
-        ks = nonnegative_number(self.ks, "material ks")
+        ka = at_most(nonnegative_number(self.ka, "material ka"), "material ka")
+        kd = at_most(nonnegative_number(self.kd, "material kd"), "material kd")
+        ks = at_most(nonnegative_number(self.ks, "material ks"), "material ks")
         if self.normalize:
             total = ka + kd + ks
             if not total > 0.0:
@@ -109,7 +110,8 @@ class Material:
         object.__setattr__(self, "ka", ka)
         object.__setattr__(self, "kd", kd)
         object.__setattr__(self, "ks", ks)
-        object.__setattr__(self, "shininess", nonnegative_number(self.shininess, "material shininess"))
+        object.__setattr__(self, "shininess", at_most(
+            nonnegative_number(self.shininess, "material shininess"), "material shininess"))
         object.__setattr__(self, "color", tuple(rgb(self.color, "material color")))
         object.__setattr__(self, "specular_color", tuple(rgb(self.specular_color, "material specular_color")))
         from .shader_kernels import check_shader

@@ -12,6 +12,12 @@ import numbers
 
 import numpy as np
 
+# The kernels work in float32 (largest value ~3.4e38) and multiply scene values together, so every
+# coordinate, colour, intensity and coefficient must lie within this magnitude, and the camera's
+# near distance (whose inverse is the nearest depth key) at least its inverse.
+MAX_MAGNITUDE = 1e30
+MIN_NEAR = 1.0 / MAX_MAGNITUDE
+
 
 def finite_number(value, name: str) -> float:
     """``value`` as a float; raises ValueError unless it is a finite real number."""
@@ -60,11 +66,30 @@ def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
 
 
 def rgb(value, name: str) -> np.ndarray:
-    """A scalar or an RGB triple as a (3,) float64 array of non-negative finite values."""
+    """A scalar or an RGB triple as a (3,) float64 array of non-negative finite values, at most
+    MAX_MAGNITUDE."""
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         arr = np.full(3, finite_number(value, name))
     else:
         arr = finite_vector(value, name, 3)
     if np.any(arr < 0.0):
         raise ValueError(f"{name} must not be negative, got {value!r}")
+    if np.any(arr > MAX_MAGNITUDE):
+        raise ValueError(f"{name} must be at most {MAX_MAGNITUDE:g} (float32 range), got {value!r}")
+    return arr
+
+
+def at_most(value: float, name: str, limit: float = MAX_MAGNITUDE) -> float:
+    """``value`` unchanged; raises ValueError if it exceeds ``limit`` (float32 range)."""
+    if value > limit:
+        raise ValueError(f"{name} must be at most {limit:g} (float32 range), got {value!r}")
+    return value
+
+
+def coordinate(value, name: str) -> np.ndarray:
+    """A finite (3,) position whose components are at most MAX_MAGNITUDE in magnitude."""
+    arr = finite_vector(value, name)
+    if np.any(np.abs(arr) > MAX_MAGNITUDE):
+        raise ValueError(f"{name} must lie within ±{MAX_MAGNITUDE:g} (float32 range), "
+                         f"got {tuple(float(x) for x in arr)}")
     return arr

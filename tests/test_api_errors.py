@@ -167,22 +167,15 @@ def _huge_scene(case):
                     camera=unit_cam, lights=[rk.DirectionalLight((0, 0, -1))])
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "known bug: coordinates finite in float64 but beyond float32's range (~3.4e38) are accepted; "
-    "the float32 vertex stage turns them into inf and the frame gets NaN colours and covered "
-    "pixels with infinite depth instead of a ValueError"))
 def test_coordinates_beyond_float32_never_give_a_silently_wrong_frame():
-    """Either a ValueError naming the problem, or a frame without NaN/inf (here: the former is
-    expected)."""
+    """Coordinates finite in float64 but beyond the float32 range the kernels compute in are
+    refused with a ValueError naming the float32 range, before any kernel runs."""
     for case in ("everything", "mesh", "transform"):
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            try:
-                frame = rk.render(_huge_scene(case))
-            except ValueError:
-                continue
-        assert np.isfinite(frame.color).all(), f"{case}: NaN/inf colour"
-        assert np.isfinite(frame.depth[frame.mask]).all(), f"{case}: covered pixels with inf depth"
+            warnings.simplefilter("error")
+            with pytest.raises(ValueError, match="float32") as info:
+                rk.render(_huge_scene(case))
+        assert "1e+30" in str(info.value), f"{case}: {info.value}"
 
 
 # ----------------------------------------------------------------------------- mesh inputs
