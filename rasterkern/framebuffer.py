@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from .camera import MAX_PIXELS
+from .camera import MAX_PIXELS, MAX_SIDE
 from .raster import clear_buffers
 
 
@@ -24,8 +24,9 @@ class Framebuffer:
     """
 
     def __init__(self, width: int, height: int) -> None:
-        if width * height > MAX_PIXELS:
-            raise ValueError(f"image size {width}x{height} is too large (at most {MAX_PIXELS} pixels)")
+        if width > MAX_SIDE or height > MAX_SIDE or width * height > MAX_PIXELS:
+            raise ValueError(f"image size {width}x{height} is too large (at most {MAX_SIDE} a side "
+                             f"and {MAX_PIXELS} pixels)")
         self.width = width
         self.height = height
         self.color = np.zeros((height, width, 3), dtype=np.float32)
