@@ -1,7 +1,8 @@
 """Clipping in homogeneous clip space.
 
 A triangle is cut against the near plane (z >= -w) so that nothing behind the eye reaches the
-raster, and against a guard band (|x|, |y| <= G·w, far outside the screen) so that screen
+raster, and against a guard band (|x| <= Gx·w, |y| <= Gy·w, a fixed number of pixels outside
+the screen on every side) so that screen
 coordinates stay small enough for float arithmetic to be exact where it matters. The far plane
 and the screen edges are handled later and more cheaply: a triangle wholly outside one of them
 is rejected here, the rest is cut per pixel (depth test against the far value, span clamping).
@@ -45,24 +46,25 @@ def outcode(x, y, z, w, guard):
         code |= BOTTOM
     if y > w:
         code |= TOP
-    gw = guard * w
-    if x < -gw or x > gw or y < -gw or y > gw:
+    gx = guard[0] * w
+    gy = guard[1] * w
+    if x < -gx or x > gx or y < -gy or y > gy:
         code |= GUARD
     return code
 
 
 @njit(cache=True, error_model="numpy")
 def _plane_distance(p, k, guard, v):
-    # k: 0 near (z + w), 1 x <= G w, 2 x >= -G w, 3 y <= G w, 4 y >= -G w
+    # k: 0 near (z + w), 1 x <= Gx w, 2 x >= -Gx w, 3 y <= Gy w, 4 y >= -Gy w
     if k == 0:
         return v[p, 2] + v[p, 3]
     if k == 1:
-        return guard * v[p, 3] - v[p, 0]
+        return guard[0] * v[p, 3] - v[p, 0]
     if k == 2:
-        return guard * v[p, 3] + v[p, 0]
+        return guard[0] * v[p, 3] + v[p, 0]
     if k == 3:
-        return guard * v[p, 3] - v[p, 1]
-    return guard * v[p, 3] + v[p, 1]
+        return guard[1] * v[p, 3] - v[p, 1]
+    return guard[1] * v[p, 3] + v[p, 1]
 
 
 @njit(cache=True, error_model="numpy")
@@ -71,7 +73,7 @@ def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_e
 
     Args:
         c0, c1, c2: (4,) float64 clip-space corners.
-        guard: the guard band G (in units of w).
+        guard: the guard band (Gx, Gy), in units of w.
         poly, tmp_poly: (MAX_POLY, 4) float64 scratch/output clip-space vertices.
         bary, tmp_bary: (MAX_POLY, 3) float64 barycentric weights w.r.t. (c0, c1, c2).
         edge, tmp_edge: (MAX_POLY,) bool: edge k -> k+1 lies on an edge of the original triangle.

@@ -205,7 +205,7 @@ class Renderer:
         view = pack_view(cam)
         camera_block = pack_camera(cam)
         background = np.asarray(scene.background, dtype=np.float32)
-        guard = 1.0 + 2.0 * GUARD_MARGIN / max(self.width, self.height)
+        guard = (1.0 + 2.0 * GUARD_MARGIN / self.width, 1.0 + 2.0 * GUARD_MARGIN / self.height)
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
         objects_info = []

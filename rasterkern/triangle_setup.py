@@ -104,7 +104,7 @@ def count_triangles(faces, clip, width, height, guard, cull, counts):
 
     Args:
         faces: (F, 3) int32.  clip: (V, 4) float64 clip-space vertices.
-        width, height: image size.  guard: guard band G.  cull: drop back faces.
+        width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
     Output:
         counts: (F,) int32.
     """
@@ -264,6 +264,21 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
     sy = np.empty(MAX_POLY)
     for i in range(n):
         sx[i], sy[i] = _to_screen(poly[i], width, height)
+    if not perspective_interp and clip[a, 3] > 0.0 and clip[b, 3] > 0.0 and clip[c, 3] > 0.0 \
+            and (clip[a, 2] >= -clip[a, 3] and clip[b, 2] >= -clip[b, 3] and clip[c, 2] >= -clip[c, 3]):
+        # cut by the guard band only: affine interpolation is over the whole screen-space
+        # triangle, so the new corners take screen-space weights, not clip-space ones
+        xa, ya = _to_screen(clip[a], width, height)
+        xb, yb = _to_screen(clip[b], width, height)
+        xc, yc = _to_screen(clip[c], width, height)
+        d = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
+        if d != 0.0:
+            for i in range(n):
+                wb = ((sx[i] - xa) * (yc - ya) - (xc - xa) * (sy[i] - ya)) / d
+                wc = ((xb - xa) * (sy[i] - ya) - (sx[i] - xa) * (yb - ya)) / d
+                bary[i, 0] = 1.0 - wb - wc
+                bary[i, 1] = wb
+                bary[i, 2] = wc
     area2 = 0.0
     for i in range(1, n - 1):
         area2 += (sx[i] - sx[0]) * (sy[i + 1] - sy[0]) - (sx[i + 1] - sx[0]) * (sy[i] - sy[0])

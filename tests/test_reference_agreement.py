@@ -441,8 +441,7 @@ def test_hidden_wireframe_and_solid_frame_is_consistent_and_order_free():
 # ------------------------------------------------------------------- affine and the guard band
 def _wide_affine_triangle(corner_y):
     """A 1024 x 16 image and one triangle over all of it whose third corner lies ``corner_y``
-    pixels down (the clipper's guard band reaches 8192 px beyond the image along its longer
-    side, proportionally less — 128 px here — along the shorter one)."""
+    pixels down (the clipper's guard band reaches 8192 px beyond the image on every side)."""
     W, H = 1024, 16
     cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=4.0, width=W, height=H,
                     near=0.5, far=50.0)
@@ -470,13 +469,11 @@ def test_affine_large_triangle_inside_the_guard_band(mode):
                             **SPAN_1024_TOL)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "known bug: a triangle reaching beyond the guard band is clipped in clip space and its new "
-    "corners get perspective-correct attribute weights, so 'affine' no longer interpolates over "
-    "the screen-space triangle (Phong off by ~0.29 here)"))
 @pytest.mark.parametrize("mode", ["gouraud", "phong"])
 def test_affine_large_triangle_beyond_the_guard_band(mode):
-    mesh, cam = _wide_affine_triangle(384.0)
+    # the clipper cuts this triangle at the guard band: its new corners must take screen-space
+    # weights for affine interpolation to stay over the whole screen-space triangle
+    mesh, cam = _wide_affine_triangle(3 * 8192.0)
     obj = rk.SceneObject(mesh, rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=20.0), mode)
     check_against_reference([obj], cam, [rk.DirectionalLight((0.1, -0.2, -1.0), 1.0)], 0.2,
                             interpolation="affine", min_pixels=16000, what="affine beyond guard",
