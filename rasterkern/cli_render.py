@@ -8,7 +8,7 @@ import re
 import sys
 import time
 
-SHADING_CHOICES = ("wireframe", "flat", "gouraud", "phong")
+SHADING_CHOICES = ("wireframe", "flat", "gouraud", "phong", "auto")
 
 
 def parse_size(text: str) -> tuple:
@@ -47,6 +47,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--shader", metavar="MODULE:FUNCTION",
                    help="shade with this function (imports and runs that module: an explicit "
                         "opt-in), or a built-in shader: phong, blinn_phong, toon, normals, depth")
+    p.add_argument("--tau", type=float, default=None, metavar="T",
+                   help="with --shading auto: the largest error allowed against Phong, in "
+                        "intensity units (default 0.5/255)")
+    p.add_argument("--show-choice", action="store_true",
+                   help="colour each triangle by the algorithm that shaded it (flat blue, "
+                        "Gouraud green, Phong red)")
     p.add_argument("--stats", action="store_true", help="print triangle counts and stage timings")
 
 
@@ -86,8 +92,10 @@ def run(args) -> int:
         scene.camera = scene.camera.with_size(*args.size)
     shader = load_shader(args.shader) if args.shader else None
     t1 = time.perf_counter()
+    extra = {} if args.tau is None else {"tau": args.tau}
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,
-                      cull_backfaces=not args.no_cull, wireframe=args.wireframe, shader=shader)
+                      cull_backfaces=not args.no_cull, wireframe=args.wireframe, shader=shader,
+                      show_choice=args.show_choice, **extra)
     t2 = time.perf_counter()
     frame.save(args.output)
     t3 = time.perf_counter()
@@ -95,6 +103,10 @@ def run(args) -> int:
         timings = ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in frame.info["timings"].items())
         print(f"{frame.info['faces']} faces -> {frame.info['triangles']} triangles, "
               f"{int(frame.mask.sum())} pixels covered, {frame.info['threads']} threads", file=sys.stderr)
+        if "auto" in frame.info:
+            a = frame.info["auto"]
+            print(f"auto: {a['flat']} flat, {a['gouraud']} Gouraud, {a['phong']} Phong faces "
+                  f"({a['estimated']} Gouraud choices rest on the point-light estimate)", file=sys.stderr)
         print(f"load {1e3 * (t1 - t0):.1f} ms, render {1e3 * (t2 - t1):.1f} ms ({timings}), "
               f"save {1e3 * (t3 - t2):.1f} ms", file=sys.stderr)
     print(f"wrote {args.output} ({frame.width}x{frame.height})")

@@ -33,7 +33,8 @@ from numba import njit, prange
 
 from .reflection import view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
-from .triangle_setup import BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, PHONG, _ceil_int
+from .triangle_setup import (AUTO, BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, MODE_SHIFT, PHONG,
+                             _ceil_int)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -53,26 +54,28 @@ def _inverse_slope(xa, ya, xb, yb):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
-                   tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                    lights, material, view, camera, background, color, zbuf, face_id, dirty):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments)."""
     for bnd in prange(n_bands):
         fill_band(mode, write_color, bnd, band_height, band_start, bins,
-                  tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+                  tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                   lights, material, view, camera, background, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
-              tri_face, tri_xy, tri_rows, tri_normal, tri_planes, face_offset,
+              tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
               lights, material, view, camera, background, color, zbuf, face_id, dirty):
     """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
     ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
     for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
 
     Args:
-        mode: FLAT, GOURAUD or PHONG (WIREFRAME fills depth only, for hidden-line removal).
+        mode: FLAT, GOURAUD or PHONG (WIREFRAME fills depth only, for hidden-line removal), or
+            AUTO: each triangle with the algorithm setup recorded in its flags (so one frame,
+            even one object, mixes the three, each triangle running its own span loop).
         write_color: if False the surface is an invisible occluder (hidden-line wireframe): it
             writes depth, the ``background`` colour (3,) and face_id -1, so whatever it hides is
             hidden whichever object came first.
@@ -95,6 +98,7 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         row1 = min(tri_rows[t, 1], band_hi)
         if row0 >= row1:
             continue
+        tmode = mode if mode != AUTO else (tri_flags[t] >> MODE_SHIFT) & 7
         x0 = tri_xy[t, 0]
         y0 = tri_xy[t, 1]
         x1 = tri_xy[t, 2]
@@ -149,7 +153,7 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                         crow[x, 1] = background[1]
                         crow[x, 2] = background[2]
                     key += dkey
-            elif mode == FLAT:
+            elif tmode == FLAT:
                 r = planes[2, 0]
                 g = planes[3, 0]
                 b = planes[4, 0]
@@ -161,7 +165,7 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                         crow[x, 1] = g
                         crow[x, 2] = b
                     key += dkey
-            elif mode == GOURAUD:
+            elif tmode == GOURAUD:
                 q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
                 dq = planes[1, 1]
                 ir = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy

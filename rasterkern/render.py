@@ -13,7 +13,7 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from . import raster, triangle_setup as ts, vertex
+from . import auto, raster, triangle_setup as ts, vertex
 from .camera import Camera, OrthographicCamera
 from .framebuffer import Framebuffer
 from .output import save_image
@@ -21,7 +21,8 @@ from .reflection import pack_lights, pack_material, pack_view
 from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
                     default_lights_for, iter_lights)
-from .validate import MAX_MAGNITUDE, positive_int, rgb
+from .auto import DEFAULT_TAU
+from .validate import MAX_MAGNITUDE, positive_int, positive_number, rgb
 
 BAND_HEIGHT = 8        # rows per band owned by one thread
 BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any value is exact)
@@ -134,7 +135,8 @@ class Renderer:
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
                ambient=None, shading: str | None = None, interpolation: str = "perspective",
                cull_backfaces: bool = True, wireframe: str = "hidden",
-               threads: int | None = None, shader=None) -> Frame:
+               threads: int | None = None, shader=None, tau: float = DEFAULT_TAU,
+               show_choice: bool = False) -> Frame:
         """Render ``scene`` (an :class:`rk.Scene`, or a mesh: rk.Mesh, trimesh.Trimesh,
         trimesh.Scene or a (vertices, faces) pair).
 
@@ -153,7 +155,13 @@ class Renderer:
             threads: number of threads for the kernels (default: Numba's setting).
             shader: a shading function (or built-in shader name) for every object, replacing
                 their materials' own; see :mod:`rasterkern.shaders`.
+            tau: for shading="auto", the largest intensity error allowed against Phong (default
+                half an 8-bit level, 0.5/255); see :mod:`rasterkern.auto`.
+            show_choice: colour every pixel by the algorithm its triangle was shaded with
+                (flat blue, Gouraud green, Phong red, wireframe white; brightness from the
+                shaded intensity) — to see what "auto" chose.
         """
+        tau = positive_number(tau, "tau")
         scene = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
                           shading=shading, shader=shader)
         check_interpolation(interpolation)
@@ -188,12 +196,14 @@ class Renderer:
                 numba.set_num_threads(threads)
             try:
                 return self._render(scene, cam, scene_lights, interpolation, bool(cull_backfaces),
-                                    wireframe)
+                                    wireframe, tau, bool(show_choice))
             finally:
                 numba.set_num_threads(previous)
 
-    def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe) -> Frame:
+    def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe, tau,
+                show_choice) -> Frame:
         fb = self.framebuffer
+        choices = []
         ws = self._ws
         timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0}
         t0 = time.perf_counter()
@@ -227,7 +237,7 @@ class Renderer:
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
                                       world, normals, clip)
             kernels = _kernels_for(obj, mode)
-            if mode == ts.GOURAUD:
+            if mode in (ts.GOURAUD, ts.AUTO):
                 front = ws.get("int_front", (nv, 3), np.float32)
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, front)
@@ -248,6 +258,25 @@ class Renderer:
             np.cumsum(counts, out=offsets)
             n_tri = int(offsets[-1])
             offsets -= counts
+            choice_info = None
+            if mode == ts.AUTO:
+                face_choice = ws.get("face_choice", (nf,), np.int8)
+                proven = ws.get("face_proven", (nf,), np.bool_)
+                auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
+                                    view, np.float64(tau), face_choice, proven)
+                drawn = counts > 0
+                choice_info = {
+                    "flat": int(np.count_nonzero(face_choice == auto.CHOSE_FLAT)),
+                    "gouraud": int(np.count_nonzero(face_choice == auto.CHOSE_GOURAUD)),
+                    "phong": int(np.count_nonzero(face_choice == auto.CHOSE_PHONG)),
+                    "estimated": int(np.count_nonzero(drawn & ~proven)),
+                    "tau": float(tau)}
+                if show_choice:
+                    choices.append(face_choice.copy())
+            else:
+                face_choice = ws.get("face_choice_none", (1,), np.int8)
+                if show_choice:
+                    choices.append(np.full(nf, mode, dtype=np.int8))
             slots = ts.PLANE_SLOTS[mode]
             tri_face = ws.get("tri_face", (n_tri,), np.int32)
             tri_xy = ws.get("tri_xy", (n_tri, 6), np.float64)
@@ -256,7 +285,8 @@ class Renderer:
             tri_normal = ws.get("tri_normal", (n_tri, 3), np.float32)
             tri_planes = ws.get(f"tri_planes{slots}", (n_tri, slots, 3), np.float32)
             if n_tri:
-                ts.setup_triangles(mode, mesh.faces, counts, offsets, clip, world, normals, front, back,
+                ts.setup_triangles(mode, face_choice, mesh.faces, counts, offsets, clip, world,
+                                   normals, front, back,
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
                                    perspective_interp, packed_lights, material, view,
@@ -278,7 +308,8 @@ class Renderer:
                 if mode == ts.WIREFRAME:
                     if wireframe == "hidden":
                         raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
-                                              tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
+                                              tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                                              tri_planes,
                                               face_offset, packed_lights, material, view,
                                               camera_block, background, fb.color, fb.zbuf,
                                               fb.face_id, fb.dirty)
@@ -288,18 +319,27 @@ class Renderer:
                                       fb.dirty)
                 else:
                     kernels.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
-                                           tri_face, tri_xy, tri_rows, tri_normal, tri_planes,
+                                           tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                                           tri_planes,
                                            face_offset, packed_lights, material, view,
                                            camera_block, background, fb.color, fb.zbuf,
                                            fb.face_id, fb.dirty)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
+            if choice_info is not None:
+                objects_info[-1]["auto"] = choice_info
             face_offset += nf
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
                 "faces": face_offset, "threads": numba.get_num_threads(),
                 "interpolation": interpolation}
+        autos = [o["auto"] for o in objects_info if "auto" in o]
+        if autos:
+            info["auto"] = {k: sum(a[k] for a in autos) for k in ("flat", "gouraud", "phong", "estimated")}
+            info["auto"]["tau"] = float(tau)
+        if show_choice:
+            _paint_choice(fb, np.concatenate(choices) if choices else np.zeros(0, np.int8))
         self._serial += 1
 
         def resolve_depth():
@@ -373,6 +413,24 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
                          "interpolation (intensity/w); lower the intensities or raise camera near")
 
 
+# show_choice colours, by algorithm id (wireframe, flat, Gouraud, Phong)
+CHOICE_COLORS = np.array([[1.0, 1.0, 1.0], [0.2, 0.45, 1.0], [0.2, 0.9, 0.3], [1.0, 0.25, 0.2]],
+                         dtype=np.float32)
+
+
+def _paint_choice(fb: Framebuffer, choice: np.ndarray) -> None:
+    """Replace the colour of every covered pixel by its triangle's algorithm colour, modulated by
+    the shaded luminance (so the shape stays readable)."""
+    covered = fb.face_id >= 0
+    if not covered.any():
+        return
+    ids = fb.face_id[covered]
+    algo = choice[ids].astype(np.int64)
+    lum = fb.color[covered] @ np.float32([0.2126, 0.7152, 0.0722])
+    shade = np.float32(0.35) + np.float32(0.65) * np.clip(lum, 0.0, 1.0)
+    fb.color[covered] = CHOICE_COLORS[np.clip(algo, 0, 3)] * shade[:, None]
+
+
 class _BuiltinKernels:
     """The built-in reflection model's kernels (what a shader's generated module also offers)."""
     fill_triangles = staticmethod(raster.fill_triangles)
@@ -384,9 +442,9 @@ def _kernels_for(obj: SceneObject, mode: int):
     shader = obj.material.shader
     if shader is None or mode in (ts.WIREFRAME,):
         return _BuiltinKernels
-    if mode == ts.FLAT:
+    if mode in (ts.FLAT, ts.AUTO):
         raise ValueError(f"object {obj.name or ''!r}: a shader runs per pixel (shading='phong') or per "
-                         "vertex (shading='gouraud'), not with flat shading")
+                         f"vertex (shading='gouraud'), not with shading={obj.shading!r}")
     from .shader_kernels import kernels_for
     return kernels_for(shader)
 
@@ -429,7 +487,8 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None)
 def render(scene, camera=None, *, lights=None, material: Material | None = None, ambient=None,
            shading: str | None = None, interpolation: str = "perspective",
            cull_backfaces: bool = True, wireframe: str = "hidden",
-           threads: int | None = None, shader=None) -> Frame:
+           threads: int | None = None, shader=None, tau: float = DEFAULT_TAU,
+           show_choice: bool = False) -> Frame:
     """Render one frame; see :meth:`Renderer.render` for the arguments.
 
     The image size comes from the camera (the scene's, or ``camera``); without any camera a
@@ -446,7 +505,7 @@ def render(scene, camera=None, *, lights=None, material: Material | None = None,
     frame = renderer.render(scene, camera, lights=lights, material=material, ambient=ambient,
                             shading=shading, interpolation=interpolation,
                             cull_backfaces=cull_backfaces, wireframe=wireframe, threads=threads,
-                            shader=shader)
+                            shader=shader, tau=tau, show_choice=show_choice)
     # the renderer is private to this call: the frame takes over its buffers, writable
     fb = renderer.framebuffer
     resolve_into_buffer = frame._resolve_depth

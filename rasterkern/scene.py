@@ -16,7 +16,7 @@ import numpy as np
 from .camera import Camera, OrthographicCamera
 from .validate import at_most, coordinate, finite_number, finite_vector, nonnegative_number, rgb
 
-SHADING_MODES = ("wireframe", "flat", "gouraud", "phong")
+SHADING_MODES = ("wireframe", "flat", "gouraud", "phong", "auto")
 INTERPOLATIONS = ("perspective", "affine")
 
 # Vertices and faces are indexed with int32 inside the kernels.

@@ -36,15 +36,17 @@ WIREFRAME = 0
 FLAT = 1
 GOURAUD = 2
 PHONG = 3
-MODE_IDS = {"wireframe": WIREFRAME, "flat": FLAT, "gouraud": GOURAUD, "phong": PHONG}
+AUTO = 4  # per triangle: flat, Gouraud or Phong, chosen by rasterkern.auto.classify_faces
+MODE_IDS = {"wireframe": WIREFRAME, "flat": FLAT, "gouraud": GOURAUD, "phong": PHONG, "auto": AUTO}
 # Interpolated slots per mode: key, q, then the attribute.
-PLANE_SLOTS = {WIREFRAME: 5, FLAT: 5, GOURAUD: 5, PHONG: 8}
+PLANE_SLOTS = {WIREFRAME: 5, FLAT: 5, GOURAUD: 5, PHONG: 8, AUTO: 8}
 
 # Per-triangle flag bits.
 EDGE01 = 1   # sorted corners 0-1 lie on a mesh edge
 EDGE12 = 2
 EDGE20 = 4
 BACK = 8     # the triangle is back-facing (its normals were flipped)
+MODE_SHIFT = 4  # bits 4..6: the triangle's own shading algorithm (FLAT, GOURAUD or PHONG)
 
 # A sliver is a triangle whose longest edge L and doubled area 2A have L² > _SLIVER_ASPECT·2A,
 # i.e. thinner than L/2**18. Its plane gradients are ~(value change across it)/thickness, and
@@ -155,14 +157,15 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensity_front,
+def setup_triangles(mode, face_choice, faces, counts, offsets, clip, world, normals, intensity_front,
                     intensity_back, face_color, width, height, guard, cull, ortho, perspective_interp,
                     lights, material, view,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
     Args:
-        mode: WIREFRAME, FLAT, GOURAUD or PHONG.
+        mode: WIREFRAME, FLAT, GOURAUD, PHONG, or AUTO: then face f is set up for the algorithm
+            ``face_choice[f]`` ((F,) int8, FLAT/GOURAUD/PHONG), recorded in its flags.
         faces: (F, 3) int32.  counts, offsets: (F,) from pass 1 and its exclusive prefix sum.
         clip: (V, 4) float64.  world: (V, 3) float32.  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
@@ -186,6 +189,7 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
+        m = mode if mode != AUTO else np.int64(face_choice[f])
         fnx, fny, fnz = _face_normal(world, a, b, c)
         clipped = ((outcode(clip[a, 0], clip[a, 1], clip[a, 2], clip[a, 3], guard)
                     | outcode(clip[b, 0], clip[b, 1], clip[b, 2], clip[b, 3], guard)
@@ -197,9 +201,9 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
             xc, yc = _to_screen(clip[c], width, height)
             area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
             facing = _facing(area2, cull)
-            fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
+            fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
                                      lights, material, view)
-            _write_triangle(mode, base, f, a, b, c,
+            _write_triangle(m, base, f, a, b, c,
                             (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
                             (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
                             (xc, yc, clip[c, 2], clip[c, 3], 0.0, 0.0, 1.0),
@@ -208,7 +212,7 @@ def setup_triangles(mode, faces, counts, offsets, clip, world, normals, intensit
                             intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                             tri_planes)
         else:
-            _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
+            _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
                            intensity_front, intensity_back, face_color, width, height, guard,
                            cull, ortho, perspective_interp, lights, material, view,
                            tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
@@ -369,14 +373,14 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     flags = _sorted_edge_bits(edges, o0, o1, o2)
     if facing < 0:
         flags |= BACK
-    tri_flags[t] = flags
+    tri_flags[t] = flags | (mode << MODE_SHIFT)
     inv_area = 1.0 / area2
     dx1 = x1 - x0
     dy1 = y1 - y0
     dx2 = x2 - x0
     dy2 = y2 - y0
     pl = tri_planes[t]
-    nslots = pl.shape[0]
+    nslots = 8 if mode == PHONG else 5
     ex12 = x2 - x1
     ey12 = y2 - y1
     l01 = dx1 * dx1 + dy1 * dy1

@@ -21,7 +21,7 @@ def warm(verbose: bool = False) -> float:
     cameras = [rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16),
                rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16)]
     for cam in cameras:
-        for shading in ("wireframe", "flat", "gouraud", "phong"):
+        for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
             for interpolation in ("perspective", "affine"):
                 for cull in (True, False):
                     frame = rk.render(mesh, cam, lights=lights, shading=shading,
