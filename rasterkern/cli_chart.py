@@ -20,7 +20,7 @@ import time
 # --quick: a small set for CI and tests (seconds, not minutes)
 QUICK = {"surfaces": ("sphere", "torus"), "levels": 4, "shininess": (8.0, 32.0, 128.0),
          "sizes": ((128, 128),), "repeats": 3, "min_time": 0.0, "precision_levels": 3}
-FULL = {"repeats": 7, "min_time": 0.01, "precision_levels": 5}
+FULL = {"repeats": 11, "min_time": 0.01, "precision_levels": 5}
 
 
 def _float_list(text: str) -> tuple:
@@ -102,7 +102,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="only the N coarsest tessellation levels of each surface")
     p.add_argument("--repeats", type=_positive_int, metavar="N",
                    help="timing rounds: every point is timed N times or more, interleaved with the "
-                        "others (default: 7; the median is charted)")
+                        "others (default: 11; the median is charted)")
     p.add_argument("--threads", type=_positive_int, metavar="N", help="kernel threads (default: all cores)")
     p.add_argument("--precision-levels", type=_nonnegative_int, metavar="N",
                    help="levels for the float32-vs-float64 study (slow float64 reference; default 5, "
