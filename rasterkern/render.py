@@ -253,7 +253,11 @@ class Renderer:
             # -- clipping and triangle setup
             t = time.perf_counter()
             counts = ws.get("counts", (nf,), np.int32)
-            ts.count_triangles(mesh.faces, clip, self.width, self.height, guard, obj_cull, counts)
+            screen = ws.get("screen", (nv, 2), np.float64)
+            codes = ws.get("codes", (nv,), np.int32)
+            vertex.project_vertices(clip, self.width, self.height, guard, screen, codes)
+            ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
+                               obj_cull, counts)
             offsets = ws.get("offsets", (nf,), np.int64)
             np.cumsum(counts, out=offsets)
             n_tri = int(offsets[-1])
@@ -285,8 +289,8 @@ class Renderer:
             tri_normal = ws.get("tri_normal", (n_tri, 3), np.float32)
             tri_planes = ws.get(f"tri_planes{slots}", (n_tri, slots, 3), np.float32)
             if n_tri:
-                ts.setup_triangles(mode, face_choice, mesh.faces, counts, offsets, clip, world,
-                                   normals, front, back,
+                ts.setup_triangles(mode, face_choice, mesh.faces, counts, offsets, clip, screen,
+                                   codes, world, normals, front, back,
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
                                    perspective_interp, packed_lights, material, view,

@@ -101,11 +101,12 @@ def _facing(area2, cull):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def count_triangles(faces, clip, width, height, guard, cull, counts):
+def count_triangles(faces, clip, screen, codes, width, height, guard, cull, counts):
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
         faces: (F, 3) int32.  clip: (V, 4) float64 clip-space vertices.
+        screen: (V, 2) float64 and codes: (V,) int32 from :func:`rasterkern.vertex.project_vertices`.
         width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
     Output:
         counts: (F,) int32.
@@ -114,18 +115,21 @@ def count_triangles(faces, clip, width, height, guard, cull, counts):
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
-        oa = outcode(clip[a, 0], clip[a, 1], clip[a, 2], clip[a, 3], guard)
-        ob = outcode(clip[b, 0], clip[b, 1], clip[b, 2], clip[b, 3], guard)
-        oc = outcode(clip[c, 0], clip[c, 1], clip[c, 2], clip[c, 3], guard)
+        oa = codes[a]
+        ob = codes[b]
+        oc = codes[c]
         if (oa & ob & oc & (NEAR | FAR | LEFT | RIGHT | BOTTOM | TOP)) != 0:
             counts[f] = 0
             continue
         if ((oa | ob | oc) & (NEAR | GUARD)) != 0:
             counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard, cull)
             continue
-        x0, y0 = _to_screen(clip[a], width, height)
-        x1, y1 = _to_screen(clip[b], width, height)
-        x2, y2 = _to_screen(clip[c], width, height)
+        x0 = screen[a, 0]
+        y0 = screen[a, 1]
+        x1 = screen[b, 0]
+        y1 = screen[b, 1]
+        x2 = screen[c, 0]
+        y2 = screen[c, 1]
         area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
         if _facing(area2, cull) == 0 or not _covers_a_centre(x0, y0, x1, y1, x2, y2, width, height):
             counts[f] = 0
@@ -157,7 +161,8 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def setup_triangles(mode, face_choice, faces, counts, offsets, clip, world, normals, intensity_front,
+def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, codes, world, normals,
+                    intensity_front,
                     intensity_back, face_color, width, height, guard, cull, ortho, perspective_interp,
                     lights, material, view,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
@@ -167,7 +172,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, world, norm
         mode: WIREFRAME, FLAT, GOURAUD, PHONG, or AUTO: then face f is set up for the algorithm
             ``face_choice[f]`` ((F,) int8, FLAT/GOURAUD/PHONG), recorded in its flags.
         faces: (F, 3) int32.  counts, offsets: (F,) from pass 1 and its exclusive prefix sum.
-        clip: (V, 4) float64.  world: (V, 3) float32.  normals: (V, 3) float32 world normals.
+        clip: (V, 4) float64.  screen, codes: per-vertex projection (see count_triangles).
+        world: (V, 3) float32.  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
             normals); unused for other modes.
         face_color: (3,) float32 colour for wireframe lines.
@@ -191,14 +197,14 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, world, norm
         c = faces[f, 2]
         m = mode if mode != AUTO else np.int64(face_choice[f])
         fnx, fny, fnz = _face_normal(world, a, b, c)
-        clipped = ((outcode(clip[a, 0], clip[a, 1], clip[a, 2], clip[a, 3], guard)
-                    | outcode(clip[b, 0], clip[b, 1], clip[b, 2], clip[b, 3], guard)
-                    | outcode(clip[c, 0], clip[c, 1], clip[c, 2], clip[c, 3], guard))
-                   & (NEAR | GUARD)) != 0
+        clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
         if not clipped:
-            xa, ya = _to_screen(clip[a], width, height)
-            xb, yb = _to_screen(clip[b], width, height)
-            xc, yc = _to_screen(clip[c], width, height)
+            xa = screen[a, 0]
+            ya = screen[a, 1]
+            xb = screen[b, 0]
+            yb = screen[b, 1]
+            xc = screen[c, 0]
+            yc = screen[c, 1]
             area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
             facing = _facing(area2, cull)
             fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,

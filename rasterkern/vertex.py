@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
+from .clip import outcode
 from .reflection import view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 
@@ -59,6 +60,31 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
         normal_out[i, 0] = mx
         normal_out[i, 1] = my
         normal_out[i, 2] = mz
+
+
+@njit(cache=True, parallel=True, error_model="numpy")
+def project_vertices(clip, width, height, guard, screen_out, code_out):
+    """Project every vertex to the screen once, for all the faces that share it.
+
+    Args:
+        clip: (V, 4) float64 clip-space positions.  width, height: image size in pixels.
+        guard: the guard band (Gx, Gy) of :mod:`rasterkern.clip`.
+    Outputs:
+        screen_out: (V, 2) float64 screen position (pixels, row 0 at the top); meaningless for
+            vertices outside the near plane or the guard band (their faces are clipped first).
+        code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
+    """
+    for i in prange(clip.shape[0]):
+        w = clip[i, 3]
+        code = outcode(clip[i, 0], clip[i, 1], clip[i, 2], w, guard)
+        code_out[i] = code
+        if w > 0.0:
+            inv = 1.0 / w
+            screen_out[i, 0] = (clip[i, 0] * inv + 1.0) * 0.5 * width
+            screen_out[i, 1] = (1.0 - clip[i, 1] * inv) * 0.5 * height
+        else:
+            screen_out[i, 0] = 0.0
+            screen_out[i, 1] = 0.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
