@@ -7,6 +7,10 @@ from the point to the eye, C the material colour and S the specular colour. The 
 zero where N·L <= 0 (the light is behind the surface), R·V is clamped to [0, 1] (rounding can put
 it slightly above 1), and n = 0 gives max(R·V, 0)^0 = 1 wherever the point is lit.
 
+N·L within float32 rounding of 0 (below MIN_NL = 1e-5) counts as unlit: at the terminator the
+model jumps from no specular to (R·V)^n, and a light lying in a surface's plane (N·L = 0 exactly)
+would otherwise light it in random speckles wherever rounding makes N·L a little positive.
+
 This module only *evaluates* the model; where it is evaluated (per triangle, per vertex, per
 pixel) is the business of the shading algorithms in :mod:`rasterkern.raster`.
 
@@ -46,6 +50,9 @@ _TWO = np.float32(2.0)
 # vector is first divided by its largest component, so directions stay exact at any scale.
 _SAFE_MIN2 = np.float32(1e-30)
 _SAFE_MAX2 = np.float32(1e38)
+# N·L at or below this is the unlit side (see the module docstring): float32 rounding of the
+# interpolated N, P and of L reaches a few 1e-6 near the terminator.
+MIN_NL = np.float32(1e-5)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -127,7 +134,7 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
             if not has_direction:
                 continue  # the light is at the point itself
         nl = nx * lx + ny * ly + nz * lz
-        if nl <= _ZERO:
+        if nl <= MIN_NL:
             continue
         dr += lights[i, 4] * nl
         dg += lights[i, 5] * nl
@@ -173,6 +180,8 @@ def pack_material(material: Material, ambient) -> np.ndarray:
     c = np.asarray(material.color, dtype=np.float64)
     out = np.zeros(22, dtype=np.float32)
     out[0:4] = (material.ka, material.kd, material.ks, material.shininess)
+    if material.shininess > 0.0 and out[3] == 0.0:
+        out[3] = np.nextafter(np.float32(0.0), np.float32(1.0))  # not 0, which means 0^0 = 1
     out[4:7] = c
     out[7:10] = material.specular_color
     out[10:13] = material.ka * ia * c
