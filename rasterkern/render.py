@@ -377,7 +377,6 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
     kernels compute in (see :data:`rasterkern.validate.MAX_MAGNITUDE`), or that crosses the near
     plane of a camera whose near distance is below NEAR_PRECISION of the object's reach.
     ``box`` is from :func:`_world_box`."""
-    reach = float(np.abs(box[:, :3]).max())
     q_max = 1.0  # the largest 1/w the interpolation multiplies attributes by
     if not cam.orthographic:
         view = box @ cam.view_matrix.T
@@ -393,10 +392,14 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
         if perspective_interp:
             q_max = 1.0 / max(cam.near, float(depth.min()))
     mat = obj.material
-    if obj.shading == "phong" and reach * q_max > MAX_MAGNITUDE:
-        raise ValueError(f"object {name!r}: world positions up to {reach:.3g} seen from as near as "
-                         f"{1.0 / q_max:.3g} overflow float32 in perspective-correct interpolation "
-                         "(position/w); move the scene towards the origin or raise camera near")
+    # Phong steps P/w: |P|/w <= |eye|/w + |P - eye|/w, and the second term is bounded by the
+    # guard band's extent in units of w
+    eye_reach = float(np.abs(np.asarray(cam.eye)).max())
+    if obj.shading == "phong" and eye_reach * q_max > MAX_MAGNITUDE:
+        raise ValueError(f"object {name!r}: an eye {eye_reach:.3g} from the origin seeing it from as "
+                         f"near as {1.0 / q_max:.3g} overflows float32 in perspective-correct "
+                         "interpolation (position/w); move the scene towards the origin or raise "
+                         "camera near")
     if mat.shader is not None:
         return
     c = np.asarray(mat.color)
