@@ -26,6 +26,7 @@ ShaderError too.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.util
 import inspect
@@ -163,6 +164,19 @@ def _numba_reason(exc) -> str:
     return reason + where
 
 
+@functools.lru_cache(maxsize=None)
+def _package_hash() -> str:
+    """rasterkern's kernel sources, hashed once per process (what this process runs)."""
+    from ._cache import source_hash
+    return source_hash()
+
+
+@functools.lru_cache(maxsize=None)
+def _stage_source(stage: str) -> str:
+    """rasterkern/<stage>.py as it is when first needed in this process."""
+    return (Path(__file__).parent / f"{stage}.py").read_text()
+
+
 def _source_key(shader) -> str:
     """What the compiled kernels depend on, hashed: the shader's module, name, source, the whole
     file that defines it (its helpers and constants), its closure's values, its Numba options,
@@ -170,7 +184,6 @@ def _source_key(shader) -> str:
     pickled gets a key of its own in this process (its kernels are not reused by later ones)."""
     import pickle
 
-    from ._cache import source_hash
     py = shader.py_func
     try:
         src = inspect.getsource(py)
@@ -189,7 +202,7 @@ def _source_key(shader) -> str:
     h = hashlib.sha1()
     for part in (py.__module__, py.__qualname__, src, hashlib.sha1(file_text).hexdigest(),
                  hashlib.sha1(closure).hexdigest(), sorted(shader.targetoptions.items()),
-                 source_hash(), sys.version):
+                 _package_hash(), sys.version):
         h.update(str(part).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
@@ -202,11 +215,13 @@ class ShaderKernels:
 
     ``raster_kernel`` and ``vertex_kernel`` are the Numba dispatchers themselves (their
     ``stats.cache_hits`` / ``stats.cache_misses`` say whether they were loaded from the disk
-    cache or compiled in this process).
+    cache or compiled in this process). ``inlined`` is False when the shader may raise and is
+    therefore called rather than inlined (see :func:`_may_raise`).
     """
 
     def __init__(self, name: str, raster_module, vertex_module) -> None:
         self.name = name
+        self.inlined = True
         self.raster_kernel = raster_module.fill_triangles
         self.vertex_kernel = vertex_module.shade_vertices
 
@@ -235,7 +250,7 @@ class ShaderKernels:
 
 def _specialised_source(stage: str, import_line: str) -> str:
     """rasterkern/<stage>.py with its shader import replaced and its imports made absolute."""
-    text = (Path(__file__).parent / f"{stage}.py").read_text()
+    text = _stage_source(stage)
     lines = text.splitlines(keepends=True)
     out = []
     replaced = False
@@ -283,6 +298,54 @@ def kernels_for(shader) -> ShaderKernels:
         return kernels
 
 
+def _may_raise(fn, _seen=None) -> bool:
+    """Whether ``fn`` (a Numba dispatcher) or a function Numba inlines into it holds a ``raise``
+    or an ``assert``: scans their bytecode, following the globals and closure values that are
+    dispatchers compiled with ``inline="always"``."""
+    import dis
+    import types as pytypes
+
+    from numba.core.registry import CPUDispatcher
+    seen = set() if _seen is None else _seen
+    if id(fn) in seen:
+        return False
+    seen.add(id(fn))
+    py = fn.py_func
+    codes = [py.__code__]
+    names = set()
+    while codes:
+        code = codes.pop()
+        names.update(code.co_names)
+        codes.extend(c for c in code.co_consts if isinstance(c, pytypes.CodeType))
+        if any(ins.opname in ("RAISE_VARARGS", "RERAISE") for ins in dis.get_instructions(code)):
+            return True
+    found = [py.__globals__.get(n) for n in names]
+    found += [getattr(m, n, None) for m in found if isinstance(m, pytypes.ModuleType) for n in names]
+    found += [c.cell_contents for c in (py.__closure__ or ()) if _cell_filled(c)]
+    return any(isinstance(f, CPUDispatcher) and f.targetoptions.get("inline") == "always"
+               and _may_raise(f, seen) for f in found)
+
+
+def _cell_filled(cell) -> bool:
+    try:
+        cell.cell_contents
+    except ValueError:
+        return False
+    return True
+
+
+# For a shader that may raise: a raise inlined into a parallel loop makes Numba run the loop on
+# one thread, so the kernels call such a shader through this wrapper, which is not inlined.
+_CALL_WRAPPER = """
+from numba import njit as _njit
+
+
+@_njit(cache=True, error_model="numpy")
+def {alias}(n, p, v, lights, material, camera):
+    return _user_shader(n, p, v, lights, material, camera)
+"""
+
+
 def _generate(shader, key: str) -> ShaderKernels:
     py = shader.py_func
     module = py.__module__
@@ -295,15 +358,20 @@ def _generate(shader, key: str) -> ShaderKernels:
     stem = f"rk_{safe}_{key}"
     if not importable:
         _REGISTRY[key] = shader
+    wrap = shader.targetoptions.get("inline") == "always" and _may_raise(shader)
     mods = []
     for stage, alias in (("raster", "pixel_shader"), ("vertex", "vertex_shader")):
+        name = "_user_shader" if wrap else alias
         if importable:
-            line = f"from {module} import {py.__name__} as {alias}"
+            line = f"from {module} import {py.__name__} as {name}"
         else:
-            line = f"from rasterkern.shader_kernels import _REGISTRY as _R\n{alias} = _R[{key!r}]"
+            line = f"from rasterkern.shader_kernels import _REGISTRY as _R\n{name} = _R[{key!r}]"
+        if wrap:
+            line += "\n" + _CALL_WRAPPER.format(alias=alias)
         text = _specialised_source(stage, line)
         mods.append(_load(folder / f"{stem}_{stage}.py", text, f"_rasterkern_{stem}_{stage}"))
     kernels = ShaderKernels(shader_name(shader), *mods)
+    kernels.inlined = not wrap
     # Importing the generated modules compiles nothing. Unless Numba already holds their
     # kernels on disk (then this shader compiled before), check the shader now, so a bad one
     # fails with a message instead of inside a kernel compile.

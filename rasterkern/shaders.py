@@ -2,8 +2,8 @@
 into the raster loop.
 
 A shader is a Numba function (decorate it with :func:`rasterkern.shader`, which is
-``numba.njit(cache=True, error_model="numpy")``, or with ``numba.njit`` yourself) of exactly
-this signature::
+``numba.njit(cache=True, error_model="numpy", inline="always")``, or with ``numba.njit``
+yourself) of exactly this signature::
 
     @rk.shader
     def my_shader(n, p, v, lights, material, camera):
@@ -31,8 +31,9 @@ The first render with a new shader compiles kernels for it (seconds); they are c
 and loaded by later processes. A shader that does not fit the interface raises
 :class:`rasterkern.ShaderError` at that first render, naming it and saying why.
 
-Inside a shader: keep to float32 (``np.float32(0.5)`` constants) and scalars — no arrays
-allocated per call, no Python objects. Indexing ``lights`` beyond its ``lights.shape[0]`` rows
+Inside a shader: keep to float32 (``np.float32(0.5)`` constants: a bare ``2`` or ``0.5`` makes
+Numba compute in float64) and scalars — no arrays allocated per call, no Python objects.
+:func:`light_direction` gives the unit L towards light i as the built-in model computes it. Indexing ``lights`` beyond its ``lights.shape[0]`` rows
 or ``material``/``camera`` beyond their lengths is not checked.
 
 The built-in shaders below use exactly this interface; :func:`phong` *is* the built-in
@@ -56,31 +57,41 @@ _HALF = np.float32(0.5)
 
 
 def shader(fn=None, **options):
-    """Decorator for shading functions: ``numba.njit(cache=True, error_model="numpy")``, so the
-    shader compiles in nopython mode, is cached on disk, and divides like numpy (x/0 gives inf
-    or nan instead of raising). ``@rk.shader(fastmath=True)`` passes further options to njit."""
-    opts = {"cache": True, "error_model": "numpy", **options}
-    if fn is None:
-        return lambda f: njit(**opts)(f)
-    return njit(**opts)(fn)
+    """Decorator for shading functions: ``numba.njit(cache=True, error_model="numpy",
+    inline="always")``, so the shader compiles in nopython mode, is cached on disk, divides like
+    numpy (x/0 gives inf or nan instead of raising) and is inlined into the kernels' loops (no
+    call per pixel). ``@rk.shader(fastmath=True)`` passes further options to njit."""
+    opts = {"cache": True, "error_model": "numpy", "inline": "always", **options}
+
+    def decorate(f):
+        try:
+            return njit(**opts)(f)
+        except RuntimeError as exc:  # no file to cache beside (python -c, exec): do without
+            if opts["cache"] and "cannot cache" in str(exc):
+                return njit(**{**opts, "cache": False})(f)
+            raise
+
+    return decorate if fn is None else decorate(fn)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def phong(n, p, v, lights, material, camera):
     """The local reflection model I = ka·Ia·C + Σ Ii·(kd·C·(N·L) + ks·S·(R·V)^n)."""
     return shade(n[0], n[1], n[2], p[0], p[1], p[2], v[0], v[1], v[2], lights, material)
 
 
-@njit(cache=True, error_model="numpy")
-def _light_direction(lights, i, p):
-    """Unit L towards light i from point p, and whether it has a direction."""
+@njit(cache=True, error_model="numpy", inline="always")
+def light_direction(lights, i, p):
+    """(lx, ly, lz, ok): the unit vector L from point p towards light i of the packed lights, as
+    the reflection model defines it (point light: normalize(position - p); directional: the
+    stored unit vector); ok is False when a point light sits exactly at p (no direction)."""
     if lights[i, 0] == _ZERO:
         lx, ly, lz, ok = unit_vector(lights[i, 1] - p[0], lights[i, 2] - p[1], lights[i, 3] - p[2])
         return lx, ly, lz, ok
     return lights[i, 1], lights[i, 2], lights[i, 3], True
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def blinn_phong(n, p, v, lights, material, camera):
     """Blinn's variant: the specular term uses the half vector H = (L + V)/|L + V|,
     ks·S·(N·H)^n, instead of (R·V)^n."""
@@ -90,7 +101,7 @@ def blinn_phong(n, p, v, lights, material, camera):
     g = material[11]
     b = material[12]
     for i in range(lights.shape[0]):
-        lx, ly, lz, ok = _light_direction(lights, i, p)
+        lx, ly, lz, ok = light_direction(lights, i, p)
         if not ok:
             continue
         nl = n[0] * lx + n[1] * ly + n[2] * lz
@@ -108,7 +119,7 @@ def blinn_phong(n, p, v, lights, material, camera):
     return r, g, b
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def toon(n, p, v, lights, material, camera):
     """The lecture's toon shader: the diffuse term quantised into k flat bands, a hard-edged
     highlight, and a dark outline where the surface turns away from the eye.
@@ -130,7 +141,7 @@ def toon(n, p, v, lights, material, camera):
     g = material[11]
     b = material[12]
     for i in range(lights.shape[0]):
-        lx, ly, lz, ok = _light_direction(lights, i, p)
+        lx, ly, lz, ok = light_direction(lights, i, p)
         if not ok:
             continue
         nl = n[0] * lx + n[1] * ly + n[2] * lz
@@ -152,13 +163,13 @@ def toon(n, p, v, lights, material, camera):
     return r, g, b
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def normals(n, p, v, lights, material, camera):
     """The unit normal as a colour: (N + 1) / 2."""
     return _HALF * (n[0] + _ONE), _HALF * (n[1] + _ONE), _HALF * (n[2] + _ONE)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def depth(n, p, v, lights, material, camera):
     """View depth as grey: 1 at the near plane, 0 at the far plane (linear in depth)."""
     d = ((p[0] - camera[0]) * camera[4] + (p[1] - camera[1]) * camera[5]

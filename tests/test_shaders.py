@@ -419,6 +419,35 @@ def test_exception_raised_by_a_shader_names_it(mode):
     assert rk.render(mesh, cam, shading=mode, shader=shader).mask.any()
 
 
+def test_a_shader_that_may_raise_is_called_and_the_kernels_stay_parallel(tmp_path, monkeypatch):
+    """Inlined into a parallel loop, a raise or assert makes Numba run that loop on one thread;
+    such a shader is called through a wrapper instead (everything else is inlined)."""
+    import warnings
+    from numba.core.errors import NumbaPerformanceWarning
+    monkeypatch.setenv("RASTERKERN_CACHE_DIR", str(tmp_path))   # compile here, afresh
+
+    @rk.shader
+    def guarded(n, p, v, lights, material, camera):
+        if lights.shape[0] == 0:     # (pytest rewrites asserts in this file, else: assert)
+            raise ValueError("no lights")
+        return n[0] * n[0], n[1] * n[1], n[2] * n[2]
+
+    kernels = kernels_for(guarded)
+    assert kernels.inlined is False
+    assert kernels_for(user_phong).inlined is True and kernels_for(curvy).inlined is True
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for mode in ("phong", "gouraud"):
+            frame = rk.render(mesh, cam, shading=mode, shader=guarded)
+            assert frame.mask.sum() > 100
+    assert sum(kernels.raster_kernel.stats.cache_misses.values()) == 1   # compiled just now
+    assert sum(kernels.vertex_kernel.stats.cache_misses.values()) == 1
+    slow = [str(w.message) for w in caught if issubclass(w.category, NumbaPerformanceWarning)]
+    assert not slow, slow
+
+
 def _scaled(k):
     @rk.shader
     def scaled_nz(n, p, v, lights, material, camera):
@@ -493,7 +522,7 @@ def test_shader_must_be_a_numba_function_or_a_builtin_name():
 
 
 def test_flat_shading_with_a_shader_is_an_error():
-    with pytest.raises(ValueError, match="shader runs per pixel .* or per vertex .*not with flat"):
+    with pytest.raises(ValueError, match=r"shader runs per pixel .* or per vertex .*not with (shading=)?'?flat"):
         rk.render(_mesh(primitives.icosphere(subdivisions=0)), rk.Camera(eye=(0, 0, 3), width=8, height=8),
                   shading="flat", shader="toon")
 
