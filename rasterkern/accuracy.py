@@ -6,7 +6,8 @@ float64 ray caster). A shading algorithm on a tessellation of that surface appro
 this module measures how closely (:func:`rasterkern.metrics.compare`) and at what cost (time
 per frame), over
 
-* algorithm: :data:`ALGORITHMS` (flat, Gouraud, Phong, and affine-interpolation variants);
+* algorithm: :data:`ALGORITHMS` (flat, Gouraud, Phong by default; also affine-interpolation
+  variants and "auto", the per-triangle choice of :mod:`rasterkern.auto`);
   an algorithm is an :class:`Algorithm` entry, so further ones (an automatic choice, custom
   shaders) are added with :func:`register_algorithm` and need nothing else here;
 * tessellation level: :data:`SURFACES` (sphere: icosphere levels 1..7; torus: 6 segment
@@ -117,6 +118,8 @@ class Algorithm:
         description: one line for help texts.
         shader: a shading function or a built-in shader name, or None for the built-in model.
         shader_params: up to 8 numbers for the shader.
+        options: further keyword arguments of :meth:`rasterkern.Renderer.render` as
+            ((name, value), ...), e.g. (("tau", 0.01),) for shading "auto".
     """
 
     name: str
@@ -125,6 +128,7 @@ class Algorithm:
     description: str = ""
     shader: object = None
     shader_params: tuple = ()
+    options: tuple = ()
 
     def scene(self, mesh, material, camera, lights, ambient):
         """The scene to render, built once per measured point (outside the timed region)."""
@@ -139,7 +143,8 @@ class Algorithm:
 
     def render(self, renderer, scene, threads: int | None = None):
         """One frame of ``scene``; this is the timed call."""
-        return renderer.render(scene, interpolation=self.interpolation, threads=threads)
+        return renderer.render(scene, interpolation=self.interpolation, threads=threads,
+                               **dict(self.options))
 
 
 #: name -> Algorithm. The study's default set is :data:`DEFAULT_ALGORITHMS`.
@@ -162,7 +167,9 @@ for _alg in (Algorithm("flat", "flat", description="one intensity per triangle (
              Algorithm("gouraud-affine", "gouraud", "affine",
                        description="Gouraud with screen-space (affine) interpolation"),
              Algorithm("phong-affine", "phong", "affine",
-                       description="Phong with screen-space (affine) interpolation")):
+                       description="Phong with screen-space (affine) interpolation"),
+             Algorithm("auto", "auto", description="flat, Gouraud or Phong per triangle, within "
+                       "half an 8-bit level of Phong (rasterkern.auto)")):
     register_algorithm(_alg)
 del _alg
 
@@ -870,8 +877,9 @@ def _csv_value(v):
 
 
 _STYLE = {"flat": ("#1f77b4", "s"), "gouraud": ("#ff7f0e", "^"), "phong": ("#2ca02c", "o"),
-          "gouraud-affine": ("#d62728", "v"), "phong-affine": ("#9467bd", "D")}
-_EXTRA_COLOURS = ("#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+          "gouraud-affine": ("#d62728", "v"), "phong-affine": ("#9467bd", "D"),
+          "auto": ("#8c564b", "P")}
+_EXTRA_COLOURS = ("#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
 
 
 def _style(name: str, order: Sequence[str]) -> tuple:

@@ -97,7 +97,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--sizes", type=_size_list, metavar="LIST",
                    help="comma-separated image sizes, 256 or 640x480 (default: 256,512,1024)")
     p.add_argument("--algorithms", type=_name_list, metavar="LIST",
-                   help="comma-separated (default: flat,gouraud,phong; also gouraud-affine, phong-affine)")
+                   help="comma-separated (default: flat,gouraud,phong; also auto, gouraud-affine, "
+                        "phong-affine)")
     p.add_argument("--levels", type=_positive_int, metavar="N",
                    help="only the N coarsest tessellation levels of each surface")
     p.add_argument("--repeats", type=_positive_int, metavar="N",

@@ -226,6 +226,29 @@ def test_shader_entry_measures_like_the_builtin_model():
         assert b.rmse == pytest.approx(a.rmse, rel=1e-3)
 
 
+def test_auto_entry_stays_within_tau_of_phong():
+    # shading "auto" promises every pixel within tau (half an 8-bit level) of Phong's; against
+    # the true surface it is therefore as accurate as Phong to within that.
+    import rasterkern as rk
+    from rasterkern.auto import DEFAULT_TAU
+    pts = acc.run_study(["sphere"], algorithms=["phong", "auto"], shininess=[32.0], sizes=[96],
+                        levels=[1, 3], repeats=0, cache=CACHE)
+    by = {(p.algorithm, p.level): p for p in pts}
+    case = acc.SURFACES["sphere"]
+    renderer = rk.Renderer(96, 96)
+    for level in (1, 3):
+        mesh = acc._mesh(case, level)
+        frames = {}
+        for name in ("phong", "auto"):
+            alg = acc.ALGORITHMS[name]
+            scene = alg.scene(mesh, acc.material(32.0), case.camera(96, 96), acc.lights(), acc.AMBIENT)
+            frames[name] = alg.render(renderer, scene).copy()
+        assert (frames["auto"].mask == frames["phong"].mask).all()
+        diff = abs(frames["auto"].color.astype(float) - frames["phong"].color)[frames["phong"].mask]
+        assert diff.max() <= DEFAULT_TAU * 1.01
+        assert by["auto", level].rmse <= by["phong", level].rmse + DEFAULT_TAU
+
+
 # -------------------------------------------------------------------------- the CLI
 
 def test_chart_quick_writes_every_output(tmp_path, capsys):
