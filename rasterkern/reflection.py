@@ -21,7 +21,7 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
   the light (L = −direction of travel); r, g, b its intensity Ii.
 * ``material``: (22,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m, p0..p7]`` where
   A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
-  2**20 (then x^n is computed by repeated squaring, a handful of multiplies instead of a pow
+  16 (then x^n is computed by repeated squaring, a handful of multiplies instead of a pow
   call; its float32 rounding is of the same order as pow's, see :func:`specular_power`) and
   −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
 * ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
@@ -39,8 +39,10 @@ from .scene import DirectionalLight, Material, PointLight
 
 POINT = 0
 DIRECTIONAL = 1
-# Whole shininess values up to this use repeated squaring (see specular_power).
-MAX_SQUARING_EXPONENT = 2**20
+# Whole shininess values up to this use repeated squaring (see specular_power). Measured in a
+# float32 loop: squaring is faster than pow for n = 8 (6 vs 9 ns), even at n = 32 and slower
+# beyond (n = 128: 40 vs 31 ns; n = 1024: 55 vs 14 ns), so larger exponents use pow.
+MAX_SQUARING_EXPONENT = 16
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)

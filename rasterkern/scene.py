@@ -212,8 +212,14 @@ class Mesh:
 
     @property
     def bounds(self) -> np.ndarray:
-        """(2, 3) minimum and maximum corner of the vertices."""
-        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+        """(2, 3) minimum and maximum corner of the vertices (computed once)."""
+        cached = self.__dict__.get("_bounds")
+        if cached is None:
+            v = self.vertices
+            # column by column: several times faster than min(axis=0) on an (V, 3) array
+            cached = np.array([[v[:, i].min() for i in range(3)], [v[:, i].max() for i in range(3)]])
+            self._bounds = cached
+        return cached.copy()
 
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
