@@ -106,7 +106,7 @@ def run(args) -> int:
         if "auto" in frame.info:
             a = frame.info["auto"]
             print(f"auto: {a['flat']} flat, {a['gouraud']} Gouraud, {a['phong']} Phong faces "
-                  f"({a['estimated']} Gouraud choices rest on the point-light estimate)", file=sys.stderr)
+                  f"(tau {a['tau']:.3g})", file=sys.stderr)
         print(f"load {1e3 * (t1 - t0):.1f} ms, render {1e3 * (t2 - t1):.1f} ms ({timings}), "
               f"save {1e3 * (t3 - t2):.1f} ms", file=sys.stderr)
     print(f"wrote {args.output} ({frame.width}x{frame.height})")

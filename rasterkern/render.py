@@ -265,15 +265,12 @@ class Renderer:
             choice_info = None
             if mode == ts.AUTO:
                 face_choice = ws.get("face_choice", (nf,), np.int8)
-                proven = ws.get("face_proven", (nf,), np.bool_)
                 auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
-                                    view, np.float64(tau), face_choice, proven)
-                drawn = counts > 0
+                                    view, np.float64(tau), face_choice)
                 choice_info = {
                     "flat": int(np.count_nonzero(face_choice == auto.CHOSE_FLAT)),
                     "gouraud": int(np.count_nonzero(face_choice == auto.CHOSE_GOURAUD)),
                     "phong": int(np.count_nonzero(face_choice == auto.CHOSE_PHONG)),
-                    "estimated": int(np.count_nonzero(drawn & ~proven)),
                     "tau": float(tau)}
                 if show_choice:
                     choices.append(face_choice.copy())
@@ -340,7 +337,7 @@ class Renderer:
                 "interpolation": interpolation}
         autos = [o["auto"] for o in objects_info if "auto" in o]
         if autos:
-            info["auto"] = {k: sum(a[k] for a in autos) for k in ("flat", "gouraud", "phong", "estimated")}
+            info["auto"] = {k: sum(a[k] for a in autos) for k in ("flat", "gouraud", "phong")}
             info["auto"]["tau"] = float(tau)
         if show_choice:
             _paint_choice(fb, np.concatenate(choices) if choices else np.zeros(0, np.int8))
