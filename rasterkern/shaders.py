@@ -13,9 +13,10 @@ yourself) of exactly this signature::
         # lights: (L, 7) float32 rows [kind, x, y, z, r, g, b]: kind 0 a point light at (x, y, z),
         #         kind 1 a directional light with (x, y, z) the unit vector towards the light
         # material: (22,) float32 [ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m,
-        #           p0 .. p7] — A = ka·Ia·C the ambient term, m = n when n is a whole number
-        #           (else -1, see reflection.py), p0..p7 the material's shader_params (zeros
-        #           when not given)
+        #           p0 .. p7] — A = ka·Ia·C the ambient term, m = n when the model forms
+        #           x^n by repeated squaring (a whole n up to MAX_SQUARING_EXPONENT, see
+        #           reflection.py), else -1; p0..p7 the material's shader_params (zeros when
+        #           not given)
         # camera: (10,) float32 [eye x, y, z, orthographic (0/1), forward x, y, z, near, far, 0]
         return r, g, b   # a tuple of three real numbers: the colour of the point
 

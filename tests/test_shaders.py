@@ -638,8 +638,8 @@ _REUSE_SCRIPT = textwrap.dedent('''
 ''')
 
 
-def test_cli_shader_option_and_a_second_process_reuses_the_compiled_kernels(tmp_path):
-    import imageio.v3 as iio
+def _reuse_sequence(tmp_path):
+    """CLI run, then the reuse script twice, all with one fresh cache folder; returns the stats."""
     cache = tmp_path / "cache"
     (tmp_path / "rim_shader.py").write_text(_RIM_MODULE)
     (tmp_path / "scene.toml").write_text(_SCENE)
@@ -661,19 +661,37 @@ def test_cli_shader_option_and_a_second_process_reuses_the_compiled_kernels(tmp_
         assert list(pycache.glob(f"rk_rim_*_{kernel}-*.nbc")), f"no cached code for rim's {kernel}"
     # 2. another process: rim's kernels load from disk; local_tint (in __main__) compiles
     first = json.loads(run("reuse.py", "1").strip().splitlines()[-1])
-    assert first["rim"] == {"raster": {"hits": 1, "misses": 0}, "vertex": {"hits": 1, "misses": 0}}
-    assert first["local_tint"] == {"raster": {"hits": 0, "misses": 1}, "vertex": {"hits": 0, "misses": 1}}
     # 3. and a third: everything loads from disk, nothing compiles
     second = json.loads(run("reuse.py", "2").strip().splitlines()[-1])
+    run("-m", "rasterkern", "render", "scene.toml", "-o", "builtin.png")
+    return first, second
+
+
+def test_cli_shader_option_and_a_second_process_reuses_the_compiled_kernels(tmp_path):
+    import imageio.v3 as iio
+    from rasterkern._cache import source_hash
+    # The kernels' key covers rasterkern's kernel sources: if they are edited while this test
+    # runs (a working tree shared with other work), the later processes rightly compile anew.
+    # Then the sequence is run again; twice changed, the test cannot tell and is skipped.
+    for attempt in range(2):
+        folder = tmp_path / f"attempt{attempt}"
+        folder.mkdir()
+        before = source_hash()
+        first, second = _reuse_sequence(folder)
+        if source_hash() == before:
+            break
+    else:
+        pytest.skip("rasterkern's kernel sources changed during both attempts")
+    assert first["rim"] == {"raster": {"hits": 1, "misses": 0}, "vertex": {"hits": 1, "misses": 0}}
+    assert first["local_tint"] == {"raster": {"hits": 0, "misses": 1}, "vertex": {"hits": 0, "misses": 1}}
     for name in ("rim", "local_tint"):
         assert second[name] == {"raster": {"hits": 1, "misses": 0}, "vertex": {"hits": 1, "misses": 0}}
     # the same pictures every time; rim is not the built-in model
-    cli = iio.imread(tmp_path / "cli.png")
-    assert np.array_equal(cli, iio.imread(tmp_path / "rim.1.png"))
-    assert np.array_equal(cli, iio.imread(tmp_path / "rim.2.png"))
-    assert np.array_equal(iio.imread(tmp_path / "local_tint.1.png"), iio.imread(tmp_path / "local_tint.2.png"))
-    run("-m", "rasterkern", "render", "scene.toml", "-o", "builtin.png")
-    assert not np.array_equal(cli, iio.imread(tmp_path / "builtin.png"))
+    cli = iio.imread(folder / "cli.png")
+    assert np.array_equal(cli, iio.imread(folder / "rim.1.png"))
+    assert np.array_equal(cli, iio.imread(folder / "rim.2.png"))
+    assert np.array_equal(iio.imread(folder / "local_tint.1.png"), iio.imread(folder / "local_tint.2.png"))
+    assert not np.array_equal(cli, iio.imread(folder / "builtin.png"))
 
 
 # ------------------------------------------------------------------------------- scene files
