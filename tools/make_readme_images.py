@@ -1,5 +1,6 @@
 """Render the images shown in the README into tools/readme/ (run from the repository root:
-``python tools/make_readme_images.py``, or ``... shaders`` for the shader images only)."""
+``python tools/make_readme_images.py``, or ``... shaders`` for the shader images only, ``... auto``
+for the automatic-shading image only)."""
 
 from __future__ import annotations
 
@@ -84,15 +85,43 @@ def shader_images(scene) -> None:
     save_image(OUT / "rim.png", np.concatenate([plain.color, rimmed.color], axis=1))
 
 
+def auto_images(scene) -> None:
+    """auto_choice.png: the default scene with every object shading="auto", as rendered and
+    with --show-choice (flat blue, Gouraud green, Phong red), and a glossy sphere of 5,120
+    triangles with --show-choice."""
+    small = scene.camera.with_size(320, 240)
+    objects = [rk.SceneObject(o.mesh, o.material, "auto", o.transform, o.name) for o in scene.objects]
+    auto_scene = rk.Scene(objects=objects, lights=scene.lights, ambient=scene.ambient,
+                          camera=small, background=scene.background)
+    shaded = rk.render(auto_scene)
+    chosen = rk.render(auto_scene, show_choice=True)
+    from rasterkern import primitives
+    t = primitives.icosphere(subdivisions=4)
+    sphere = rk.Mesh(t.vertices, t.faces, normals=t.normals)
+    cam = rk.Camera(eye=(0.0, 0.0, 4.2), target=(0.0, 0.0, 0.0), fov_y=32.0, width=320, height=240,
+                    near=1.0, far=10.0)
+    ball = rk.render(rk.Scene(
+        objects=[rk.SceneObject(sphere, rk.Material(ka=0.1, kd=0.6, ks=0.4, shininess=32.0,
+                                                    color=(0.95, 0.55, 0.25)), "auto")],
+        lights=[rk.PointLight((-3.0, 3.0, 4.0), 1.0)], ambient=1.0, camera=cam,
+        background=scene.background), show_choice=True)
+    save_image(OUT / "auto_choice.png", np.concatenate([shaded.color, chosen.color, ball.color], axis=1))
+
+
 def main(argv=None) -> None:
-    """All images, or with the argument ``shaders`` only toon.png and rim.png."""
+    """All images, or with the argument ``shaders`` only toon.png and rim.png, with ``auto``
+    only auto_choice.png."""
     import sys
-    only_shaders = (sys.argv[1:] if argv is None else argv) == ["shaders"]
+    args = sys.argv[1:] if argv is None else argv
     OUT.mkdir(exist_ok=True)
     scene = rk.load_scene(default_scene_path())
-    if only_shaders:
+    if args == ["shaders"]:
         shader_images(scene)
         print(f"wrote {OUT / 'toon.png'}, {OUT / 'rim.png'}")
+        return
+    if args == ["auto"]:
+        auto_images(scene)
+        print(f"wrote {OUT / 'auto_choice.png'}")
         return
     rk.render(scene).save(OUT / "default.png")
     # the four algorithms side by side on the same scene
@@ -101,6 +130,7 @@ def main(argv=None) -> None:
              for mode in ("wireframe", "flat", "gouraud", "phong")]
     save_image(OUT / "modes.png", np.concatenate(tiles, axis=1))
     shader_images(scene)
+    auto_images(scene)
     print(f"wrote {OUT}")
 
 
