@@ -67,9 +67,18 @@ def invalidate_stale() -> None:
         return
     _done = True
     digest = source_hash()
+    from numba.core import config
+    chosen = Path(config.CACHE_DIR) if config.CACHE_DIR else None
     for d in _cache_dirs():
         if not d.is_dir():
-            continue
+            if chosen is None or chosen not in d.parents:
+                continue
+            # NUMBA_CACHE_DIR's folder for us does not exist yet: create it with the stamp, so
+            # the kernels this process compiles into it count as current next time
+            try:
+                d.mkdir(parents=True, exist_ok=True)
+            except OSError:
+                continue
         stamp = d / STAMP_NAME
         try:
             if stamp.read_text().strip() == digest:
