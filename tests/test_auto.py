@@ -189,6 +189,9 @@ def test_phong_on_a_matte_scene_only_where_gouraud_misses(name):
 
 
 # ------------------------------------------------------------------------- glossy, coarse
+# With the point light at the default tau half of this sphere's faces need Phong for the diffuse
+# term alone (renormalisation and the light's direction across ~0.2-unit triangles: Gouraud is
+# more than tau/2 off on every one of them, see the matte test), so that case uses 2/255.
 @pytest.mark.parametrize("light, tau, far_share", [
     (rk.DirectionalLight((-0.3, -0.4, -1.0), 1.0), TAU, 0.75),
     (rk.PointLight((1.5, 2.0, 4.0), 1.0), 2.0 / 255.0, 0.85),
