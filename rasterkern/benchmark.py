@@ -547,8 +547,9 @@ def measure_jit(interpolation: str = "perspective") -> dict:
     out = {}
     with tempfile.TemporaryDirectory(prefix="rasterkern-jit-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
-        before = _cache_files(cache)
-        for key in ("cold", "warm"):
+        state = {"files": _cache_files(cache)}
+
+        def child():
             wall, stdout = _run_child([sys.executable, "-c", _JIT_CHILD, interpolation], env)
             line = [ln for ln in stdout.splitlines() if ln.startswith("RKBENCH ")]
             if not line:
@@ -556,10 +557,18 @@ def measure_jit(interpolation: str = "perspective") -> dict:
             res = json.loads(line[-1][len("RKBENCH "):])
             res["process_wall_s"] = wall
             after = _cache_files(cache)
-            # cache files this process wrote: all of them cold; none when the warm one only loads
-            res["cache_files_written"] = sum(1 for k, v in after.items() if before.get(k) != v)
-            before = after
-            out[key] = res
+            # cache files this process wrote: all of them cold; none when it only loads
+            res["cache_files_written"] = sum(1 for k, v in after.items() if state["files"].get(k) != v)
+            state["files"] = after
+            return res
+
+        out["cold"] = child()
+        out["warm"] = child()
+        if out["warm"]["cache_files_written"]:
+            # The second process compiled again (a cache invalidated after the first one):
+            # keep it as "second" and time a third process as the warm one.
+            out["second"] = out["warm"]
+            out["warm"] = child()
     out["cache"] = "fresh NUMBA_CACHE_DIR (temporary directory), cold then warm"
     out["scene"] = "icosphere level 2, 48x32, phong then gouraud, flat, wireframe"
     return out
@@ -789,6 +798,11 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
             results["jit"] = measure_jit(config.interpolation)
             j = results["jit"]
             log(f"  cold {j['cold']['total_s']:.1f} s, warm {j['warm']['total_s']:.2f} s")
+            if "second" in j:
+                notes.append(f"the second compile-time process compiled again "
+                             f"({j['second']['total_s']:.1f} s, {j['second']['cache_files_written']} "
+                             f"cache files written): the kernel cache was not reused until the "
+                             f"third process, which is reported as warm")
             if j["warm"]["cache_files_written"]:
                 notes.append(f"the warm compile-time process wrote {j['warm']['cache_files_written']} "
                              f"cache file(s): some kernels were compiled again (were the sources "
@@ -987,7 +1001,7 @@ def format_report(results: dict) -> str:
         add(f"JIT compile time: skipped ({j['skipped']})")
     else:
         add(f"JIT compile, own process each ({j['scene']}):")
-        for key in ("cold", "warm"):
+        for key in [k for k in ("cold", "second", "warm") if k in j]:
             r = j[key]
             first = ", ".join(f"{k} {v:.2f}" for k, v in r["first_frame_s"].items())
             add(f"  {key}: {r['total_s']:.2f} s to the last first frame (import {r['import_s']:.2f} s; "
@@ -1112,6 +1126,9 @@ def format_markdown(results: dict) -> str:
         add(f"JIT, each in a new process: cold (empty `NUMBA_CACHE_DIR`) **{j['cold']['total_s']:.1f} s** "
             f"to the first frame in all four algorithms, warm (cache hit) **{j['warm']['total_s']:.2f} s** "
             f"(of which import {j['warm']['import_s']:.2f} s).")
+        if "second" in j:
+            add(f"The second process with that cache compiled again ({j['second']['total_s']:.1f} s); "
+                f"the third was the warm one.")
     if "median_ms" in e:
         add(f"End to end, warm: `{e['command']}` ({e['scene']}) takes **{e['median_ms'] / 1e3:.2f} s** "
             f"wall time, process start to file written.")
