@@ -826,12 +826,12 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     machine = machine_info(gl_renderer)
     machine["loadavg_start"] = load_start
     machine["loadavg_end"] = machine.pop("loadavg")
+    # The load at the end counts this run's own threads; the one at the start is the others'.
     cores = machine["usable_cpus"] or 1
-    busiest = max((x[0] for x in (load_start, machine["loadavg_end"]) if x), default=0.0)
-    if busiest > 0.5 * cores:
-        notes.append(f"the machine was busy (1-minute load average up to {busiest:.1f} on {cores} "
-                     f"cores): other work competed for the CPUs, so times are inflated and noisy, "
-                     f"multi-threaded ones most")
+    if load_start and load_start[0] > 0.5 * cores:
+        notes.append(f"the machine was busy when the run started (1-minute load average "
+                     f"{load_start[0]:.1f} on {cores} cores): other work competed for the CPUs, so "
+                     f"times are inflated and noisy, multi-threaded ones most")
     results["machine"] = machine
     results["notes"] = notes
     results["wall_s"] = time.perf_counter() - t_start
@@ -856,10 +856,12 @@ def _scaling(config, meshes, key, gl_ok, log) -> dict:
         scene = build_scene(bm, mode, w, h)
         row = {"mode": mode}
         for n in (1, 2):
-            s, _, _ = time_frames(renderer, scene, repeats=config.repeats, warmup=config.warmup,
-                                  interpolation=config.interpolation, threads=n)
+            s, split, _ = time_frames(renderer, scene, repeats=config.repeats,
+                                      warmup=config.warmup, interpolation=config.interpolation,
+                                      threads=n)
             row[f"t{n}_ms"] = s["median_ms"]
             row[f"t{n}_iqr_ms"] = s["iqr_ms"]
+            row[f"t{n}_stages_ms"] = split
         row["speedup"] = row["t1_ms"] / row["t2_ms"]
         out["rasterkern"].append(row)
         log(f"  threads {bm.label} {w}x{h} {mode}: 1 -> 2 threads x{row['speedup']:.2f}")
@@ -927,7 +929,8 @@ def format_report(results: dict) -> str:
     add(f"rasterkern bench: {m['cpu_model']}, {m['usable_cpus']} cores, {m['numba_threads']} threads "
         f"({m['numba_threading_layer']}); Python {m['python']}, numba {m['numba']}, "
         f"numpy {m['numpy']}, llvmlite {m['llvmlite']}")
-    add(f"load average {m['loadavg_start']} at start, {m['loadavg_end']} at end; "
+    add(f"load average {m['loadavg_start']} at the start, {m['loadavg_end']} at the end (this run "
+        f"included); "
         f"llvmpipe: {m['gl_renderer'] or results['peers']['llvmpipe']['note']}")
     add(f"frame = median of {cfg['repeats']} after {cfg['warmup']} warm-up, one reused Renderer; "
         f"IQR = interquartile range; interpolation {cfg['interpolation']}")
@@ -1051,8 +1054,8 @@ def format_markdown(results: dict) -> str:
     add(f"Machine: {m['cpu_model']} ({', '.join(m['cpu_simd']) or 'no SIMD flags read'}), "
         f"{m['usable_cpus']} cores, {m['numba_threads']} Numba threads ({m['numba_threading_layer']}); "
         f"Python {m['python']}, numba {m['numba']}, llvmlite {m['llvmlite']}, numpy {m['numpy']}; "
-        f"{m['gl_renderer'] or 'no llvmpipe'}. Load average {m['loadavg_start']} at the start, "
-        f"{m['loadavg_end']} at the end.")
+        f"{m['gl_renderer'] or 'no llvmpipe'}. Load average (1, 5, 15 min) {m['loadavg_start']} "
+        f"at the start, {m['loadavg_end']} at the end (this run included).")
     if results.get("command"):
         add(f"Command: `{results['command']}`.")
     if not head:
