@@ -17,6 +17,8 @@ import re
 import sys
 import time
 
+from .cli_render import nonnegative_int, positive_int
+
 # --quick: a small set for CI and tests (seconds, not minutes)
 QUICK = {"surfaces": ("sphere", "torus"), "levels": 4, "shininess": (8.0, 32.0, 128.0),
          "sizes": ((128, 128),), "repeats": 3, "min_time": 0.0, "precision_levels": 3}
@@ -58,24 +60,6 @@ def _name_list(text: str) -> tuple:
     return names
 
 
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected a number >= 1, got {text!r}")
-    return v
-
-
-def _nonnegative_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text!r}")
-    return v
 
 
 def _load() -> str:
@@ -99,13 +83,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--algorithms", type=_name_list, metavar="LIST",
                    help="comma-separated (default: flat,gouraud,phong; also auto, gouraud-affine, "
                         "phong-affine)")
-    p.add_argument("--levels", type=_positive_int, metavar="N",
+    p.add_argument("--levels", type=positive_int, metavar="N",
                    help="only the N coarsest tessellation levels of each surface")
-    p.add_argument("--repeats", type=_positive_int, metavar="N",
+    p.add_argument("--repeats", type=positive_int, metavar="N",
                    help="timing rounds: every point is timed N times or more, interleaved with the "
                         "others (default: 11; the median is charted)")
-    p.add_argument("--threads", type=_positive_int, metavar="N", help="kernel threads (default: all cores)")
-    p.add_argument("--precision-levels", type=_nonnegative_int, metavar="N",
+    p.add_argument("--threads", type=positive_int, metavar="N", help="kernel threads (default: all cores)")
+    p.add_argument("--precision-levels", type=nonnegative_int, metavar="N",
                    help="levels for the float32-vs-float64 study (slow float64 reference; default 5, "
                         "0 skips it)")
     p.add_argument("--no-interpolation-study", action="store_true",
