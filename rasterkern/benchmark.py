@@ -628,6 +628,28 @@ def _loadavg() -> list | None:
         return None
 
 
+def _cpu_times() -> list | None:
+    """The aggregate ``cpu`` line of /proc/stat (user, nice, system, idle, iowait, irq, softirq,
+    steal, ...) in clock ticks; None where there is no /proc."""
+    try:
+        with open("/proc/stat", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("cpu "):
+                    return [int(x) for x in line.split()[1:]]
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _steal_pct(start, end) -> float | None:
+    """Share of the CPU time between two /proc/stat readings that the hypervisor gave to other
+    guests (steal), in percent."""
+    if not start or not end or len(start) < 8 or len(end) < 8:
+        return None
+    total = sum(end) - sum(start)
+    return 100.0 * (end[7] - start[7]) / total if total > 0 else None
+
+
 def machine_info(gl_renderer: str | None = None) -> dict:
     """CPU, cores, versions, threads — what a reader needs to judge the numbers."""
     import numba
@@ -678,6 +700,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     log = log or (lambda msg: None)
     t_start = time.perf_counter()
     load_start = _loadavg()
+    cpu_start = _cpu_times()
     notes = []
     meshes = {}
     for name in config.meshes:
@@ -826,6 +849,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     machine = machine_info(gl_renderer)
     machine["loadavg_start"] = load_start
     machine["loadavg_end"] = machine.pop("loadavg")
+    machine["cpu_steal_pct"] = _steal_pct(cpu_start, _cpu_times())
     # The load at the end counts this run's own threads; the one at the start is the others'.
     cores = machine["usable_cpus"] or 1
     if load_start and load_start[0] > 0.5 * cores:
@@ -930,7 +954,7 @@ def format_report(results: dict) -> str:
         f"({m['numba_threading_layer']}); Python {m['python']}, numba {m['numba']}, "
         f"numpy {m['numpy']}, llvmlite {m['llvmlite']}")
     add(f"load average {m['loadavg_start']} at the start, {m['loadavg_end']} at the end (this run "
-        f"included); "
+        f"included); CPU steal {_fmt(m.get('cpu_steal_pct'), '.1f')}%; "
         f"llvmpipe: {m['gl_renderer'] or results['peers']['llvmpipe']['note']}")
     add(f"frame = median of {cfg['repeats']} after {cfg['warmup']} warm-up, one reused Renderer; "
         f"IQR = interquartile range; interpolation {cfg['interpolation']}")
@@ -1055,7 +1079,8 @@ def format_markdown(results: dict) -> str:
         f"{m['usable_cpus']} cores, {m['numba_threads']} Numba threads ({m['numba_threading_layer']}); "
         f"Python {m['python']}, numba {m['numba']}, llvmlite {m['llvmlite']}, numpy {m['numpy']}; "
         f"{m['gl_renderer'] or 'no llvmpipe'}. Load average (1, 5, 15 min) {m['loadavg_start']} "
-        f"at the start, {m['loadavg_end']} at the end (this run included).")
+        f"at the start, {m['loadavg_end']} at the end (this run included); CPU time stolen by "
+        f"the hypervisor during the run {_fmt(m.get('cpu_steal_pct'), '.1f')}%.")
     if results.get("command"):
         add(f"Command: `{results['command']}`.")
     if not head:

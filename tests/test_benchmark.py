@@ -52,7 +52,8 @@ def test_quick_bench_writes_json_with_the_expected_structure(quick_run):
     assert data["schema"] == bm.SCHEMA
     machine = data["machine"]
     for key in ("cpu_model", "logical_cpus", "usable_cpus", "python", "numba", "numpy",
-                "llvmlite", "numba_threads", "gl_renderer", "loadavg_start", "loadavg_end"):
+                "llvmlite", "numba_threads", "gl_renderer", "loadavg_start", "loadavg_end",
+                "cpu_steal_pct"):
         assert key in machine, key
     assert machine["numba_threads"] >= 1 and machine["cpu_model"]
 
