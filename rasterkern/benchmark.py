@@ -699,6 +699,14 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
 
     log = log or (lambda msg: None)
     t_start = time.perf_counter()
+    phases = {}
+    mark = [t_start]
+
+    def phase(name):
+        now = time.perf_counter()
+        phases[name] = now - mark[0]
+        mark[0] = now
+
     load_start = _loadavg()
     cpu_start = _cpu_times()
     notes = []
@@ -719,6 +727,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
             notes.append(f"llvmpipe peer skipped: {gl_why}")
             log(f"note: llvmpipe peer skipped: {gl_why}")
     gl_renderer = gl_why if gl_ok else None
+    phase("meshes")
 
     cases = []
     for (w, h) in config.sizes:
@@ -772,6 +781,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
                               "source": b.source, "note": b.note} for n, b in meshes.items()},
                "cases": cases}
 
+    phase("cases")
     # Phong / Gouraud and the cost model
     model = {}
     for mode in config.modes:
@@ -811,10 +821,12 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
                                     "timing": "clear + draw + glFinish per frame, geometry "
                                               "uploaded once, readback excluded"}
 
+    phase("numpy")
     # thread scaling on the headline case
     results["threads"] = _scaling(config, meshes, key, gl_ok, log) if config.scaling else \
         {"skipped": "not requested"}
 
+    phase("threads")
     if config.jit:
         log("compile time: cold (fresh NUMBA_CACHE_DIR), then warm ...")
         try:
@@ -835,6 +847,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
             notes.append(f"compile-time measurement failed: {exc}")
     else:
         results["jit"] = {"skipped": "not requested (--no-jit)"}
+    phase("jit")
     if config.e2e:
         log("end-to-end `rasterkern render` (warm) ...")
         try:
@@ -858,6 +871,8 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
                      f"times are inflated and noisy, multi-threaded ones most")
     results["machine"] = machine
     results["notes"] = notes
+    phase("end_to_end")
+    results["phases_s"] = phases
     results["wall_s"] = time.perf_counter() - t_start
     return results
 
