@@ -1236,7 +1236,8 @@ def write_chart(results: dict, path) -> Path:
     for mode in dict.fromkeys(c["mode"] for c in cases):
         by = {(c["label"], tuple(c["size"])): c["ns_per_covered_px"] for c in cases if c["mode"] == mode}
         ax.plot(range(len(keys)), [by.get(k) if by.get(k) else np.nan for k in keys], "o-", label=mode)
-    ax.set_xticks(range(len(keys)), [f"{k[0]}\n{k[1][0]}x{k[1][1]}" for k in keys], fontsize=7)
+    ax.set_xticks(range(len(keys)), [f"{k[0]} {k[1][0]}x{k[1][1]}" for k in keys], fontsize=7,
+                  rotation=35, ha="right")
     ax.set_yscale("log")
     ax.set_ylabel("ns per covered pixel")
     ax.set_title("Cost per covered pixel, all cases")
