@@ -40,6 +40,10 @@ _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 # An interpolated normal shorter than this (squared) has no direction: the face normal is used.
 _MIN_NORMAL2 = np.float32(1e-12)
+# The parallel loops deal bands to BAND_GROUPS groups round-robin (group g owns bands g, g + G,
+# ...), and the threads split the groups: each thread's bands are spread over the whole image
+# rather than one contiguous block of it (where an object's pixels are rarely evenly spread).
+BAND_GROUPS = 32
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -55,19 +59,26 @@ def _inverse_slope(xa, ya, xb, yb):
 @njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                   lights, material, view, camera, background, color, zbuf, face_id, dirty):
+                   lights, material, view, camera, background, color, zbuf, face_id, dirty,
+                   gbuf, gface, gspan):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
-    the built-in reflection model (see :func:`fill_band` for the arguments)."""
-    for bnd in prange(n_bands):
-        fill_band(mode, write_color, bnd, band_height, band_start, bins,
-                  tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                  lights, material, view, camera, background, color, zbuf, face_id, dirty)
+    the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
+    (BAND_GROUPS, band_height, W, 6) float32, ``gface`` (BAND_GROUPS, band_height, W) int32 (all
+    -1 between calls) and ``gspan`` (BAND_GROUPS, band_height, 2) int32 are per-group scratch
+    for deferred Phong shading, reused from frame to frame."""
+    for g in prange(BAND_GROUPS):
+        for bnd in range(g, n_bands, BAND_GROUPS):
+            fill_band(mode, write_color, bnd, band_height, band_start, bins,
+                      tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
+                      lights, material, view, camera, background, color, zbuf, face_id, dirty,
+                      gbuf[g], gface[g], gspan[g])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-              lights, material, view, camera, background, color, zbuf, face_id, dirty):
+              lights, material, view, camera, background, color, zbuf, face_id, dirty,
+              gbuf, gface, gspan):
     """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
     ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
     for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
@@ -87,11 +98,24 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         face_id: (H, W) int32 — updated in place, rows of this band only.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
             here so the next clear can stop there.
+        gbuf: (band_height, W, 6) float32, gface: (band_height, W) int32, gspan: (band_height, 2)
+            int32 — the band's G-buffer for Phong (see below); gface is all -1 on entry and exit.
+
+    Phong is deferred: the span loops step N·q and P·q and, where the depth test passes, store
+    the pixel's N and P in ``gbuf`` (and its face id in ``gface``); once every triangle of the
+    band is in, each surviving pixel is shaded once, along whole rows of the band. Each pixel
+    is shaded once however many triangles covered it, and the shading loop runs over long rows
+    instead of spans of a few pixels.
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
     band_lo = bnd * band_height
     band_hi = min(band_lo + band_height, height)
+    deferred = False
+    if mode == PHONG or mode == AUTO:
+        for r in range(band_hi - band_lo):
+            gspan[r, 0] = width
+            gspan[r, 1] = 0
     for k in range(band_start[bnd], band_start[bnd + 1]):
         t = bins[k]
         row0 = max(tri_rows[t, 0], band_lo)
@@ -187,7 +211,15 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     ir += dir_
                     ig += dig
                     ib += dib
-            else:  # PHONG
+            else:  # PHONG: step N·q and P·q, store N and P of the pixels that pass
+                deferred = True
+                grow = row - band_lo
+                if xs < gspan[grow, 0]:
+                    gspan[grow, 0] = xs
+                if xe > gspan[grow, 1]:
+                    gspan[grow, 1] = xe
+                gb = gbuf[grow]
+                gf = gface[grow]
                 q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
                 dq = planes[1, 1]
                 nx = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
@@ -206,6 +238,7 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     if key > zrow[x]:
                         zrow[x] = key
                         frow[x] = fid
+                        gf[x] = fid
                         # the stepped normal is N·q: divide by q first, so the length
                         # test applies to N itself at any depth (and N·q cannot overflow
                         # when squared)
@@ -213,25 +246,17 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                         mx = nx * iq
                         my = ny * iq
                         mz = nz * iq
-                        len2 = mx * mx + my * my + mz * mz
-                        if len2 > _MIN_NORMAL2:
-                            inv = _ONE / math.sqrt(len2)
-                            ux = mx * inv
-                            uy = my * inv
-                            uz = mz * inv
+                        if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
+                            gb[x, 0] = mx
+                            gb[x, 1] = my
+                            gb[x, 2] = mz
                         else:
-                            ux = fnx
-                            uy = fny
-                            uz = fnz
-                        wx = px * iq
-                        wy = py * iq
-                        wz = pz * iq
-                        vx, vy, vz = view_vector(wx, wy, wz, view)
-                        r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
-                                               lights, material, camera)
-                        crow[x, 0] = r
-                        crow[x, 1] = g
-                        crow[x, 2] = b
+                            gb[x, 0] = fnx
+                            gb[x, 1] = fny
+                            gb[x, 2] = fnz
+                        gb[x, 3] = px * iq
+                        gb[x, 4] = py * iq
+                        gb[x, 5] = pz * iq
                     key += dkey
                     q += dq
                     nx += dnx
@@ -240,6 +265,49 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     px += dpx
                     py += dpy
                     pz += dpz
+    if deferred:
+        _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
+                        gbuf, gface, gspan)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
+                    gbuf, gface, gspan):
+    """Shade the band's G-buffer pixels still showing the face that stored them (a nearer
+    flat or Gouraud triangle of an auto-shaded object may have covered them since), and mark
+    the G-buffer empty again. N is renormalised here; the face normal stands in for an
+    interpolated normal with no direction."""
+    for grow in range(band_hi - band_lo):
+        row = band_lo + grow
+        gb = gbuf[grow]
+        gf = gface[grow]
+        frow = face_id[row]
+        crow = color[row]
+        for x in range(gspan[grow, 0], gspan[grow, 1]):
+            fid = gf[x]
+            if fid < 0:
+                continue
+            gf[x] = -1
+            if fid != frow[x]:
+                continue
+            mx = gb[x, 0]
+            my = gb[x, 1]
+            mz = gb[x, 2]
+            len2 = mx * mx + my * my + mz * mz
+            if len2 > _MIN_NORMAL2:
+                inv = _ONE / math.sqrt(len2)
+                mx = mx * inv
+                my = my * inv
+                mz = mz * inv
+            wx = gb[x, 3]
+            wy = gb[x, 4]
+            wz = gb[x, 5]
+            vx, vy, vz = view_vector(wx, wy, wz, view)
+            r, g, b = pixel_shader((mx, my, mz), (wx, wy, wz), (vx, vy, vz),
+                                   lights, material, camera)
+            crow[x, 0] = r
+            crow[x, 1] = g
+            crow[x, 2] = b
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -256,26 +324,28 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
-    for bnd in prange(n_bands):
-        band_lo = bnd * band_height
-        band_hi = min(band_lo + band_height, height)
-        for k in range(band_start[bnd], band_start[bnd + 1]):
-            t = bins[k]
-            flags = tri_flags[t]
-            planes = tri_planes[t]
-            fid = np.int32(tri_face[t] + face_offset)
-            for e in range(3):
-                bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
-                if (flags & bit) == 0:
-                    continue
-                ia = e
-                ib = e + 1 if e < 2 else 0
-                xa = tri_xy[t, 2 * ia]
-                ya = tri_xy[t, 2 * ia + 1]
-                xb = tri_xy[t, 2 * ib]
-                yb = tri_xy[t, 2 * ib + 1]
-                _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
-                           band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id, dirty)
+    for g in prange(BAND_GROUPS):
+        for bnd in range(g, n_bands, BAND_GROUPS):
+            band_lo = bnd * band_height
+            band_hi = min(band_lo + band_height, height)
+            for k in range(band_start[bnd], band_start[bnd + 1]):
+                t = bins[k]
+                flags = tri_flags[t]
+                planes = tri_planes[t]
+                fid = np.int32(tri_face[t] + face_offset)
+                for e in range(3):
+                    bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
+                    if (flags & bit) == 0:
+                        continue
+                    ia = e
+                    ib = e + 1 if e < 2 else 0
+                    xa = tri_xy[t, 2 * ia]
+                    ya = tri_xy[t, 2 * ia + 1]
+                    xb = tri_xy[t, 2 * ib]
+                    yb = tri_xy[t, 2 * ib + 1]
+                    _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
+                               band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id,
+                               dirty)
 
 
 @njit(cache=True, error_model="numpy")
@@ -342,15 +412,18 @@ def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything):
     Only the columns ``dirty[row]`` = [lo, hi) written since the last clear are reset, unless
     ``everything``; afterwards every row is marked clean (lo = W, hi = 0).
     """
+    height = zbuf.shape[0]
     width = zbuf.shape[1]
-    for row in prange(zbuf.shape[0]):
-        lo = 0 if everything else max(dirty[row, 0], 0)
-        hi = width if everything else min(dirty[row, 1], width)
-        for x in range(lo, hi):
-            zbuf[row, x] = far_key
-            face_id[row, x] = -1
-            color[row, x, 0] = background[0]
-            color[row, x, 1] = background[1]
-            color[row, x, 2] = background[2]
-        dirty[row, 0] = width
-        dirty[row, 1] = 0
+    for g in prange(BAND_GROUPS):
+        # rows dealt round-robin: the written rows of a frame are usually one contiguous block
+        for row in range(g, height, BAND_GROUPS):
+            lo = 0 if everything else max(dirty[row, 0], 0)
+            hi = width if everything else min(dirty[row, 1], width)
+            for x in range(lo, hi):
+                zbuf[row, x] = far_key
+                face_id[row, x] = -1
+                color[row, x, 0] = background[0]
+                color[row, x, 1] = background[1]
+                color[row, x, 2] = background[2]
+            dirty[row, 0] = width
+            dirty[row, 1] = 0

@@ -131,6 +131,21 @@ class Renderer:
         self._ws = _Workspace()
         self._lock = threading.Lock()
         self._serial = 0
+        self._gbuffer = None
+
+    def _deferred_scratch(self, phong: bool) -> tuple:
+        """The per-group G-buffer scratch of :func:`rasterkern.raster.fill_triangles`: full
+        size when the object has Phong triangles (made once, then reused; the raster leaves
+        ``gface`` all -1), empty otherwise."""
+        groups = raster.BAND_GROUPS
+        if not phong:
+            return (np.empty((groups, 0, 0, 6), np.float32), np.empty((groups, 0, 0), np.int32),
+                    np.empty((groups, 0, 2), np.int32))
+        if self._gbuffer is None:
+            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, self.width, 6), np.float32),
+                             np.full((groups, BAND_HEIGHT, self.width), -1, np.int32),
+                             np.zeros((groups, BAND_HEIGHT, 2), np.int32))
+        return self._gbuffer
 
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
                ambient=None, shading: str | None = None, interpolation: str = "perspective",
@@ -305,6 +320,7 @@ class Renderer:
             timings["binning"] += time.perf_counter() - t
             # -- raster
             t = time.perf_counter()
+            gbuf, gface, gspan = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
             if n_tri:
                 if mode == ts.WIREFRAME:
                     if wireframe == "hidden":
@@ -313,7 +329,7 @@ class Renderer:
                                               tri_planes,
                                               face_offset, packed_lights, material, view,
                                               camera_block, background, fb.color, fb.zbuf,
-                                              fb.face_id, fb.dirty)
+                                              fb.face_id, fb.dirty, gbuf, gface, gspan)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -324,7 +340,7 @@ class Renderer:
                                            tri_planes,
                                            face_offset, packed_lights, material, view,
                                            camera_block, background, fb.color, fb.zbuf,
-                                           fb.face_id, fb.dirty)
+                                           fb.face_id, fb.dirty, gbuf, gface, gspan)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})

@@ -58,6 +58,12 @@ _SLIVER_ASPECT = 2.0**18
 # A triangle with a plane value or gradient beyond this is dropped rather than rasterised: the
 # raster's float32 arithmetic could overflow (the validated scene ranges never come close).
 _MAX_PLANE = 1e30
+# Per-face passes hand faces to threads in blocks of FACE_BLOCK, dealt round-robin to
+# FACE_GROUPS groups (the parallel loop's iterations): whatever contiguous share of the groups a
+# thread gets, its faces are spread over the whole mesh. A plain contiguous split of the faces
+# left one of two threads ~84% of the bunny's work (its front faces cluster in face order).
+FACE_BLOCK = 64
+FACE_GROUPS = 64
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -186,42 +192,58 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         flipped for back faces.  tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
+    Faces are handed to the threads in interleaved blocks (see :data:`FACE_BLOCK`).
     """
-    for f in prange(faces.shape[0]):
-        n_out = counts[f]
-        if n_out == 0:
-            continue
-        base = offsets[f]
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        m = mode if mode != AUTO else np.int64(face_choice[f])
-        fnx, fny, fnz = _face_normal(world, a, b, c)
-        clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
-        if not clipped:
-            xa = screen[a, 0]
-            ya = screen[a, 1]
-            xb = screen[b, 0]
-            yb = screen[b, 1]
-            xc = screen[c, 0]
-            yc = screen[c, 1]
-            area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
-            facing = _facing(area2, cull)
-            fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
-                                     lights, material, view)
-            _write_triangle(m, base, f, a, b, c,
-                            (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
-                            (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
-                            (xc, yc, clip[c, 2], clip[c, 3], 0.0, 0.0, 1.0),
-                            EDGE01 | EDGE12 | EDGE20, facing, fnx, fny, fnz, fr, fg, fb, height,
-                            ortho, perspective_interp, world, normals, intensity_front,
-                            intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
-                            tri_planes)
-        else:
-            _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
-                           intensity_front, intensity_back, face_color, width, height, guard,
-                           cull, ortho, perspective_interp, lights, material, view,
-                           tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+    nf = faces.shape[0]
+    n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
+    for g in prange(FACE_GROUPS):
+        for blk in range(g, n_blocks, FACE_GROUPS):
+            for f in range(blk * FACE_BLOCK, min(nf, (blk + 1) * FACE_BLOCK)):
+                if counts[f] != 0:
+                    _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world,
+                                normals, intensity_front, intensity_back, face_color, width,
+                                height, guard, cull, ortho, perspective_interp, lights, material,
+                                view, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                                tri_planes)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world, normals,
+                intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
+                perspective_interp, lights, material, view,
+                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+    """Set up the screen triangles of face f (which pass 1 counted as drawn)."""
+    base = offsets[f]
+    a = faces[f, 0]
+    b = faces[f, 1]
+    c = faces[f, 2]
+    m = mode if mode != AUTO else np.int64(face_choice[f])
+    fnx, fny, fnz = _face_normal(world, a, b, c)
+    clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
+    if not clipped:
+        xa = screen[a, 0]
+        ya = screen[a, 1]
+        xb = screen[b, 0]
+        yb = screen[b, 1]
+        xc = screen[c, 0]
+        yc = screen[c, 1]
+        area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
+        facing = _facing(area2, cull)
+        fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                                 lights, material, view)
+        _write_triangle(m, base, f, a, b, c,
+                        (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
+                        (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
+                        (xc, yc, clip[c, 2], clip[c, 3], 0.0, 0.0, 1.0),
+                        EDGE01 | EDGE12 | EDGE20, facing, fnx, fny, fnz, fr, fg, fb, height,
+                        ortho, perspective_interp, world, normals, intensity_front,
+                        intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                        tri_planes)
+    else:
+        _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
+                       intensity_front, intensity_back, face_color, width, height, guard,
+                       cull, ortho, perspective_interp, lights, material, view,
+                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
