@@ -31,8 +31,12 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .reflection import view_vector
+from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
+# True for the built-in model: deferred Phong pixels are shaded a row at a time by
+# reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
+# (rasterkern.shader_kernels), which call pixel_shader once per pixel.
+ROW_SHADING = True  # SHADER-ROWS
 from .triangle_setup import (AUTO, BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, MODE_SHIFT, PHONG,
                              _ceil_int)
 
@@ -60,25 +64,26 @@ def _inverse_slope(xa, ya, xb, yb):
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                    lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                   gbuf, gface, gspan):
+                   gbuf, gface, gspan, rowwork):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
-    (BAND_GROUPS, band_height, W, 6) float32, ``gface`` (BAND_GROUPS, band_height, W) int32 (all
-    -1 between calls) and ``gspan`` (BAND_GROUPS, band_height, 2) int32 are per-group scratch
-    for deferred Phong shading, reused from frame to frame."""
+    (BAND_GROUPS, band_height, 6, W) float32, ``gface`` (BAND_GROUPS, band_height, W) int32 (all
+    -1 between calls), ``gspan`` (BAND_GROUPS, band_height, 2) int32 and ``rowwork``
+    (BAND_GROUPS, 13, W) float32 are per-group scratch for deferred Phong shading, reused from
+    frame to frame."""
     for g in prange(BAND_GROUPS):
         for bnd in range(g, n_bands, BAND_GROUPS):
             fill_band(mode, write_color, bnd, band_height, band_start, bins,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                      gbuf[g], gface[g], gspan[g])
+                      gbuf[g], gface[g], gspan[g], rowwork[g])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
               lights, material, view, camera, background, color, zbuf, face_id, dirty,
-              gbuf, gface, gspan):
+              gbuf, gface, gspan, rowwork):
     """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
     ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
     for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
@@ -98,8 +103,9 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         face_id: (H, W) int32 — updated in place, rows of this band only.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
             here so the next clear can stop there.
-        gbuf: (band_height, W, 6) float32, gface: (band_height, W) int32, gspan: (band_height, 2)
+        gbuf: (band_height, 6, W) float32, gface: (band_height, W) int32, gspan: (band_height, 2)
             int32 — the band's G-buffer for Phong (see below); gface is all -1 on entry and exit.
+            rowwork: (13, W) float32 scratch for the row shading.
 
     Phong is deferred: the span loops step N·q and P·q and, where the depth test passes, store
     the pixel's N and P in ``gbuf`` (and its face id in ``gface``); once every triangle of the
@@ -247,16 +253,16 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                         my = ny * iq
                         mz = nz * iq
                         if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
-                            gb[x, 0] = mx
-                            gb[x, 1] = my
-                            gb[x, 2] = mz
+                            gb[0, x] = mx
+                            gb[1, x] = my
+                            gb[2, x] = mz
                         else:
-                            gb[x, 0] = fnx
-                            gb[x, 1] = fny
-                            gb[x, 2] = fnz
-                        gb[x, 3] = px * iq
-                        gb[x, 4] = py * iq
-                        gb[x, 5] = pz * iq
+                            gb[0, x] = fnx
+                            gb[1, x] = fny
+                            gb[2, x] = fnz
+                        gb[3, x] = px * iq
+                        gb[4, x] = py * iq
+                        gb[5, x] = pz * iq
                     key += dkey
                     q += dq
                     nx += dnx
@@ -267,47 +273,68 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     pz += dpz
     if deferred:
         _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
-                        gbuf, gface, gspan)
+                        gbuf, gface, gspan, rowwork)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
-                    gbuf, gface, gspan):
+                    gbuf, gface, gspan, rowwork):
     """Shade the band's G-buffer pixels still showing the face that stored them (a nearer
     flat or Gouraud triangle of an auto-shaded object may have covered them since), and mark
-    the G-buffer empty again. N is renormalised here; the face normal stands in for an
-    interpolated normal with no direction."""
+    the G-buffer empty again. N is renormalised here (a stored face normal, which stood in for
+    an interpolated normal with no direction, is already unit length)."""
     for grow in range(band_hi - band_lo):
+        lo = gspan[grow, 0]
+        hi = gspan[grow, 1]
+        if lo >= hi:
+            continue
         row = band_lo + grow
         gb = gbuf[grow]
         gf = gface[grow]
         frow = face_id[row]
         crow = color[row]
-        for x in range(gspan[grow, 0], gspan[grow, 1]):
-            fid = gf[x]
-            if fid < 0:
-                continue
-            gf[x] = -1
-            if fid != frow[x]:
-                continue
-            mx = gb[x, 0]
-            my = gb[x, 1]
-            mz = gb[x, 2]
+        gx = gb[0, lo:hi]  # views from lo, indexed from 0: vectorisable (see shade_rows)
+        gy = gb[1, lo:hi]
+        gz = gb[2, lo:hi]
+        for x in range(hi - lo):
+            mx = gx[x]
+            my = gy[x]
+            mz = gz[x]
             len2 = mx * mx + my * my + mz * mz
-            if len2 > _MIN_NORMAL2:
-                inv = _ONE / math.sqrt(len2)
-                mx = mx * inv
-                my = my * inv
-                mz = mz * inv
-            wx = gb[x, 3]
-            wy = gb[x, 4]
-            wz = gb[x, 5]
-            vx, vy, vz = view_vector(wx, wy, wz, view)
-            r, g, b = pixel_shader((mx, my, mz), (wx, wy, wz), (vx, vy, vz),
-                                   lights, material, camera)
-            crow[x, 0] = r
-            crow[x, 1] = g
-            crow[x, 2] = b
+            inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
+            gx[x] = mx * inv
+            gy[x] = my * inv
+            gz[x] = mz * inv
+        if ROW_SHADING:
+            # every column of the row is shaded (vectorised); only the pixels still showing
+            # their G-buffer face take the result
+            out = rowwork[10:13]
+            shade_rows(gb, lo, hi, lights, material, view, rowwork[0:10], out)
+            for x in range(lo, hi):
+                fid = gf[x]
+                if fid >= 0:
+                    gf[x] = -1
+                    if fid == frow[x]:
+                        crow[x, 0] = out[0, x]
+                        crow[x, 1] = out[1, x]
+                        crow[x, 2] = out[2, x]
+        else:
+            for x in range(lo, hi):
+                fid = gf[x]
+                if fid < 0:
+                    continue
+                gf[x] = -1
+                if fid != frow[x]:
+                    continue
+                wx = gb[3, x]
+                wy = gb[4, x]
+                wz = gb[5, x]
+                vx, vy, vz = view_vector(wx, wy, wz, view)
+                r, g, b = pixel_shader((gb[0, x], gb[1, x], gb[2, x]), (wx, wy, wz),
+                                       (vx, vy, vz), lights, material, camera)
+                crow[x, 0] = r
+                crow[x, 1] = g
+                crow[x, 2] = b
 
 
 @njit(cache=True, parallel=True, error_model="numpy")

@@ -21,9 +21,9 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
   the light (L = −direction of travel); r, g, b its intensity Ii.
 * ``material``: (22,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m, p0..p7]`` where
   A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
-  16 (then x^n is computed by repeated squaring, a handful of multiplies instead of a pow
-  call; its float32 rounding is of the same order as pow's, see :func:`specular_power`) and
-  −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
+  MAX_SQUARING_EXPONENT = 128 (then x^n is computed by repeated squaring, a few multiplies
+  instead of a pow call; its float32 rounding is of the same order as pow's, see
+  :func:`whole_power`) and −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
 * ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
   an orthographic camera whose unit view vector V is (x, y, z) everywhere.
 """
@@ -39,17 +39,20 @@ from .scene import DirectionalLight, Material, PointLight
 
 POINT = 0
 DIRECTIONAL = 1
-# Whole shininess values up to this use repeated squaring (see specular_power). Measured in a
-# float32 loop: squaring is faster than pow for n = 8 (6 vs 9 ns), even at n = 32 and slower
-# beyond (n = 128: 40 vs 31 ns; n = 1024: 55 vs 14 ns), so larger exponents use pow.
-MAX_SQUARING_EXPONENT = 16
+# Whole shininess values up to this form x^n by repeated squaring (see whole_power): a few
+# multiplies, and in straight-line form code that vectorises across pixels (a pow call does not).
+MAX_SQUARING_EXPONENT = 128
+_SQUARING_BITS = 8  # 2**8 > MAX_SQUARING_EXPONENT
+# Partial products of the squaring below this are flushed to zero (see whole_power): a
+# product of two values above it stays a normal float32 (1e-36 > 1.2e-38).
+_FLUSH = np.float32(1e-18)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 _TWO = np.float32(2.0)
 # A squared length in [_SAFE_MIN2, _SAFE_MAX2] normalises accurately in float32 as it is.
 # Outside it (vectors near the float32 limits: squares that overflow or become subnormal) the
-# vector is first divided by its largest component, so directions stay exact at any scale.
+# vector is first scaled by 1/(its largest component), so directions stay exact at any scale.
 _SAFE_MIN2 = np.float32(1e-30)
 _SAFE_MAX2 = np.float32(1e38)
 # N·L at or below this is the unlit side (see the module docstring): float32 rounding of the
@@ -60,19 +63,18 @@ MIN_NL = np.float32(1e-5)
 @njit(cache=True, error_model="numpy", inline="always")
 def unit_vector(x, y, z):
     """(x, y, z) normalised, and True; or zeros and False when the vector is exactly zero (it
-    has no direction: a light at the very point, or a point at the eye). Float32, any scale."""
+    has no direction: a light at the very point, or a point at the eye). Float32, any scale.
+    Written with selects only, so loops over many vectors vectorise."""
     d2 = x * x + y * y + z * z
-    if d2 >= _SAFE_MIN2 and d2 <= _SAFE_MAX2:
-        inv = _ONE / math.sqrt(d2)
-        return x * inv, y * inv, z * inv, True
     m = max(abs(x), max(abs(y), abs(z)))
-    if not m > _ZERO:
-        return _ZERO, _ZERO, _ZERO, False
-    x = x / m
-    y = y / m
-    z = z / m
-    inv = _ONE / math.sqrt(x * x + y * y + z * z)
-    return x * inv, y * inv, z * inv, True
+    safe = d2 >= _SAFE_MIN2 and d2 <= _SAFE_MAX2
+    s = _ONE if safe else (_ONE / m if m > _ZERO else _ZERO)
+    x = x * s
+    y = y * s
+    z = z * s
+    d2 = x * x + y * y + z * z
+    inv = _ONE / math.sqrt(d2) if d2 > _ZERO else _ZERO
+    return x * inv, y * inv, z * inv, d2 > _ZERO
 
 
 @njit(cache=True, error_model="numpy")
@@ -84,22 +86,74 @@ def view_vector(px, py, pz, view):
     return vx, vy, vz
 
 
+# How light_terms forms x^n (the same value either way for a whole n; see whole_power):
+POW = 0        # math.pow, for n not a whole number up to MAX_SQUARING_EXPONENT
+SQUARING = 1   # repeated squaring with a loop over the bits of n (fastest for one point)
+SELECTS = 2    # the same products in straight-line code, for loops that vectorise
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def specular_power(x, n, m):
-    """x^n for 0 <= x <= 1 (float32). ``m`` >= 0 is n as a whole number: then x^n is formed by
-    repeated squaring (at most 2·log2(n) multiplies, relative rounding error below 2·n·eps, the
-    same order as the n·eps that pow inherits from the rounding of x itself); otherwise pow."""
-    if m < _ZERO:
-        return math.pow(x, n)
-    k = np.int64(m)
+def whole_power(x, k):
+    """x^k for 0 <= x <= 1 and a whole 0 <= k <= MAX_SQUARING_EXPONENT, by repeated squaring:
+    at most 2·log2(k) multiplies, relative rounding error below 2·k·eps — the same order as
+    the k·eps that pow inherits from the rounding of x itself. Partial products below _FLUSH
+    are set to 0: they would soon be subnormal, and subnormal arithmetic runs some hundred
+    times slower; the specular term they feed is then off by less than ks·Ii·1e-18, far below
+    the float32 resolution of any visible intensity."""
     result = _ONE
     base = x
     while k > 0:
         if k & 1:
             result *= base
-        base *= base
+            result = result if result > _FLUSH else _ZERO
         k >>= 1
+        if k > 0:
+            base *= base
     return result
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def whole_power_selects(x, k):
+    """:func:`whole_power` with a fixed number of steps and selects instead of branches — the
+    same products in the same order, so the same value — for loops over many points, which
+    then vectorise."""
+    result = _ONE
+    base = x
+    for bit in range(_SQUARING_BITS):
+        if (k >> bit) & 1:
+            result = result * base
+            result = result if result > _FLUSH else _ZERO
+        base = base * base if (k >> (bit + 1)) != 0 else base
+    return result
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power):
+    """One light's two factors at a point: (max(N·L, 0), max(R·V, 0)^n), both 0 where the
+    light does not reach (``lit`` False: no direction to it) or N·L <= MIN_NL; R·V is formed as
+    2(N·L)(N·V) − L·V, without R, and clamped to [0, 1]. nv = N·V; ``power`` is POW, SQUARING
+    or SELECTS (m = n as a whole number for the last two)."""
+    nl = nx * lx + ny * ly + nz * lz
+    lit = lit and nl > MIN_NL
+    rv = _TWO * nl * nv - (lx * vx + ly * vy + lz * vz)
+    rv = min(max(rv, _ZERO), _ONE)
+    if power == SELECTS:
+        spec = whole_power_selects(rv, np.int64(m))
+    elif power == SQUARING:
+        spec = whole_power(rv, np.int64(m))
+    else:
+        spec = math.pow(rv, n)
+    return (nl if lit else _ZERO), (spec if lit else _ZERO)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def combine(material, dr, dg, db, sr, sg, sb):
+    """The intensity from the light sums: A + kd·C·Σ Ii·(N·L) + ks·S·Σ Ii·(R·V)^n."""
+    kd = material[1]
+    ks = material[2]
+    return (material[10] + (kd * material[4] * dr + ks * material[7] * sr),
+            material[11] + (kd * material[5] * dg + ks * material[8] * sg),
+            material[12] + (kd * material[6] * db + ks * material[9] * sb))
 
 
 @njit(cache=True, error_model="numpy")
@@ -110,16 +164,13 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
         nx, ny, nz: unit surface normal N.
         px, py, pz: world position P (used for point lights).
         vx, vy, vz: unit view vector V (see :func:`view_vector`).
-        lights: (L, 7) packed lights.  material: (13,) packed material.
+        lights: (L, 7) packed lights.  material: (22,) packed material.
     Returns:
         (r, g, b) the reflected intensity, linear and unclamped.
     """
-    kd = material[1]
-    ks = material[2]
     n = material[3]
-    r = material[10]
-    g = material[11]
-    b = material[12]
+    m = material[13]
+    power = SQUARING if m >= _ZERO else POW
     dr = _ZERO
     dg = _ZERO
     db = _ZERO
@@ -128,36 +179,119 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
     sb = _ZERO
     nv = nx * vx + ny * vy + nz * vz
     for i in range(lights.shape[0]):
-        lx = lights[i, 1]
-        ly = lights[i, 2]
-        lz = lights[i, 3]
         if lights[i, 0] == _ZERO:
-            lx, ly, lz, has_direction = unit_vector(lx - px, ly - py, lz - pz)
-            if not has_direction:
-                continue  # the light is at the point itself
-        nl = nx * lx + ny * ly + nz * lz
-        if nl <= MIN_NL:
-            continue
-        dr += lights[i, 4] * nl
-        dg += lights[i, 5] * nl
-        db += lights[i, 6] * nl
-        # R·V with R = 2(N·L)N − L, without forming R
-        rv = _TWO * nl * nv - (lx * vx + ly * vy + lz * vz)
-        if rv > _ZERO:
-            if rv > _ONE:
-                rv = _ONE
-            spec = specular_power(rv, n, material[13])
-            sr += lights[i, 4] * spec
-            sg += lights[i, 5] * spec
-            sb += lights[i, 6] * spec
-        elif n == _ZERO:
-            sr += lights[i, 4]
-            sg += lights[i, 5]
-            sb += lights[i, 6]
-    r += kd * material[4] * dr + ks * material[7] * sr
-    g += kd * material[5] * dg + ks * material[8] * sg
-    b += kd * material[6] * db + ks * material[9] * sb
-    return r, g, b
+            lx, ly, lz, lit = unit_vector(lights[i, 1] - px, lights[i, 2] - py, lights[i, 3] - pz)
+        else:
+            lx, ly, lz, lit = lights[i, 1], lights[i, 2], lights[i, 3], True
+        d, s = light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power)
+        dr += lights[i, 4] * d
+        dg += lights[i, 5] * d
+        db += lights[i, 6] * d
+        sr += lights[i, 4] * s
+        sg += lights[i, 5] * s
+        sb += lights[i, 6] * s
+    return combine(material, dr, dg, db, sr, sg, sb)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def shade_rows(g, lo, hi, lights, material, view, work, out):
+    """:func:`shade` for the points ``lo:hi`` of a row at once (the same arithmetic, point by
+    point), one light at a time so that each loop runs over the points and vectorises.
+
+    Args:
+        g: (6, W) float32 rows: unit normal N (x, y, z) then world position P (x, y, z).
+        lights, material, view: packed inputs.  work: (10, W) float32 scratch.
+    Output:
+        out: (3, W) float32 rows r, g, b, columns lo:hi written.
+    """
+    # the loops index views that start at lo from 0: an index Numba can see is never negative
+    # compiles without the wrap-around test, which keeps the loops vectorisable
+    count = hi - lo
+    n = material[3]
+    m = material[13]
+    nx = g[0, lo:hi]
+    ny = g[1, lo:hi]
+    nz = g[2, lo:hi]
+    px = g[3, lo:hi]
+    py = g[4, lo:hi]
+    pz = g[5, lo:hi]
+    vx = work[0, lo:hi]
+    vy = work[1, lo:hi]
+    vz = work[2, lo:hi]
+    nv = work[3, lo:hi]
+    if view[3] != _ZERO:
+        for x in range(count):
+            vx[x] = view[0]
+            vy[x] = view[1]
+            vz[x] = view[2]
+            nv[x] = nx[x] * view[0] + ny[x] * view[1] + nz[x] * view[2]
+    else:
+        for x in range(count):
+            ex, ey, ez, _ = unit_vector(view[0] - px[x], view[1] - py[x], view[2] - pz[x])
+            vx[x] = ex
+            vy[x] = ey
+            vz[x] = ez
+            nv[x] = nx[x] * ex + ny[x] * ey + nz[x] * ez
+    dr = work[4, lo:hi]
+    dg = work[5, lo:hi]
+    db = work[6, lo:hi]
+    sr = work[7, lo:hi]
+    sg = work[8, lo:hi]
+    sb = work[9, lo:hi]
+    for x in range(count):
+        dr[x] = _ZERO
+        dg[x] = _ZERO
+        db[x] = _ZERO
+        sr[x] = _ZERO
+        sg[x] = _ZERO
+        sb[x] = _ZERO
+    for i in range(lights.shape[0]):
+        if m >= _ZERO:
+            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, SELECTS,
+                       dr, dg, db, sr, sg, sb)
+        else:
+            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, POW,
+                       dr, dg, db, sr, sg, sb)
+    r_out = out[0, lo:hi]
+    g_out = out[1, lo:hi]
+    b_out = out[2, lo:hi]
+    for x in range(count):
+        r, gg, b = combine(material, dr[x], dg[x], db[x], sr[x], sg[x], sb[x])
+        r_out[x] = r
+        g_out[x] = gg
+        b_out[x] = b
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, power,
+               dr, dg, db, sr, sg, sb):
+    """Light i's share of :func:`shade_rows`' sums, over whole rows: d += Ii·(N·L),
+    s += Ii·(R·V)^n."""
+    ir = lights[i, 4]
+    ig = lights[i, 5]
+    ib = lights[i, 6]
+    if lights[i, 0] == _ZERO:
+        for x in range(nx.shape[0]):
+            lx, ly, lz, lit = unit_vector(lights[i, 1] - px[x], lights[i, 2] - py[x],
+                                          lights[i, 3] - pz[x])
+            d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
+                               lx, ly, lz, lit, n, m, power)
+            dr[x] += ir * d
+            dg[x] += ig * d
+            db[x] += ib * d
+            sr[x] += ir * s
+            sg[x] += ig * s
+            sb[x] += ib * s
+    else:
+        for x in range(nx.shape[0]):
+            d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
+                               lights[i, 1], lights[i, 2], lights[i, 3], True, n, m, power)
+            dr[x] += ir * d
+            dg[x] += ig * d
+            db[x] += ib * d
+            sr[x] += ir * s
+            sg[x] += ig * s
+            sb[x] += ib * s
 
 
 def pack_lights(lights) -> np.ndarray:

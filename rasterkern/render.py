@@ -139,12 +139,13 @@ class Renderer:
         ``gface`` all -1), empty otherwise."""
         groups = raster.BAND_GROUPS
         if not phong:
-            return (np.empty((groups, 0, 0, 6), np.float32), np.empty((groups, 0, 0), np.int32),
-                    np.empty((groups, 0, 2), np.int32))
+            return (np.empty((groups, 0, 6, 0), np.float32), np.empty((groups, 0, 0), np.int32),
+                    np.empty((groups, 0, 2), np.int32), np.empty((groups, 13, 0), np.float32))
         if self._gbuffer is None:
-            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, self.width, 6), np.float32),
+            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, 6, self.width), np.float32),
                              np.full((groups, BAND_HEIGHT, self.width), -1, np.int32),
-                             np.zeros((groups, BAND_HEIGHT, 2), np.int32))
+                             np.zeros((groups, BAND_HEIGHT, 2), np.int32),
+                             np.zeros((groups, 13, self.width), np.float32))
         return self._gbuffer
 
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
@@ -320,7 +321,7 @@ class Renderer:
             timings["binning"] += time.perf_counter() - t
             # -- raster
             t = time.perf_counter()
-            gbuf, gface, gspan = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
+            gbuf, gface, gspan, rowwork = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
             if n_tri:
                 if mode == ts.WIREFRAME:
                     if wireframe == "hidden":
@@ -329,7 +330,8 @@ class Renderer:
                                               tri_planes,
                                               face_offset, packed_lights, material, view,
                                               camera_block, background, fb.color, fb.zbuf,
-                                              fb.face_id, fb.dirty, gbuf, gface, gspan)
+                                              fb.face_id, fb.dirty, gbuf, gface, gspan,
+                                           rowwork)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -340,7 +342,8 @@ class Renderer:
                                            tri_planes,
                                            face_offset, packed_lights, material, view,
                                            camera_block, background, fb.color, fb.zbuf,
-                                           fb.face_id, fb.dirty, gbuf, gface, gspan)
+                                           fb.face_id, fb.dirty, gbuf, gface, gspan,
+                                           rowwork)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})

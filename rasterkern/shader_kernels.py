@@ -258,6 +258,8 @@ def _specialised_source(stage: str, import_line: str) -> str:
         if line.rstrip().endswith("# SHADER-IMPORT"):
             out.append(import_line + "\n")
             replaced = True
+        elif line.rstrip().endswith("# SHADER-ROWS"):
+            out.append("ROW_SHADING = False  # pixel_shader is called once per pixel\n")
         elif line.startswith("from ."):
             out.append("from rasterkern." + line[len("from ."):])
         else:
