@@ -375,7 +375,7 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
                                dirty)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol,
                color, zbuf, face_id, dirty):
     dx = xb - xa
@@ -414,7 +414,7 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
     # the depth of the triangle's plane at the pixel centre: the same value its own surface
     # wrote there, so a visible edge passes however steeply the surface recedes

@@ -255,14 +255,16 @@ class Renderer:
             kernels = _kernels_for(obj, mode)
             if mode in (ts.GOURAUD, ts.AUTO):
                 front = ws.get("int_front", (nv, 3), np.float32)
+                vscratch = ws.get("vertex_scratch",
+                                  (vertex.VERTEX_GROUPS, 19, vertex.VERTEX_BLOCK), np.float32)
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
-                                       view, camera_block, front)
+                                       view, camera_block, vscratch, front)
                 if obj_cull:
                     back = front
                 else:
                     back = ws.get("int_back", (nv, 3), np.float32)
                     kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
-                                           material, view, camera_block, back)
+                                           material, view, camera_block, vscratch, back)
             else:
                 front = back = ws.get("int_none", (1, 3), np.float32)
             timings["vertex"] += time.perf_counter() - t
@@ -307,6 +309,8 @@ class Renderer:
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
                                    perspective_interp, packed_lights, material, view,
+                                   ws.get("setup_scratch", (ts.FACE_GROUPS, 19, ts.FACE_BLOCK),
+                                          np.float32),
                                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
             timings["setup"] += time.perf_counter() - t
             # -- binning

@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from .clip import FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_triangle, outcode
-from .reflection import shade, view_vector
+from .reflection import shade, shade_rows, view_vector
 
 WIREFRAME = 0
 FLAT = 1
@@ -81,7 +81,7 @@ def _to_screen(c, width, height):
     return (c[0] * inv + 1.0) * 0.5 * width, (1.0 - c[1] * inv) * 0.5 * height
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _covers_a_centre(x0, y0, x1, y1, x2, y2, width, height):
     """False when the screen bounding box holds no pixel centre (so no pixel can be covered)."""
     xmin = min(x0, min(x1, x2))
@@ -170,7 +170,7 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull):
 def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, codes, world, normals,
                     intensity_front,
                     intensity_back, face_color, width, height, guard, cull, ortho, perspective_interp,
-                    lights, material, view,
+                    lights, material, view, scratch,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
@@ -185,6 +185,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         face_color: (3,) float32 colour for wireframe lines.
         ortho: the camera is orthographic.  perspective_interp: perspective-correct (else affine).
         lights, material, view: packed reflection-model inputs.
+        scratch: (FACE_GROUPS, 19, FACE_BLOCK) float32 work space: flat shading evaluates the
+            model for a block's unclipped faces at once (:func:`rasterkern.reflection.shade_rows`).
     Outputs (T = offsets[-1] + counts[-1] rows):
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
@@ -197,22 +199,76 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     for g in prange(FACE_GROUPS):
+        points = scratch[g, 0:6]
+        work = scratch[g, 6:16]
+        colors = scratch[g, 16:19]
         for blk in range(g, n_blocks, FACE_GROUPS):
-            for f in range(blk * FACE_BLOCK, min(nf, (blk + 1) * FACE_BLOCK)):
+            f0 = blk * FACE_BLOCK
+            f1 = min(nf, f0 + FACE_BLOCK)
+            k = 0
+            if mode == FLAT or mode == AUTO:
+                # the block's unclipped flat faces: the model at their centroids, all at once
+                for f in range(f0, f1):
+                    facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
+                                              cull)
+                    if facing != 0:
+                        a = faces[f, 0]
+                        b = faces[f, 1]
+                        c = faces[f, 2]
+                        fnx, fny, fnz = _face_normal(world, a, b, c)
+                        nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz,
+                                                             facing)
+                        points[0, k] = nx
+                        points[1, k] = ny
+                        points[2, k] = nz
+                        points[3, k] = px
+                        points[4, k] = py
+                        points[5, k] = pz
+                        k += 1
+                if k > 0:
+                    shade_rows(points, 0, k, lights, material, view, work, colors)
+            k = 0
+            for f in range(f0, f1):
                 if counts[f] != 0:
+                    shaded = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
+                                              cull) != 0
+                    kk = k if shaded else 0
                     _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world,
                                 normals, intensity_front, intensity_back, face_color, width,
                                 height, guard, cull, ortho, perspective_interp, lights, material,
-                                view, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
-                                tri_planes)
+                                view, (shaded, colors[0, kk], colors[1, kk], colors[2, kk]),
+                                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+                    if shaded:
+                        k += 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
+    """For a drawn, unclipped face set up for flat shading: its facing (1 front, -1 back);
+    0 for any other face (its flat colour, if any, is computed on its own)."""
+    if counts[f] == 0:
+        return 0
+    m = mode if mode != AUTO else np.int64(face_choice[f])
+    if m != FLAT:
+        return 0
+    a = faces[f, 0]
+    b = faces[f, 1]
+    c = faces[f, 2]
+    if ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0:
+        return 0
+    area2 = ((screen[b, 0] - screen[a, 0]) * (screen[c, 1] - screen[a, 1])
+             - (screen[c, 0] - screen[a, 0]) * (screen[b, 1] - screen[a, 1]))
+    return _facing(area2, cull)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world, normals,
                 intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
-                perspective_interp, lights, material, view,
+                perspective_interp, lights, material, view, flat,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-    """Set up the screen triangles of face f (which pass 1 counted as drawn)."""
+    """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
+    (known, r, g, b): when known, (r, g, b) is the face's flat colour, already computed.
+    (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a = faces[f, 0]
     b = faces[f, 1]
@@ -229,8 +285,11 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
         yc = screen[c, 1]
         area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
         facing = _facing(area2, cull)
-        fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
-                                 lights, material, view)
+        if flat[0]:
+            fr, fg, fb = flat[1], flat[2], flat[3]
+        else:
+            fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                                     lights, material, view)
         _write_triangle(m, base, f, a, b, c,
                         (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
                         (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
@@ -268,14 +327,22 @@ def _face_normal(world, a, b, c):
 def _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color, lights, material, view):
     """Flat shading's one intensity: the model with the face normal at the world centroid."""
     if mode == FLAT:
-        sign = np.float32(-1.0) if facing < 0 else np.float32(1.0)
-        px = np.float32((np.float64(world[a, 0]) + world[b, 0] + world[c, 0]) / 3.0)
-        py = np.float32((np.float64(world[a, 1]) + world[b, 1] + world[c, 1]) / 3.0)
-        pz = np.float32((np.float64(world[a, 2]) + world[b, 2] + world[c, 2]) / 3.0)
+        nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz, facing)
         vx, vy, vz = view_vector(px, py, pz, view)
-        return shade(sign * np.float32(fnx), sign * np.float32(fny), sign * np.float32(fnz),
-                     px, py, pz, vx, vy, vz, lights, material)
+        return shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material)
     return face_color[0], face_color[1], face_color[2]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _flat_point(world, a, b, c, fnx, fny, fnz, facing):
+    """Where flat shading evaluates the model: the face normal (flipped for a back face) and
+    the world centroid, float32."""
+    sign = np.float32(-1.0) if facing < 0 else np.float32(1.0)
+    px = np.float32((np.float64(world[a, 0]) + world[b, 0] + world[c, 0]) / 3.0)
+    py = np.float32((np.float64(world[a, 1]) + world[b, 1] + world[c, 1]) / 3.0)
+    pz = np.float32((np.float64(world[a, 2]) + world[b, 2] + world[c, 2]) / 3.0)
+    return (sign * np.float32(fnx), sign * np.float32(fny), sign * np.float32(fnz),
+            px, py, pz)
 
 
 @njit(cache=True, error_model="numpy")

@@ -10,8 +10,16 @@ import numpy as np
 from numba import njit, prange
 
 from .clip import outcode
-from .reflection import view_vector
+from .reflection import shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
+# True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
+# (vectorised); False in the modules compiled for a user's shader, which call vertex_shader
+# once per vertex (see rasterkern.shader_kernels).
+ROW_SHADING = True  # SHADER-ROWS
+# Vertices per block of the row-shaded path, and the groups the blocks are dealt to (one
+# scratch block each: ``scratch`` is (VERTEX_GROUPS, 19, VERTEX_BLOCK) float32).
+VERTEX_BLOCK = 256
+VERTEX_GROUPS = 16
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -88,25 +96,51 @@ def project_vertices(clip, width, height, guard, screen_out, code_out):
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def shade_vertices(world, normals, sign, lights, material, view, camera, intensity_out):
+def shade_vertices(world, normals, sign, lights, material, view, camera, scratch, intensity_out):
     """Gouraud's per-vertex intensities: ``vertex_shader`` at every vertex (the built-in
-    reflection model here; a module compiled for a user's shader imports that one instead).
+    reflection model here, evaluated a block of vertices at a time; a module compiled for a
+    user's shader imports that one instead and calls it per vertex).
 
     Args:
         world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit normals.
         sign: float32, +1 for the front side, -1 to light the back side (normals flipped).
         lights, material, view: packed as in :mod:`rasterkern.reflection`; camera: packed
             shader camera (:func:`rasterkern.shaders.pack_camera`).
+        scratch: (VERTEX_GROUPS, 19, VERTEX_BLOCK) float32 work space.
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
-    for i in prange(world.shape[0]):
-        px = world[i, 0]
-        py = world[i, 1]
-        pz = world[i, 2]
-        vx, vy, vz = view_vector(px, py, pz, view)
-        r, g, b = vertex_shader((sign * normals[i, 0], sign * normals[i, 1], sign * normals[i, 2]),
-                                (px, py, pz), (vx, vy, vz), lights, material, camera)
-        intensity_out[i, 0] = r
-        intensity_out[i, 1] = g
-        intensity_out[i, 2] = b
+    nv = world.shape[0]
+    if ROW_SHADING:
+        n_blocks = (nv + VERTEX_BLOCK - 1) // VERTEX_BLOCK
+        for grp in prange(VERTEX_GROUPS):
+            g = scratch[grp, 0:6]
+            work = scratch[grp, 6:16]
+            out = scratch[grp, 16:19]
+            for blk in range(grp, n_blocks, VERTEX_GROUPS):
+                lo = blk * VERTEX_BLOCK
+                count = min(nv - lo, VERTEX_BLOCK)
+                for k in range(count):
+                    g[0, k] = sign * normals[lo + k, 0]
+                    g[1, k] = sign * normals[lo + k, 1]
+                    g[2, k] = sign * normals[lo + k, 2]
+                    g[3, k] = world[lo + k, 0]
+                    g[4, k] = world[lo + k, 1]
+                    g[5, k] = world[lo + k, 2]
+                shade_rows(g, 0, count, lights, material, view, work, out)
+                for k in range(count):
+                    intensity_out[lo + k, 0] = out[0, k]
+                    intensity_out[lo + k, 1] = out[1, k]
+                    intensity_out[lo + k, 2] = out[2, k]
+    else:
+        for i in prange(nv):
+            px = world[i, 0]
+            py = world[i, 1]
+            pz = world[i, 2]
+            vx, vy, vz = view_vector(px, py, pz, view)
+            r, g, b = vertex_shader((sign * normals[i, 0], sign * normals[i, 1],
+                                     sign * normals[i, 2]),
+                                    (px, py, pz), (vx, vy, vz), lights, material, camera)
+            intensity_out[i, 0] = r
+            intensity_out[i, 1] = g
+            intensity_out[i, 2] = b
