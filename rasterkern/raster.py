@@ -309,7 +309,8 @@ def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, fac
             # every column of the row is shaded (vectorised); only the pixels still showing
             # their G-buffer face take the result
             out = rowwork[10:13]
-            shade_rows(gb, lo, hi, lights, material, view, rowwork[0:10], out)
+            shade_rows(gb, np.int64(lo), np.int64(hi), lights, material, view, rowwork[0:10],
+                       out)  # (int64 like the other callers: one compiled version)
             for x in range(lo, hi):
                 fid = gf[x]
                 if fid >= 0:

@@ -193,10 +193,12 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
     return combine(material, dr, dg, db, sr, sg, sb)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def shade_rows(g, lo, hi, lights, material, view, work, out):
     """:func:`shade` for the points ``lo:hi`` of a row at once (the same arithmetic, point by
-    point), one light at a time so that each loop runs over the points and vectorises.
+    point), one light at a time so that each loop runs over the points and vectorises. Called,
+    not inlined, by the kernels (once per row or block: the call costs nothing next to the
+    row, and the kernels compile much faster).
 
     Args:
         g: (6, W) float32 rows: unit normal N (x, y, z) then world position P (x, y, z).
@@ -266,32 +268,27 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
 def _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, power,
                dr, dg, db, sr, sg, sb):
     """Light i's share of :func:`shade_rows`' sums, over whole rows: d += Ii·(N·L),
-    s += Ii·(R·V)^n."""
+    s += Ii·(R·V)^n. One loop for both kinds of light (a select picks L), which halves the
+    code to compile."""
     ir = lights[i, 4]
     ig = lights[i, 5]
     ib = lights[i, 6]
-    if lights[i, 0] == _ZERO:
-        for x in range(nx.shape[0]):
-            lx, ly, lz, lit = unit_vector(lights[i, 1] - px[x], lights[i, 2] - py[x],
-                                          lights[i, 3] - pz[x])
-            d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
-                               lx, ly, lz, lit, n, m, power)
-            dr[x] += ir * d
-            dg[x] += ig * d
-            db[x] += ib * d
-            sr[x] += ir * s
-            sg[x] += ig * s
-            sb[x] += ib * s
-    else:
-        for x in range(nx.shape[0]):
-            d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
-                               lights[i, 1], lights[i, 2], lights[i, 3], True, n, m, power)
-            dr[x] += ir * d
-            dg[x] += ig * d
-            db[x] += ib * d
-            sr[x] += ir * s
-            sg[x] += ig * s
-            sb[x] += ib * s
+    point = lights[i, 0] == _ZERO
+    for x in range(nx.shape[0]):
+        qx, qy, qz, qlit = unit_vector(lights[i, 1] - px[x], lights[i, 2] - py[x],
+                                       lights[i, 3] - pz[x])
+        lx = qx if point else lights[i, 1]
+        ly = qy if point else lights[i, 2]
+        lz = qz if point else lights[i, 3]
+        lit = qlit or not point
+        d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
+                           lx, ly, lz, lit, n, m, power)
+        dr[x] += ir * d
+        dg[x] += ig * d
+        db[x] += ib * d
+        sr[x] += ir * s
+        sg[x] += ig * s
+        sb[x] += ib * s
 
 
 def pack_lights(lights) -> np.ndarray:
