@@ -3,7 +3,7 @@ modes, the compile time of a new shader, its load time in a later process, and w
 built-in modes got slower because shaders exist.
 
     python bench/shader_costs.py [--size 1024] [--rounds 15] [--compile-repeats 3]
-                                 [--tree-rounds 6] [--no-direct] [--baseline DIR ...]
+                                 [--tree-rounds 6] [--baseline DIR ...]
                                  [--skip per-pixel,compile] [--json OUT]
 
 1. Per pixel (one kernel thread): a sphere of 81920 triangles covering ~64 % of a SIZE² frame,
@@ -20,10 +20,10 @@ built-in modes got slower because shaders exist.
    first Gouraud frame (the vertex kernel compiles), after the built-in kernels are loaded.
    Then a second process with the same cache folder: the same frames load the kernels from
    disk; the dispatchers' cache hits and misses say whether anything compiled.
-3. Built-in modes with and without the shader mechanism: a copy of this tree, and a copy whose
-   raster and vertex kernels call ``reflection.shade`` directly (as before shading functions
-   existed), one process per tree and round, taking turns. ``--baseline DIR`` adds any other
-   tree (e.g. ``git archive e265bf1 rasterkern | tar -x -C DIR``, the commit before shaders).
+3. With ``--baseline DIR`` (repeatable): built-in Phong and Gouraud in a copy of this tree
+   against any other tree (e.g. ``git archive e265bf1 rasterkern | tar -x -C DIR``), one
+   process per tree and round, taking turns. (The built-in modes no longer run through the
+   shader call: they evaluate the model a row at a time, ``reflection.shade_rows``.)
 
 The machine's load average is printed with the results: on a shared machine the numbers are
 only as quiet as the machine was.
@@ -264,43 +264,11 @@ CHILD_BUILTIN = KERNEL_TIMER + textwrap.dedent('''
 ''')
 
 
-# The two places where the kernels call the shader, and what they called before shaders existed:
-# the reflection model itself, directly.
-DIRECT_CALLS = {
-    "raster.py": [
-        (r"from \.shaders import phong as pixel_shader  # SHADER-IMPORT",
-         "from .reflection import shade as _shade"),
-        (r"pixel_shader\(\(ux, uy, uz\), \(wx, wy, wz\), \(vx, vy, vz\),\s*lights, material, camera\)",
-         "_shade(ux, uy, uz, wx, wy, wz, vx, vy, vz, lights, material)"),
-    ],
-    "vertex.py": [
-        (r"from \.shaders import phong as vertex_shader  # SHADER-IMPORT",
-         "from .reflection import shade as _shade"),
-        (r"vertex_shader\(\(sign \* normals\[i, 0\], sign \* normals\[i, 1\], sign \* normals\[i, 2\]\),"
-         r"\s*\(px, py, pz\), \(vx, vy, vz\), lights, material, camera\)",
-         "_shade(sign * normals[i, 0], sign * normals[i, 1], sign * normals[i, 2], px, py, pz, vx, vy, vz, "
-         "lights, material)"),
-    ],
-}
-
-
-def copy_tree(src: Path, dest: Path, direct: bool) -> Path:
-    """A copy of ``src``/rasterkern in ``dest`` (without caches); with ``direct`` the kernels call
-    the reflection model directly, as before shading functions existed."""
-    import re
+def copy_tree(src: Path, dest: Path) -> Path:
+    """A copy of ``src``/rasterkern in ``dest`` (without caches)."""
     import shutil
     shutil.copytree(src / "rasterkern", dest / "rasterkern",
                     ignore=shutil.ignore_patterns("__pycache__", "*.egg-info"))
-    if direct:
-        for name, subs in DIRECT_CALLS.items():
-            path = dest / "rasterkern" / name
-            text = path.read_text()
-            for pattern, replacement in subs:
-                text, n = re.subn(pattern, lambda m: replacement, text)
-                if n != 1:
-                    raise RuntimeError(f"{name}: expected one match of {pattern!r}, found {n}: the "
-                                       "shader call sites changed; update DIRECT_CALLS")
-            path.write_text(text)
     return dest
 
 
@@ -391,8 +359,6 @@ def main() -> None:
     ap.add_argument("--size", type=int, default=1024)
     ap.add_argument("--rounds", type=int, default=15)
     ap.add_argument("--compile-repeats", type=int, default=3)
-    ap.add_argument("--no-direct", action="store_true",
-                    help="skip the comparison with this tree's kernels calling the model directly")
     ap.add_argument("--baseline", type=Path, action="append", default=[],
                     help="also compare with this rasterkern tree (a folder holding rasterkern/); repeatable")
     ap.add_argument("--tree-rounds", type=int, default=6)
@@ -408,16 +374,14 @@ def main() -> None:
             res["per_pixel"] = per_pixel(args.size, args.rounds, tmp)
         if "compile" not in skip:
             res["compile"] = compile_and_load(args.compile_repeats)
-        if not args.no_direct or args.baseline:
-            trees = {"this tree": copy_tree(REPO, tmp / "this", direct=False)}
-            if not args.no_direct:
-                trees["this tree, model called directly"] = copy_tree(REPO, tmp / "direct", direct=True)
+        if args.baseline:
+            trees = {"this tree": copy_tree(REPO, tmp / "this")}
             for i, path in enumerate(args.baseline):
                 trees[f"baseline {i + 1}"] = path.resolve()
             res["tree_rounds"] = args.tree_rounds
-            res["tree_paths"] = {name: ("a copy of this repository's rasterkern/" + (
-                " with the shader calls replaced by direct calls of reflection.shade" if "directly" in name
-                else "") if name.startswith("this tree") else str(path)) for name, path in trees.items()}
+            res["tree_paths"] = {name: ("a copy of this repository's rasterkern/"
+                                        if name == "this tree" else str(path))
+                                 for name, path in trees.items()}
             res["trees"] = compare_trees(trees, args.size, args.tree_rounds)
     res["load_end"] = [round(x, 2) for x in os.getloadavg()]
     text = report(res)

@@ -70,6 +70,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .triangle_setup import FACE_BLOCK, FACE_GROUPS
+
 DEFAULT_TAU = 0.5 / 255.0
 
 CHOSE_FLAT = 1
@@ -176,218 +178,231 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, c
                                                      abs(np.float64(material[12]))))
     glossy = kss_r != 0.0 or kss_g != 0.0 or kss_b != 0.0
     ortho = view[3] != 0.0
-    for f in prange(faces.shape[0]):
-        choice[f] = 0
-        if counts[f] == 0:
-            continue
-        choice[f] = CHOSE_PHONG
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
-        ax = np.float64(world[a, 0])
-        ay = np.float64(world[a, 1])
-        az = np.float64(world[a, 2])
-        bx = np.float64(world[b, 0])
-        by = np.float64(world[b, 1])
-        bz = np.float64(world[b, 2])
-        qx = np.float64(world[c, 0])
-        qy = np.float64(world[c, 1])
-        qz = np.float64(world[c, 2])
-        cx = (ax + bx + qx) * _THIRD
-        cy = (ay + by + qy) * _THIRD
-        cz = (az + bz + qz) * _THIRD
-        r = math.sqrt(max((ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2,
-                          max((bx - cx) ** 2 + (by - cy) ** 2 + (bz - cz) ** 2,
-                              (qx - cx) ** 2 + (qy - cy) ** 2 + (qz - cz) ** 2)))
-        fx, fy, fz, flen, _ = _unit((by - ay) * (qz - az) - (bz - az) * (qy - ay),
-                                    (bz - az) * (qx - ax) - (bx - ax) * (qz - az),
-                                    (bx - ax) * (qy - ay) - (by - ay) * (qx - ax))
-        if flen == 0.0:
-            continue
-        # the view direction at the centroid, its spread over the triangle, the side seen
-        if ortho:
-            vx, vy, vz, _, _ = _unit(np.float64(view[0]), np.float64(view[1]), np.float64(view[2]))
-            cos_e = 1.0
-            sin_e = 0.0
+    nf = faces.shape[0]
+    n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
+    for grp in prange(FACE_GROUPS):  # faces dealt round-robin in blocks, as in setup
+        for blk in range(grp, n_blocks, FACE_GROUPS):
+            for f in range(blk * FACE_BLOCK, min(nf, (blk + 1) * FACE_BLOCK)):
+                _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks,
+                               n_exp, n_whole, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b, ambient,
+                               glossy, ortho, choice)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks, n_exp, n_whole,
+                   kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b, ambient, glossy, ortho, choice):
+    """The choice for face f (see :func:`classify_faces`); returns early to leave Phong."""
+    choice[f] = 0
+    if counts[f] == 0:
+        return
+    choice[f] = CHOSE_PHONG
+    a = faces[f, 0]
+    b = faces[f, 1]
+    c = faces[f, 2]
+    ax = np.float64(world[a, 0])
+    ay = np.float64(world[a, 1])
+    az = np.float64(world[a, 2])
+    bx = np.float64(world[b, 0])
+    by = np.float64(world[b, 1])
+    bz = np.float64(world[b, 2])
+    qx = np.float64(world[c, 0])
+    qy = np.float64(world[c, 1])
+    qz = np.float64(world[c, 2])
+    cx = (ax + bx + qx) * _THIRD
+    cy = (ay + by + qy) * _THIRD
+    cz = (az + bz + qz) * _THIRD
+    r = math.sqrt(max((ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2,
+                      max((bx - cx) ** 2 + (by - cy) ** 2 + (bz - cz) ** 2,
+                          (qx - cx) ** 2 + (qy - cy) ** 2 + (qz - cz) ** 2)))
+    fx, fy, fz, flen, _ = _unit((by - ay) * (qz - az) - (bz - az) * (qy - ay),
+                                (bz - az) * (qx - ax) - (bx - ax) * (qz - az),
+                                (bx - ax) * (qy - ay) - (by - ay) * (qx - ax))
+    if flen == 0.0:
+        return
+    # the view direction at the centroid, its spread over the triangle, the side seen
+    if ortho:
+        vx, vy, vz, _, _ = _unit(np.float64(view[0]), np.float64(view[1]), np.float64(view[2]))
+        cos_e = 1.0
+        sin_e = 0.0
+    else:
+        vx, vy, vz, dist_eye, inv_eye = _unit(view[0] - cx, view[1] - cy, view[2] - cz)
+        if dist_eye <= r:
+            return
+        sin_e = r * inv_eye
+        cos_e = math.sqrt(1.0 - sin_e * sin_e)
+    fv = fx * vx + fy * vy + fz * vz
+    if abs(fv) < _EDGE_ON:
+        return
+    sign = 1.0
+    if fv < 0.0:
+        fx = -fx
+        fy = -fy
+        fz = -fz
+        sign = -1.0
+    nax = sign * np.float64(normals[a, 0])
+    nay = sign * np.float64(normals[a, 1])
+    naz = sign * np.float64(normals[a, 2])
+    nbx = sign * np.float64(normals[b, 0])
+    nby = sign * np.float64(normals[b, 1])
+    nbz = sign * np.float64(normals[b, 2])
+    ncx = sign * np.float64(normals[c, 0])
+    ncy = sign * np.float64(normals[c, 1])
+    ncz = sign * np.float64(normals[c, 2])
+    # the cone of the vertex normals (Phong's and Gouraud's normals): axis m, cos of the
+    # half-angle cos_n; |M| >= cos_n for every interpolated M
+    gx = (nax + nbx + ncx) * _THIRD
+    gy = (nay + nby + ncy) * _THIRD
+    gz = (naz + nbz + ncz) * _THIRD
+    mx, my, mz, mlen, _ = _unit(gx, gy, gz)
+    if mlen == 0.0:
+        return
+    cos_n = min(mx * nax + my * nay + mz * naz,
+                min(mx * nbx + my * nby + mz * nbz, mx * ncx + my * ncy + mz * ncz))
+    if cos_n <= 0.0:
+        return
+    sin_n = math.sqrt(max(1.0 - cos_n * cos_n, 0.0))
+    inv_cos_n = 1.0 / cos_n
+    renorm = 1.0 - cos_n
+    # the vertex normals' largest distance from their mean: sum_i mu_i |n_i - M|² is at
+    # most its square for any weights
+    spread_n = math.sqrt(max((nax - gx) ** 2 + (nay - gy) ** 2 + (naz - gz) ** 2,
+                             max((nbx - gx) ** 2 + (nby - gy) ** 2 + (nbz - gz) ** 2,
+                                 (ncx - gx) ** 2 + (ncy - gy) ** 2 + (ncz - gz) ** 2)))
+    # |N·h| for h in the triangle's plane: N is within theta_n + angle(m, f) of f
+    c_mf = min(max(mx * fx + my * fy + mz * fz, -1.0), 1.0)
+    c_t, s_t, ok_t = _add_angles(cos_n, sin_n, c_mf, math.sqrt(max(1.0 - c_mf * c_mf, 0.0)))
+    tilt = s_t if (ok_t and c_t >= 0.0) else 1.0
+    # R turns by twice the normal's angle: 2 theta_n + theta_eye, the light-free part of the
+    # R·V spread
+    c2n, s2n, ok2n = _add_angles(cos_n, sin_n, cos_n, sin_n)
+    c_ne, s_ne, ok_ne = _add_angles(c2n, s2n, cos_e, sin_e)
+    ok_ne = ok_ne and ok2n
+    # per channel: Phong's bracket [lo, hi], flat's value(s) [flo, fhi], Gouraud's bound
+    lo_r = 0.0
+    lo_g = 0.0
+    lo_b = 0.0
+    hi_r = 0.0
+    hi_g = 0.0
+    hi_b = 0.0
+    flo_r = 0.0
+    flo_g = 0.0
+    flo_b = 0.0
+    fhi_r = 0.0
+    fhi_g = 0.0
+    fhi_b = 0.0
+    gour_r = 0.0
+    gour_g = 0.0
+    gour_b = 0.0
+    spec_peak = 0.0
+    near_light = False
+    for i in range(lights.shape[0]):
+        if lights[i, 0] == 0.0:
+            lx, ly, lz, dist, inv_dist = _unit(lights[i, 1] - cx, lights[i, 2] - cy,
+                                               lights[i, 3] - cz)
+            if dist <= r * (1.0 + 1e-9):
+                near_light = True
+                break
+            sin_l = r * inv_dist
+            cos_l = math.sqrt(1.0 - sin_l * sin_l)
+            chord_l = math.sqrt(2.0 * (1.0 - cos_l))  # |L(p) - L(c)| <= 2 sin(theta_l / 2)
         else:
-            vx, vy, vz, dist_eye, inv_eye = _unit(view[0] - cx, view[1] - cy, view[2] - cz)
-            if dist_eye <= r:
-                continue
-            sin_e = r * inv_eye
-            cos_e = math.sqrt(1.0 - sin_e * sin_e)
-        fv = fx * vx + fy * vy + fz * vz
-        if abs(fv) < _EDGE_ON:
-            continue
-        sign = 1.0
-        if fv < 0.0:
-            fx = -fx
-            fy = -fy
-            fz = -fz
-            sign = -1.0
-        nax = sign * np.float64(normals[a, 0])
-        nay = sign * np.float64(normals[a, 1])
-        naz = sign * np.float64(normals[a, 2])
-        nbx = sign * np.float64(normals[b, 0])
-        nby = sign * np.float64(normals[b, 1])
-        nbz = sign * np.float64(normals[b, 2])
-        ncx = sign * np.float64(normals[c, 0])
-        ncy = sign * np.float64(normals[c, 1])
-        ncz = sign * np.float64(normals[c, 2])
-        # the cone of the vertex normals (Phong's and Gouraud's normals): axis m, cos of the
-        # half-angle cos_n; |M| >= cos_n for every interpolated M
-        gx = (nax + nbx + ncx) * _THIRD
-        gy = (nay + nby + ncy) * _THIRD
-        gz = (naz + nbz + ncz) * _THIRD
-        mx, my, mz, mlen, _ = _unit(gx, gy, gz)
-        if mlen == 0.0:
-            continue
-        cos_n = min(mx * nax + my * nay + mz * naz,
-                    min(mx * nbx + my * nby + mz * nbz, mx * ncx + my * ncy + mz * ncz))
-        if cos_n <= 0.0:
-            continue
-        sin_n = math.sqrt(max(1.0 - cos_n * cos_n, 0.0))
-        inv_cos_n = 1.0 / cos_n
-        renorm = 1.0 - cos_n
-        # the vertex normals' largest distance from their mean: sum_i mu_i |n_i - M|² is at
-        # most its square for any weights
-        spread_n = math.sqrt(max((nax - gx) ** 2 + (nay - gy) ** 2 + (naz - gz) ** 2,
-                                 max((nbx - gx) ** 2 + (nby - gy) ** 2 + (nbz - gz) ** 2,
-                                     (ncx - gx) ** 2 + (ncy - gy) ** 2 + (ncz - gz) ** 2)))
-        # |N·h| for h in the triangle's plane: N is within theta_n + angle(m, f) of f
-        c_mf = min(max(mx * fx + my * fy + mz * fz, -1.0), 1.0)
-        c_t, s_t, ok_t = _add_angles(cos_n, sin_n, c_mf, math.sqrt(max(1.0 - c_mf * c_mf, 0.0)))
-        tilt = s_t if (ok_t and c_t >= 0.0) else 1.0
-        # R turns by twice the normal's angle: 2 theta_n + theta_eye, the light-free part of the
-        # R·V spread
-        c2n, s2n, ok2n = _add_angles(cos_n, sin_n, cos_n, sin_n)
-        c_ne, s_ne, ok_ne = _add_angles(c2n, s2n, cos_e, sin_e)
-        ok_ne = ok_ne and ok2n
-        # per channel: Phong's bracket [lo, hi], flat's value(s) [flo, fhi], Gouraud's bound
-        lo_r = 0.0
-        lo_g = 0.0
-        lo_b = 0.0
-        hi_r = 0.0
-        hi_g = 0.0
-        hi_b = 0.0
-        flo_r = 0.0
-        flo_g = 0.0
-        flo_b = 0.0
-        fhi_r = 0.0
-        fhi_g = 0.0
-        fhi_b = 0.0
-        gour_r = 0.0
-        gour_g = 0.0
-        gour_b = 0.0
-        spec_peak = 0.0
-        near_light = False
-        for i in range(lights.shape[0]):
-            if lights[i, 0] == 0.0:
-                lx, ly, lz, dist, inv_dist = _unit(lights[i, 1] - cx, lights[i, 2] - cy,
-                                                   lights[i, 3] - cz)
-                if dist <= r * (1.0 + 1e-9):
-                    near_light = True
-                    break
-                sin_l = r * inv_dist
-                cos_l = math.sqrt(1.0 - sin_l * sin_l)
-                chord_l = math.sqrt(2.0 * (1.0 - cos_l))  # |L(p) - L(c)| <= 2 sin(theta_l / 2)
-            else:
-                lx, ly, lz, _, _ = _unit(np.float64(lights[i, 1]), np.float64(lights[i, 2]),
-                                         np.float64(lights[i, 3]))
-                dist = 0.0
-                sin_l = 0.0
-                cos_l = 1.0
-                chord_l = 0.0
-            # N·L over the triangle: (A) the cone, angle(m, L(c)) +- (theta_n + theta_l) ...
-            c_ml = mx * lx + my * ly + mz * lz
-            s_ml = math.sqrt(max(1.0 - c_ml * c_ml, 0.0))
-            c_sp, s_sp, ok_sp = _add_angles(cos_n, sin_n, cos_l, sin_l)
-            nl_lo, nl_hi = _cos_bracket(c_ml, s_ml, c_sp, s_sp, ok_sp)
-            # ... (B) Phong's M·L(c) lies between the vertex values n_i·L(c), |M| in
-            # [cos_n, 1], and L(p) within chord_l of L(c); Gouraud's n_i·L(p_i) lie in it too
-            d_a = nax * lx + nay * ly + naz * lz
-            d_b = nbx * lx + nby * ly + nbz * lz
-            d_c = ncx * lx + ncy * ly + ncz * lz
-            lo_v = min(d_a, min(d_b, d_c))
-            hi_v = max(d_a, max(d_b, d_c))
-            nl_lo = max(nl_lo, min(lo_v, lo_v * inv_cos_n) - chord_l)
-            nl_hi = min(nl_hi, max(hi_v, hi_v * inv_cos_n) + chord_l)
-            lit_everywhere = nl_lo > _LIT
-            d_lo = nl_lo if lit_everywhere else 0.0
-            d_hi = max(nl_hi, 0.0)
-            # specular: R·V within angle(R(m, L(c)), V(c)) +- (2 theta_n + theta_l + theta_eye)
-            s_lo = 0.0
-            s_hi = 0.0
-            if glossy and nl_hi > 0.0:
-                rx = 2.0 * c_ml * mx - lx
-                ry = 2.0 * c_ml * my - ly
-                rz = 2.0 * c_ml * mz - lz
-                c_rv = min(max(rx * vx + ry * vy + rz * vz, -1.0), 1.0)
-                s_rv = math.sqrt(max(1.0 - c_rv * c_rv, 0.0))
-                c_sp, s_sp, ok_sp = _add_angles(c_ne, s_ne, cos_l, sin_l)
-                rv_lo, rv_hi = _cos_bracket(c_rv, s_rv, c_sp, s_sp, ok_sp and ok_ne)
-                s_hi = _power(rv_hi, n_exp, n_whole)
-                if lit_everywhere:
-                    s_lo = _power(rv_lo, n_exp, n_whole)
-            # flat's own value: face normal, centroid (unlit, lit, or either near MIN_NL)
-            d_f = fx * lx + fy * ly + fz * lz
-            fd_lo = d_f if d_f > _LIT else 0.0
-            fd_hi = max(d_f, 0.0)
-            fs_lo = 0.0
-            fs_hi = 0.0
-            if glossy and d_f > 0.0:
-                rfv = 2.0 * d_f * (fx * vx + fy * vy + fz * vz) - (lx * vx + ly * vy + lz * vz)
-                fs_hi = _power(rfv, n_exp, n_whole)
-                if d_f > _LIT:
-                    fs_lo = fs_hi
-            # Gouraud against Phong, diffuse (see the module doc): the interpolated vertex
-            # values against N·L at the pixel -- the renormalisation |N·L|(1 - |M|), for a
-            # point light the interpolation of L along the triangle and the product of the two
-            # spreads -- plus, where a vertex may be unlit, how far below 0 its N·L can be (the
-            # clamp); or the bracket, if smaller
-            nl_abs = max(abs(nl_lo), abs(nl_hi))
-            lin = nl_abs * renorm
-            if dist > 0.0:
-                # M·D²(x/|x|)[h, h] = (-2 t M·h + M·u (3t² - 1)) / |x|² for unit h in the
-                # triangle's plane, u = L at a point of it, t = u·h, t² <= 1 - (f·u)²
-                fu = max(abs(d_f) - chord_l, 0.0)
-                t_max = math.sqrt(max(1.0 - fu * fu, 0.0))
-                curv = nl_abs * max(1.0, 2.0 - 3.0 * fu * fu) + 2.0 * t_max * tilt
-                lin += 0.5 * curv * r * r / ((dist - r) * (dist - r)) + spread_n * chord_l
-            if not lit_everywhere:
-                lin += max(chord_l - lo_v, 0.0) + 2.0 * _MIN_NL
-            diff_err = min(lin, d_hi - d_lo)
-            spec_range = s_hi - s_lo
-            ir = np.float64(lights[i, 4])
-            ig = np.float64(lights[i, 5])
-            ib = np.float64(lights[i, 6])
-            lo_r += ir * (kdc_r * d_lo + kss_r * s_lo)
-            lo_g += ig * (kdc_g * d_lo + kss_g * s_lo)
-            lo_b += ib * (kdc_b * d_lo + kss_b * s_lo)
-            hi_r += ir * (kdc_r * d_hi + kss_r * s_hi)
-            hi_g += ig * (kdc_g * d_hi + kss_g * s_hi)
-            hi_b += ib * (kdc_b * d_hi + kss_b * s_hi)
-            flo_r += ir * (kdc_r * fd_lo + kss_r * fs_lo)
-            flo_g += ig * (kdc_g * fd_lo + kss_g * fs_lo)
-            flo_b += ib * (kdc_b * fd_lo + kss_b * fs_lo)
-            fhi_r += ir * (kdc_r * fd_hi + kss_r * fs_hi)
-            fhi_g += ig * (kdc_g * fd_hi + kss_g * fs_hi)
-            fhi_b += ib * (kdc_b * fd_hi + kss_b * fs_hi)
-            gour_r += ir * (kdc_r * diff_err + kss_r * spec_range)
-            gour_g += ig * (kdc_g * diff_err + kss_g * spec_range)
-            gour_b += ib * (kdc_b * diff_err + kss_b * spec_range)
-            spec_peak += max(ir * kss_r, max(ig * kss_g, ib * kss_b)) * max(s_hi, fs_hi)
-        if near_light:
-            continue
-        # flat: its value against every value Phong can take
-        flat_r = max(fhi_r - lo_r, hi_r - flo_r)
-        flat_g = max(fhi_g - lo_g, hi_g - flo_g)
-        flat_b = max(fhi_b - lo_b, hi_b - flo_b)
-        top = ambient + max(max(hi_r, fhi_r), max(max(hi_g, fhi_g), max(hi_b, fhi_b)))
-        limit = tau - (2.0 * FLOAT32_ALLOWANCE * max(1.0, top) + POW_ALLOWANCE * n_exp * spec_peak)
-        if max(flat_r, max(flat_g, flat_b)) < limit:
-            choice[f] = CHOSE_FLAT
-        elif max(gour_r, max(gour_g, gour_b)) < limit:
-            choice[f] = CHOSE_GOURAUD
+            lx, ly, lz, _, _ = _unit(np.float64(lights[i, 1]), np.float64(lights[i, 2]),
+                                     np.float64(lights[i, 3]))
+            dist = 0.0
+            sin_l = 0.0
+            cos_l = 1.0
+            chord_l = 0.0
+        # N·L over the triangle: (A) the cone, angle(m, L(c)) +- (theta_n + theta_l) ...
+        c_ml = mx * lx + my * ly + mz * lz
+        s_ml = math.sqrt(max(1.0 - c_ml * c_ml, 0.0))
+        c_sp, s_sp, ok_sp = _add_angles(cos_n, sin_n, cos_l, sin_l)
+        nl_lo, nl_hi = _cos_bracket(c_ml, s_ml, c_sp, s_sp, ok_sp)
+        # ... (B) Phong's M·L(c) lies between the vertex values n_i·L(c), |M| in
+        # [cos_n, 1], and L(p) within chord_l of L(c); Gouraud's n_i·L(p_i) lie in it too
+        d_a = nax * lx + nay * ly + naz * lz
+        d_b = nbx * lx + nby * ly + nbz * lz
+        d_c = ncx * lx + ncy * ly + ncz * lz
+        lo_v = min(d_a, min(d_b, d_c))
+        hi_v = max(d_a, max(d_b, d_c))
+        nl_lo = max(nl_lo, min(lo_v, lo_v * inv_cos_n) - chord_l)
+        nl_hi = min(nl_hi, max(hi_v, hi_v * inv_cos_n) + chord_l)
+        lit_everywhere = nl_lo > _LIT
+        d_lo = nl_lo if lit_everywhere else 0.0
+        d_hi = max(nl_hi, 0.0)
+        # specular: R·V within angle(R(m, L(c)), V(c)) +- (2 theta_n + theta_l + theta_eye)
+        s_lo = 0.0
+        s_hi = 0.0
+        if glossy and nl_hi > 0.0:
+            rx = 2.0 * c_ml * mx - lx
+            ry = 2.0 * c_ml * my - ly
+            rz = 2.0 * c_ml * mz - lz
+            c_rv = min(max(rx * vx + ry * vy + rz * vz, -1.0), 1.0)
+            s_rv = math.sqrt(max(1.0 - c_rv * c_rv, 0.0))
+            c_sp, s_sp, ok_sp = _add_angles(c_ne, s_ne, cos_l, sin_l)
+            rv_lo, rv_hi = _cos_bracket(c_rv, s_rv, c_sp, s_sp, ok_sp and ok_ne)
+            s_hi = _power(rv_hi, n_exp, n_whole)
+            if lit_everywhere:
+                s_lo = _power(rv_lo, n_exp, n_whole)
+        # flat's own value: face normal, centroid (unlit, lit, or either near MIN_NL)
+        d_f = fx * lx + fy * ly + fz * lz
+        fd_lo = d_f if d_f > _LIT else 0.0
+        fd_hi = max(d_f, 0.0)
+        fs_lo = 0.0
+        fs_hi = 0.0
+        if glossy and d_f > 0.0:
+            rfv = 2.0 * d_f * (fx * vx + fy * vy + fz * vz) - (lx * vx + ly * vy + lz * vz)
+            fs_hi = _power(rfv, n_exp, n_whole)
+            if d_f > _LIT:
+                fs_lo = fs_hi
+        # Gouraud against Phong, diffuse (see the module doc): the interpolated vertex
+        # values against N·L at the pixel -- the renormalisation |N·L|(1 - |M|), for a
+        # point light the interpolation of L along the triangle and the product of the two
+        # spreads -- plus, where a vertex may be unlit, how far below 0 its N·L can be (the
+        # clamp); or the bracket, if smaller
+        nl_abs = max(abs(nl_lo), abs(nl_hi))
+        lin = nl_abs * renorm
+        if dist > 0.0:
+            # M·D²(x/|x|)[h, h] = (-2 t M·h + M·u (3t² - 1)) / |x|² for unit h in the
+            # triangle's plane, u = L at a point of it, t = u·h, t² <= 1 - (f·u)²
+            fu = max(abs(d_f) - chord_l, 0.0)
+            t_max = math.sqrt(max(1.0 - fu * fu, 0.0))
+            curv = nl_abs * max(1.0, 2.0 - 3.0 * fu * fu) + 2.0 * t_max * tilt
+            lin += 0.5 * curv * r * r / ((dist - r) * (dist - r)) + spread_n * chord_l
+        if not lit_everywhere:
+            lin += max(chord_l - lo_v, 0.0) + 2.0 * _MIN_NL
+        diff_err = min(lin, d_hi - d_lo)
+        spec_range = s_hi - s_lo
+        ir = np.float64(lights[i, 4])
+        ig = np.float64(lights[i, 5])
+        ib = np.float64(lights[i, 6])
+        lo_r += ir * (kdc_r * d_lo + kss_r * s_lo)
+        lo_g += ig * (kdc_g * d_lo + kss_g * s_lo)
+        lo_b += ib * (kdc_b * d_lo + kss_b * s_lo)
+        hi_r += ir * (kdc_r * d_hi + kss_r * s_hi)
+        hi_g += ig * (kdc_g * d_hi + kss_g * s_hi)
+        hi_b += ib * (kdc_b * d_hi + kss_b * s_hi)
+        flo_r += ir * (kdc_r * fd_lo + kss_r * fs_lo)
+        flo_g += ig * (kdc_g * fd_lo + kss_g * fs_lo)
+        flo_b += ib * (kdc_b * fd_lo + kss_b * fs_lo)
+        fhi_r += ir * (kdc_r * fd_hi + kss_r * fs_hi)
+        fhi_g += ig * (kdc_g * fd_hi + kss_g * fs_hi)
+        fhi_b += ib * (kdc_b * fd_hi + kss_b * fs_hi)
+        gour_r += ir * (kdc_r * diff_err + kss_r * spec_range)
+        gour_g += ig * (kdc_g * diff_err + kss_g * spec_range)
+        gour_b += ib * (kdc_b * diff_err + kss_b * spec_range)
+        spec_peak += max(ir * kss_r, max(ig * kss_g, ib * kss_b)) * max(s_hi, fs_hi)
+    if near_light:
+        return
+    # flat: its value against every value Phong can take
+    flat_r = max(fhi_r - lo_r, hi_r - flo_r)
+    flat_g = max(fhi_g - lo_g, hi_g - flo_g)
+    flat_b = max(fhi_b - lo_b, hi_b - flo_b)
+    top = ambient + max(max(hi_r, fhi_r), max(max(hi_g, fhi_g), max(hi_b, fhi_b)))
+    limit = tau - (2.0 * FLOAT32_ALLOWANCE * max(1.0, top) + POW_ALLOWANCE * n_exp * spec_peak)
+    if max(flat_r, max(flat_g, flat_b)) < limit:
+        choice[f] = CHOSE_FLAT
+    elif max(gour_r, max(gour_g, gour_b)) < limit:
+        choice[f] = CHOSE_GOURAUD
 
 
 def classify(scene, camera=None, *, lights=None, material=None, ambient=None, shading=None,
