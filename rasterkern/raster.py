@@ -272,17 +272,20 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     py += dpy
                     pz += dpz
     if deferred:
-        _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
-                        gbuf, gface, gspan, rowwork)
+        # under auto a row's Phong pixels lie between Gouraud and flat ones: gather them first
+        _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera, color,
+                        face_id, gbuf, gface, gspan, rowwork)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, face_id,
+def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, color, face_id,
                     gbuf, gface, gspan, rowwork):
     """Shade the band's G-buffer pixels still showing the face that stored them (a nearer
     flat or Gouraud triangle of an auto-shaded object may have covered them since), and mark
     the G-buffer empty again. N is renormalised here (a stored face normal, which stood in for
-    an interpolated normal with no direction, is already unit length)."""
+    an interpolated normal with no direction, is already unit length). ``compact``: gather the
+    surviving pixels of a row before shading them (else the row is shaded from its first to its
+    last stored column, which is cheaper when nearly all of them survive)."""
     for grow in range(band_hi - band_lo):
         lo = gspan[grow, 0]
         hi = gspan[grow, 1]
@@ -293,32 +296,58 @@ def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, fac
         gf = gface[grow]
         frow = face_id[row]
         crow = color[row]
-        gx = gb[0, lo:hi]  # views from lo, indexed from 0: vectorisable (see shade_rows)
-        gy = gb[1, lo:hi]
-        gz = gb[2, lo:hi]
-        for x in range(hi - lo):
-            mx = gx[x]
-            my = gy[x]
-            mz = gz[x]
-            len2 = mx * mx + my * my + mz * mz
-            inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
-            gx[x] = mx * inv
-            gy[x] = my * inv
-            gz[x] = mz * inv
         if ROW_SHADING:
-            # every column of the row is shaded (vectorised); only the pixels still showing
-            # their G-buffer face take the result
+            if compact:
+                # move the pixels still showing their G-buffer face to the front of the row,
+                # lo .. lo + k - 1 (gface there keeps each one's column: those entries were
+                # read already), so that only those are shaded
+                k = 0
+                for x in range(lo, hi):
+                    fid = gf[x]
+                    if fid >= 0:
+                        gf[x] = -1
+                        if fid == frow[x]:
+                            d = lo + k
+                            for c in range(6):
+                                gb[c, d] = gb[c, x]
+                            gf[d] = x
+                            k += 1
+                end = lo + k
+            else:
+                end = hi
+            gx = gb[0, lo:end]  # views from lo, indexed from 0: vectorisable (see shade_rows)
+            gy = gb[1, lo:end]
+            gz = gb[2, lo:end]
+            for x in range(end - lo):
+                mx = gx[x]
+                my = gy[x]
+                mz = gz[x]
+                len2 = mx * mx + my * my + mz * mz
+                inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
+                gx[x] = mx * inv
+                gy[x] = my * inv
+                gz[x] = mz * inv
             out = rowwork[10:13]
-            shade_rows(gb, np.int64(lo), np.int64(hi), lights, material, view, rowwork[0:10],
+            shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
-            for x in range(lo, hi):
-                fid = gf[x]
-                if fid >= 0:
-                    gf[x] = -1
-                    if fid == frow[x]:
-                        crow[x, 0] = out[0, x]
-                        crow[x, 1] = out[1, x]
-                        crow[x, 2] = out[2, x]
+            if compact:
+                for d in range(lo, end):
+                    x = gf[d]
+                    gf[d] = -1
+                    crow[x, 0] = out[0, d]
+                    crow[x, 1] = out[1, d]
+                    crow[x, 2] = out[2, d]
+            else:
+                # every column of the row was shaded; only the pixels still showing their
+                # G-buffer face take the result
+                for x in range(lo, hi):
+                    fid = gf[x]
+                    if fid >= 0:
+                        gf[x] = -1
+                        if fid == frow[x]:
+                            crow[x, 0] = out[0, x]
+                            crow[x, 1] = out[1, x]
+                            crow[x, 2] = out[2, x]
         else:
             for x in range(lo, hi):
                 fid = gf[x]
@@ -327,11 +356,16 @@ def _shade_deferred(band_lo, band_hi, lights, material, view, camera, color, fac
                 gf[x] = -1
                 if fid != frow[x]:
                     continue
+                mx = gb[0, x]
+                my = gb[1, x]
+                mz = gb[2, x]
+                len2 = mx * mx + my * my + mz * mz
+                inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
                 wx = gb[3, x]
                 wy = gb[4, x]
                 wz = gb[5, x]
                 vx, vy, vz = view_vector(wx, wy, wz, view)
-                r, g, b = pixel_shader((gb[0, x], gb[1, x], gb[2, x]), (wx, wy, wz),
+                r, g, b = pixel_shader((mx * inv, my * inv, mz * inv), (wx, wy, wz),
                                        (vx, vy, vz), lights, material, camera)
                 crow[x, 0] = r
                 crow[x, 1] = g
