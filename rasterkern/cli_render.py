@@ -1,4 +1,4 @@
-"""``rasterkern render [SCENE] -o OUT``: one frame of a scene file, or of the built-in scene."""
+"""``rasterkern render [SCENE] -o OUT``: one frame of a scene file, a mesh file, or the built-in scene."""
 
 from __future__ import annotations
 
@@ -42,7 +42,10 @@ def nonnegative_int(text: str) -> int:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scene", nargs="?", help="TOML scene file (default: the built-in scene)")
+    p.add_argument("scene", nargs="?",
+                   help="TOML scene file, or a mesh file (.obj .ply .stl .off .glb .gltf .dae "
+                        ".3mf: that mesh, default material, lights and camera); default: the "
+                        "built-in scene")
     p.add_argument("-o", "--output", default="out.png",
                    help="output image; format from the extension: .png .jpg .bmp .tif (8-bit), "
                         ".npy .exr (float32) (default: out.png)")

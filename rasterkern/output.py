@@ -13,8 +13,12 @@ FORMATS = IMAGE_FORMATS + FLOAT_FORMATS
 
 
 def to_uint8(color: np.ndarray) -> np.ndarray:
-    """(H, W, 3) linear float colour to 8-bit, clamped to [0, 1] and rounded (no gamma)."""
-    return (np.clip(color, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+    """(H, W, 3) linear float colour to 8-bit, clamped to [0, 1] and rounded (no gamma). One
+    float32 temporary (a 1080p frame: 25 MB), worked on in place."""
+    scaled = np.clip(np.asarray(color, dtype=np.float32), 0.0, 1.0)
+    scaled *= np.float32(255.0)
+    scaled += np.float32(0.5)
+    return scaled.astype(np.uint8)
 
 
 def check_output_path(path) -> Path:

@@ -38,11 +38,19 @@ _MATERIAL_KEYS = {"ka", "kd", "ks", "shininess", "color", "specular_color", "nor
 _TRANSFORM_KEYS = {"translate", "rotate", "scale", "matrix"}
 
 
+# Files taken as a mesh rather than a TOML scene (what trimesh reads): the scene is that mesh,
+# shaded Phong with the default material, lights and camera.
+MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf", ".dae", ".3mf")
+
+
 def load_scene(path) -> Scene:
-    """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file."""
+    """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file.
+    A mesh file (see MESH_SUFFIXES) gives a scene of that one mesh, default everything else."""
     p = Path(path)
     if not p.is_file():
         raise SceneError(f"scene file {str(p)!r} not found")
+    if p.suffix.lower() in MESH_SUFFIXES:
+        return scene_from_dict({"objects": [{"mesh": p.name}]}, base_dir=p.parent, source=str(p))
     try:
         with open(p, "rb") as fh:
             data = tomllib.load(fh)

@@ -137,6 +137,31 @@ def test_toml_scene_mesh_relative_to_the_file_and_a_primitive(tmp_path):
         int(oct_px[1]), int(oct_px[0])][0], (0.3 / 0.9, 0.2 / 0.9), atol=0.05), "flat red octahedron"
 
 
+def test_a_mesh_file_renders_as_a_scene_of_that_mesh(tmp_path, capsys):
+    """``rasterkern render mesh.obj``: the mesh, Phong, default material, lights and camera —
+    the same frame as the API's render of the loaded mesh with those defaults."""
+    write_scene(tmp_path)
+    mesh_path = tmp_path / "meshes" / "oct.obj"
+    out = tmp_path / "oct.npy"
+    assert cli_main(["render", str(mesh_path), "--size", "64x48", "-o", str(out)]) == 0
+    color = np.load(out)
+    assert color.shape == (48, 64, 3)
+    scene = rk.load_scene(mesh_path)
+    assert len(scene.objects) == 1 and scene.objects[0].shading == "phong"
+    assert len(scene.objects[0].mesh.faces) == 8
+    scene.camera = scene.camera.with_size(64, 48)
+    frame = rk.render(scene)
+    np.testing.assert_array_equal(frame.color, color)
+    assert frame.mask.sum() > 100, "the octahedron is framed by the default camera"
+    # a broken mesh file still gives one line naming it
+    bad = tmp_path / "bad.obj"
+    bad.write_bytes(b"\x00\x01 this is not a mesh \xff\n")
+    capsys.readouterr()
+    assert cli_main(["render", str(bad), "-o", str(tmp_path / "bad.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["bad.obj"])
+    assert not (tmp_path / "bad.png").exists()
+
+
 def test_cli_options_shading_size_and_formats(tmp_path):
     path = write_scene(tmp_path)
     out = tmp_path / "wire.npy"
