@@ -71,6 +71,9 @@ MESH_EXTENSIONS = (".obj", ".ply", ".stl", ".glb", ".gltf", ".off")
 BUNNY_FILE = "stanford-bunny.obj"
 BUNNY_FALLBACK_LEVEL = 6
 HEADLINE = ("bunny", (1920, 1080))
+# Rounds of the 1 -> 2 thread measurement: each round times a few frames at each thread count
+# (after one untimed frame: the first frame after a switch pays for the switch).
+SCALING_ROUNDS = 5
 LECTURE_PHONG_OVER_GOURAUD = 3.0
 SCHEMA = "rasterkern-bench/1"
 
@@ -888,19 +891,33 @@ def _scaling(config, meshes, key, gl_ok, log) -> dict:
     name, (w, h) = key
     bm = meshes[name]
     renderer = rk.Renderer(w, h)
+    rounds = SCALING_ROUNDS
+    per_round = max(2, int(config.repeats) // 2)
     out = {"mesh": name, "label": bm.label, "size": [w, h], "threads": [1, 2],
-           "method": "Renderer.render(threads=n) (numba.set_num_threads) in one process",
+           "method": (f"Renderer.render(threads=n) (numba.set_num_threads) in one process, "
+                      f"1 and 2 threads taking turns: {rounds} rounds of one untimed and "
+                      f"{per_round} timed frames at each; medians of the rounds' medians"),
            "rasterkern": []}
     for mode in config.modes:
         scene = build_scene(bm, mode, w, h)
         row = {"mode": mode}
+        for n in (1, 2):  # warm both thread counts first
+            time_frames(renderer, scene, repeats=1, warmup=config.warmup,
+                        interpolation=config.interpolation, threads=n)
+        frames = {1: [], 2: []}
+        splits = {1: [], 2: []}
+        for _ in range(rounds):
+            for n in (1, 2):
+                s, split, _ = time_frames(renderer, scene, repeats=per_round, warmup=1,
+                                          interpolation=config.interpolation, threads=n)
+                frames[n].append(s["median_ms"] / 1e3)
+                splits[n].append(split)
         for n in (1, 2):
-            s, split, _ = time_frames(renderer, scene, repeats=config.repeats,
-                                      warmup=config.warmup, interpolation=config.interpolation,
-                                      threads=n)
+            s = summarize(frames[n])
             row[f"t{n}_ms"] = s["median_ms"]
             row[f"t{n}_iqr_ms"] = s["iqr_ms"]
-            row[f"t{n}_stages_ms"] = split
+            row[f"t{n}_stages_ms"] = {k: float(np.median([sp[k] for sp in splits[n]]))
+                                      for k in splits[n][0]}
         row["speedup"] = row["t1_ms"] / row["t2_ms"]
         out["rasterkern"].append(row)
         log(f"  threads {bm.label} {w}x{h} {mode}: 1 -> 2 threads x{row['speedup']:.2f}")
