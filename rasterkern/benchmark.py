@@ -105,6 +105,7 @@ class BenchConfig:
     numpy_size: tuple = (256, 256)
     numpy_repeats: int = 3
     scaling: bool = True
+    floor: bool = True
     jit: bool = True
     e2e: bool = True
     e2e_runs: int = 3
@@ -830,6 +831,19 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
         {"skipped": "not requested"}
 
     phase("threads")
+    if config.floor:
+        log("memory floor: every pixel written once, and a full-screen quad ...")
+        try:
+            results["floor"] = measure_floor(config.repeats * 2 + 1)
+            f = results["floor"]
+            log(f"  floor {f['floor_ms']:.2f} ms; quad " + ", ".join(
+                f"{r['mode']} {r['median_ms']:.2f} ms (x{r['over_floor']:.1f})" for r in f["modes"]))
+        except Exception as exc:
+            results["floor"] = {"skipped": f"failed: {exc}"}
+            notes.append(f"floor measurement failed: {exc}")
+    else:
+        results["floor"] = {"skipped": "not requested (--no-floor)"}
+    phase("floor")
     if config.jit:
         log("compile time: cold (fresh NUMBA_CACHE_DIR), then warm ...")
         try:
@@ -945,6 +959,74 @@ def _scaling(config, meshes, key, gl_ok, log) -> dict:
     return out
 
 
+# ------------------------------------------------------------------------------------ floor
+FLOOR_SIZE = (1920, 1080)
+FLOOR_MODES = ("flat", "gouraud", "phong")
+
+
+def _write_once_kernel():
+    """A parallel kernel that writes every pixel's colour and depth once: the least any frame
+    of that size must do (compiled on first use, cached)."""
+    from numba import njit, prange
+
+    @njit(cache=True, parallel=True, error_model="numpy")
+    def write_once(color, zbuf, value):
+        for row in prange(zbuf.shape[0]):
+            for x in range(zbuf.shape[1]):
+                color[row, x, 0] = value
+                color[row, x, 1] = value
+                color[row, x, 2] = value
+                zbuf[row, x] = value
+
+    return write_once
+
+
+def quad_scene(width: int, height: int):
+    """Two triangles covering the whole image (a quad at z = 0 seen square-on by a perspective
+    camera), with the benchmark's lights and material."""
+    import rasterkern as rk
+    from .scene import default_lights_for
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0), up=(0.0, 1.0, 0.0), fov_y=40.0,
+                    width=width, height=height, near=0.5, far=10.0)
+    half = 3.0 * math.tan(math.radians(20.0)) * max(1.0, width / height) * 1.5
+    verts = np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0],
+                      [-half, half, 0.0]])
+    mesh = rk.Mesh(verts, np.array([[0, 1, 2], [0, 2, 3]]), normals=np.tile([0.0, 0.0, 1.0], (4, 1)))
+    bounds = np.array([[-1.0, -1.0, -1.0], [1.0, 1.0, 1.0]])
+    return cam, mesh, default_lights_for(bounds), rk.Material(**MATERIAL)
+
+
+def measure_floor(repeats: int = 15, size: tuple = FLOOR_SIZE) -> dict:
+    """The memory floor of a frame and a full-screen quad against it, in one process: the
+    median time of writing every pixel's colour (float32 RGB) and depth once, and the median
+    frame time of a quad covering every pixel in each mode (a reused Renderer)."""
+    import rasterkern as rk
+    w, h = size
+    write_once = _write_once_kernel()
+    color = np.empty((h, w, 3), np.float32)
+    zbuf = np.empty((h, w), np.float32)
+    write_once(color, zbuf, np.float32(0.5))
+    times = []
+    for _ in range(max(3, repeats)):
+        t0 = time.perf_counter()
+        write_once(color, zbuf, np.float32(0.5))
+        times.append(time.perf_counter() - t0)
+    floor = summarize(times)
+    cam, mesh, lights, material = quad_scene(w, h)
+    renderer = rk.Renderer(w, h)
+    out = {"size": [w, h], "floor_ms": floor["median_ms"], "floor_iqr_ms": floor["iqr_ms"],
+           "floor_bytes": int(color.nbytes + zbuf.nbytes), "modes": []}
+    for mode in FLOOR_MODES:
+        scene = rk.Scene(objects=[rk.SceneObject(mesh, material, mode)], lights=lights,
+                         ambient=AMBIENT, camera=cam)
+        s, split, frame = time_frames(renderer, scene, repeats=repeats, warmup=2)
+        out["modes"].append({"mode": mode, "median_ms": s["median_ms"], "iqr_ms": s["iqr_ms"],
+                             "covered_px": int(frame.mask.sum()),
+                             "over_floor": s["median_ms"] / floor["median_ms"],
+                             "stages_ms": split})
+    return out
+
+
 # ------------------------------------------------------------------------------------ output
 def _clean(obj):
     """JSON-safe: non-finite floats become None, tuples lists, numpy scalars Python numbers."""
@@ -1053,6 +1135,17 @@ def format_report(results: dict) -> str:
             if g:
                 line += f"   llvmpipe {g['t1_ms']:7.2f} -> {g['t2_ms']:7.2f} ms  x{g['speedup']:.2f}"
             add(line)
+
+    f = results.get("floor", {"skipped": "not measured"})
+    add("")
+    if "skipped" in f:
+        add(f"Memory floor: skipped ({f['skipped']})")
+    else:
+        add(f"Memory floor, {f['size'][0]}x{f['size'][1]}: every pixel's colour and depth written "
+            f"once ({f['floor_bytes'] / 1e6:.1f} MB) {f['floor_ms']:.2f} ms; a full-screen quad:")
+        for r in f["modes"]:
+            add(f"  {r['mode']:<9} {r['median_ms']:8.2f} ms  x{r['over_floor']:.1f} the floor "
+                f"({r['covered_px']:,} px)")
 
     j = results["jit"]
     add("")
@@ -1192,6 +1285,12 @@ def format_markdown(results: dict) -> str:
     if "median_ms" in e:
         add(f"End to end, warm: `{e['command']}` ({e['scene']}) takes **{e['median_ms'] / 1e3:.2f} s** "
             f"wall time, process start to file written.")
+    f = results.get("floor", {})
+    if "floor_ms" in f:
+        add(f"Memory floor at {f['size'][0]}×{f['size'][1]}: writing every pixel's colour and depth "
+            f"once takes **{f['floor_ms']:.2f} ms**; a full-screen quad takes " + ", ".join(
+                f"{r['median_ms']:.2f} ms {r['mode']} (×{r['over_floor']:.1f})" for r in f["modes"])
+            + ".")
     npy = results.get("peers", {}).get("numpy", {})
     if npy.get("available"):
         parts = ", ".join(f"{c['mode']} {c['numpy']['median_ms']:.0f} ms vs "
@@ -1324,6 +1423,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-e2e", action="store_true",
                    help="skip the end-to-end `rasterkern render` processes")
     p.add_argument("--no-scaling", action="store_true", help="skip the 1 -> 2 thread measurement")
+    p.add_argument("--no-floor", action="store_true",
+                   help="skip the memory floor (every 1080p pixel written once) and full-screen quad")
     p.add_argument("--no-chart", action="store_true", help="write no PNG (no matplotlib needed)")
 
 
@@ -1340,7 +1441,8 @@ def _nonnegative_int(text: str) -> int:
 def config_from_args(args) -> BenchConfig:
     cfg = quick_config() if args.quick else full_config()
     over = {"interpolation": args.interpolation, "peers": not args.no_peers,
-            "jit": not args.no_jit, "e2e": not args.no_e2e, "scaling": not args.no_scaling}
+            "jit": not args.no_jit, "e2e": not args.no_e2e, "scaling": not args.no_scaling,
+            "floor": not args.no_floor}
     if args.modes:
         over["modes"] = parse_modes(args.modes)
     if args.sizes:

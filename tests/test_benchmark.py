@@ -45,6 +45,22 @@ def quick_run(tmp_path_factory):
     return status, out
 
 
+def test_quick_bench_measures_the_memory_floor_and_a_full_screen_quad(quick_run):
+    status, out = quick_run
+    assert status == 0
+    floor = _strict_json(out / "bench.json")["floor"]
+    w, h = floor["size"]
+    assert (w, h) == bm.FLOOR_SIZE
+    assert _finite_positive(floor["floor_ms"])
+    assert floor["floor_bytes"] == w * h * 16  # float32 RGB and depth
+    assert [r["mode"] for r in floor["modes"]] == list(bm.FLOOR_MODES)
+    for r in floor["modes"]:
+        assert r["covered_px"] == w * h, "the quad covers every pixel"
+        assert _finite_positive(r["median_ms"])
+        assert abs(r["over_floor"] - r["median_ms"] / floor["floor_ms"]) < 1e-9
+    assert "Memory floor" in (out / "bench.md").read_text(encoding="utf-8")
+
+
 def test_quick_bench_writes_json_with_the_expected_structure(quick_run):
     status, out = quick_run
     assert status == 0
