@@ -4,19 +4,39 @@ method), optionally kept hard across edges sharper than a crease angle."""
 from __future__ import annotations
 
 import numpy as np
-import trimesh
+
+
+def _unit_rows(a: np.ndarray) -> np.ndarray:
+    """Rows of ``a`` scaled to unit length; zero rows stay zero."""
+    length = np.sqrt(np.einsum("ij,ij->i", a, a))
+    out = np.zeros_like(a)
+    ok = length > 0.0
+    out[ok] = a[ok] / length[ok, None]
+    return out
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(V, 3) unit vertex normals, each the angle-weighted mean of its faces' normals.
+    """(V, 3) unit vertex normals, each the mean of its faces' unit normals weighted by the
+    face's angle at that vertex (trimesh's method, in numpy: no trimesh import needed).
 
     Args:
         vertices: (V, 3) float positions.
         faces: (F, 3) int indices, counter-clockwise.
     A vertex used by no face gets a zero normal (the kernels never read it).
     """
-    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
-    return np.asarray(mesh.vertex_normals, dtype=np.float64)
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    tri = v[f]                                   # (F, 3 corners, 3)
+    face_n = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    weighted = np.zeros((len(v), 3))
+    for k in range(3):
+        e1 = _unit_rows(tri[:, (k + 1) % 3] - tri[:, k])
+        e2 = _unit_rows(tri[:, (k + 2) % 3] - tri[:, k])
+        angle = np.arccos(np.clip(np.einsum("ij,ij->i", e1, e2), -1.0, 1.0))
+        for axis in range(3):
+            weighted[:, axis] += np.bincount(f[:, k], weights=face_n[:, axis] * angle,
+                                             minlength=len(v))
+    return _unit_rows(weighted)
 
 
 def crease_split(vertices: np.ndarray, faces: np.ndarray, crease_angle: float):
@@ -26,6 +46,7 @@ def crease_split(vertices: np.ndarray, faces: np.ndarray, crease_angle: float):
     Returns ``(vertices (V', 3), faces (F, 3), normals (V', 3))`` with the faces in their
     original order (so face ids still refer to the input faces).
     """
+    import trimesh
     mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False, validate=False)
     smooth = trimesh.graph.smooth_shade(mesh, angle=np.radians(crease_angle), facet_minarea=None)
     components = smooth.metadata.get("original_components")

@@ -5,6 +5,7 @@ over vertices, triangles or pixels is a Numba kernel that takes whole arrays.
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from dataclasses import dataclass, field
@@ -482,11 +483,9 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None)
         check_shading(shading)
     if material is not None and not isinstance(material, Material):
         raise TypeError(f"material must be an rk.Material, got {material!r}")
-    try:
-        import trimesh
-        is_tscene = isinstance(scene, trimesh.Scene)
-    except ImportError:  # pragma: no cover
-        is_tscene = False
+    # an object can only be a trimesh.Scene if trimesh is imported already: don't import it
+    trimesh = sys.modules.get("trimesh")
+    is_tscene = trimesh is not None and isinstance(scene, trimesh.Scene)
     if shader is not None:
         from dataclasses import replace
         from .shader_kernels import check_shader

@@ -8,6 +8,7 @@ material, a shading algorithm and a transform.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Iterable, Sequence, Union
 
@@ -243,10 +244,8 @@ def as_mesh(obj) -> Mesh:
     """Accept an ``rk.Mesh``, a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair."""
     if isinstance(obj, Mesh):
         return obj
-    try:
-        import trimesh
-    except ImportError:  # pragma: no cover - trimesh is a dependency
-        trimesh = None
+    # an object can only be a trimesh.Trimesh if trimesh is imported already: don't import it
+    trimesh = sys.modules.get("trimesh")
     if trimesh is not None and isinstance(obj, trimesh.Trimesh):
         return Mesh.from_trimesh(obj)
     if isinstance(obj, (tuple, list)) and len(obj) in (2, 3):

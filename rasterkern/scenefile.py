@@ -278,6 +278,12 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
     """(Mesh, node transform, node name) for each triangle mesh a file holds."""
     if not path.is_file():
         ctx.fail(key, f"mesh file {str(path)!r} not found")
+    if path.suffix.lower() == ".obj":
+        from .objfile import read_simple_obj
+        simple = ctx.call(lambda: read_simple_obj(path), key)
+        if simple is not None:  # positions and triangles only: no need for trimesh
+            v, f = simple
+            return [(ctx.call(lambda: Mesh(v, f, crease_angle=crease), key), np.eye(4), "")]
     import trimesh
     try:
         loaded = trimesh.load(str(path), process=False)

@@ -1,0 +1,75 @@
+"""The fast OBJ reader and the numpy vertex normals, against trimesh (the independent reader and
+normal computation they replace on the simple files)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from rasterkern.normals import vertex_normals
+from rasterkern.objfile import read_simple_obj
+
+MESH_DIR = Path(__file__).resolve().parents[2] / "shared" / "meshes"
+SIMPLE = ("stanford-bunny", "fandisk", "teapot", "cow")
+
+
+def _trimesh(path):
+    return trimesh.load(str(path), process=False, force="mesh")
+
+
+@pytest.mark.parametrize("name", SIMPLE)
+def test_simple_obj_files_read_as_trimesh_reads_them(name):
+    path = MESH_DIR / f"{name}.obj"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    got = read_simple_obj(path)
+    assert got is not None, "a positions-and-triangles file"
+    v, f = got
+    ref = _trimesh(path)
+    np.testing.assert_array_equal(v, np.asarray(ref.vertices))
+    np.testing.assert_array_equal(f, np.asarray(ref.faces))
+
+
+@pytest.mark.parametrize("name", SIMPLE + ("spot",))
+def test_vertex_normals_match_trimesh(name):
+    path = MESH_DIR / f"{name}.obj"
+    if not path.is_file():
+        pytest.skip(f"{path} not present")
+    ref = _trimesh(path)
+    n = vertex_normals(ref.vertices, ref.faces)
+    np.testing.assert_allclose(n, np.asarray(ref.vertex_normals), rtol=0, atol=1e-12)
+
+
+def test_richer_files_are_left_to_trimesh(tmp_path):
+    cases = {
+        "uv": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",
+        "normals": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",
+        "quad": "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
+        "negative": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",
+        "colours": "v 0 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n",
+        "line": "v 0 0 0\nv 1 0 0\nl 1 2\n",
+        "out_of_range": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
+        "zero_index": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n",
+        "no_faces": "v 0 0 0\nv 1 0 0\n",
+        "not_a_number": "v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+    }
+    for name, text in cases.items():
+        path = tmp_path / f"{name}.obj"
+        path.write_text(text)
+        assert read_simple_obj(path) is None, name
+
+
+def test_comments_groups_and_unused_vertices(tmp_path):
+    path = tmp_path / "m.obj"
+    path.write_text("# made by hand\nmtllib m.mtl\no thing\ng part\ns 1\nusemtl red\n"
+                    "v 9 9 9\nv 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\n\n"
+                    "f 2 3 4\nf 2 4 5\n")
+    v, f = read_simple_obj(path)
+    # the unused first vertex is dropped and the faces renumbered, as trimesh does
+    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+    np.testing.assert_array_equal(f, [[0, 1, 2], [0, 2, 3]])
+    ref = _trimesh(path)
+    np.testing.assert_array_equal(v[f], np.asarray(ref.vertices)[np.asarray(ref.faces)])
