@@ -5,14 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-
-def _unit_rows(a: np.ndarray) -> np.ndarray:
-    """Rows of ``a`` scaled to unit length; zero rows stay zero."""
-    length = np.sqrt(np.einsum("ij,ij->i", a, a))
-    out = np.zeros_like(a)
-    ok = length > 0.0
-    out[ok] = a[ok] / length[ok, None]
-    return out
+from .scene import _unit_or_zero
 
 
 def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -27,16 +20,16 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
     tri = v[f]                                   # (F, 3 corners, 3)
-    face_n = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    face_n = _unit_or_zero(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
     weighted = np.zeros((len(v), 3))
     for k in range(3):
-        e1 = _unit_rows(tri[:, (k + 1) % 3] - tri[:, k])
-        e2 = _unit_rows(tri[:, (k + 2) % 3] - tri[:, k])
+        e1 = _unit_or_zero(tri[:, (k + 1) % 3] - tri[:, k])
+        e2 = _unit_or_zero(tri[:, (k + 2) % 3] - tri[:, k])
         angle = np.arccos(np.clip(np.einsum("ij,ij->i", e1, e2), -1.0, 1.0))
         for axis in range(3):
             weighted[:, axis] += np.bincount(f[:, k], weights=face_n[:, axis] * angle,
                                              minlength=len(v))
-    return _unit_rows(weighted)
+    return _unit_or_zero(weighted)
 
 
 def crease_split(vertices: np.ndarray, faces: np.ndarray, crease_angle: float):
