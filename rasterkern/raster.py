@@ -278,6 +278,16 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _renormalised(mx, my, mz):
+    """Phong's interpolated normal made unit length again; one shorter than _MIN_NORMAL (the
+    face normal stored in its place is unit length already, a zero one has no direction) is
+    returned as it is."""
+    len2 = mx * mx + my * my + mz * mz
+    inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
+    return mx * inv, my * inv, mz * inv
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, color, face_id,
                     gbuf, gface, gspan, rowwork):
     """Shade the band's G-buffer pixels still showing the face that stored them (a nearer
@@ -319,14 +329,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
             gy = gb[1, lo:end]
             gz = gb[2, lo:end]
             for x in range(end - lo):
-                mx = gx[x]
-                my = gy[x]
-                mz = gz[x]
-                len2 = mx * mx + my * my + mz * mz
-                inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
-                gx[x] = mx * inv
-                gy[x] = my * inv
-                gz[x] = mz * inv
+                gx[x], gy[x], gz[x] = _renormalised(gx[x], gy[x], gz[x])
             out = rowwork[10:13]
             shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
@@ -356,17 +359,13 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                 gf[x] = -1
                 if fid != frow[x]:
                     continue
-                mx = gb[0, x]
-                my = gb[1, x]
-                mz = gb[2, x]
-                len2 = mx * mx + my * my + mz * mz
-                inv = _ONE / math.sqrt(len2) if len2 > _MIN_NORMAL2 else _ONE
+                ux, uy, uz = _renormalised(gb[0, x], gb[1, x], gb[2, x])
                 wx = gb[3, x]
                 wy = gb[4, x]
                 wz = gb[5, x]
                 vx, vy, vz = view_vector(wx, wy, wz, view)
-                r, g, b = pixel_shader((mx * inv, my * inv, mz * inv), (wx, wy, wz),
-                                       (vx, vy, vz), lights, material, camera)
+                r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
+                                       lights, material, camera)
                 crow[x, 0] = r
                 crow[x, 1] = g
                 crow[x, 2] = b
