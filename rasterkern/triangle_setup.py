@@ -229,23 +229,22 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
                     shade_rows(points, 0, k, lights, material, view, work, colors)
             k = 0
             for f in range(f0, f1):
-                if counts[f] != 0:
-                    shaded = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
-                                              cull) != 0
-                    kk = k if shaded else 0
-                    _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world,
-                                normals, intensity_front, intensity_back, face_color, width,
-                                height, guard, cull, ortho, perspective_interp, lights, material,
-                                view, (shaded, colors[0, kk], colors[1, kk], colors[2, kk]),
-                                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
-                    if shaded:
-                        k += 1
+                # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
+                # _setup_face takes it exactly when f is such a face
+                if counts[f] != 0 and _setup_face(
+                        f, mode, face_choice, faces, offsets, clip, screen, codes, world,
+                        normals, intensity_front, intensity_back, face_color, width, height,
+                        guard, cull, ortho, perspective_interp, lights, material, view,
+                        (colors[0, k], colors[1, k], colors[2, k]),
+                        tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                    k += 1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
     """For a drawn, unclipped face set up for flat shading: its facing (1 front, -1 back);
-    0 for any other face (its flat colour, if any, is computed on its own)."""
+    0 for any other face (its flat colour, if any, is computed on its own). The faces it
+    gives a facing are those :func:`_setup_face` takes a row-shaded colour for."""
     if counts[f] == 0:
         return 0
     m = mode if mode != AUTO else np.int64(face_choice[f])
@@ -267,8 +266,9 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
                 perspective_interp, lights, material, view, flat,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
-    (known, r, g, b): when known, (r, g, b) is the face's flat colour, already computed.
-    (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
+    (r, g, b), the flat colour the block's pre-pass computed for f if f is an unclipped,
+    front- or back-facing flat face (see :func:`_row_flat_facing`); returns whether it was
+    used. (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a = faces[f, 0]
     b = faces[f, 1]
@@ -285,8 +285,9 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
         yc = screen[c, 1]
         area2 = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
         facing = _facing(area2, cull)
-        if flat[0]:
-            fr, fg, fb = flat[1], flat[2], flat[3]
+        row_shaded = m == FLAT and facing != 0
+        if row_shaded:
+            fr, fg, fb = flat[0], flat[1], flat[2]
         else:
             fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
                                      lights, material, view)
@@ -298,11 +299,12 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
                         ortho, perspective_interp, world, normals, intensity_front,
                         intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                         tri_planes)
-    else:
-        _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
-                       intensity_front, intensity_back, face_color, width, height, guard,
-                       cull, ortho, perspective_interp, lights, material, view,
-                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+        return row_shaded
+    _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
+                   intensity_front, intensity_back, face_color, width, height, guard,
+                   cull, ortho, perspective_interp, lights, material, view,
+                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+    return False
 
 
 @njit(cache=True, error_model="numpy", inline="always")
