@@ -70,6 +70,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .reflection import _SQUARING_BITS
 from .triangle_setup import FACE_BLOCK, FACE_GROUPS
 
 DEFAULT_TAU = 0.5 / 255.0
@@ -96,62 +97,103 @@ _EDGE_ON = 1e-4
 _THIRD = 1.0 / 3.0
 
 
+# classify_faces works on a block of faces at a time, one column of its scratch per drawn face
+# and one row per quantity, so that each step is a loop over the block that LLVM vectorises
+# (straight-line code, selects instead of branches, the lights in the outer loop).
+_S_POS = 0        # 9 rows: corners a, b, c (x, y, z), float64
+_S_NRM = 9        # 9 rows: vertex normals a, b, c as stored, then turned to the side seen
+_S_C = 18         # 3 rows: centroid
+_S_R = 21         # radius of the ball about the centroid holding the triangle
+_S_F = 22         # 3 rows: unit face normal, turned to the eye
+_S_V = 25         # 3 rows: unit direction to the eye at the centroid
+_S_M = 28         # 3 rows: the axis of the normals' cone
+_S_COS_N = 31     # cos and sin of the cone's half-angle, 1/cos
+_S_SIN_N = 32
+_S_INV_COS_N = 33
+_S_SPREAD_N = 34  # the vertex normals' largest distance from their mean
+_S_TILT = 35      # bound on |N·h| for h in the triangle's plane
+_S_C_NE = 36      # cos, sin of 2·theta_n + theta_eye and whether it is below pi
+_S_S_NE = 37
+_S_OK_NE = 38
+_S_BAD = 39       # 1 where the bound does not cover the face (it stays Phong)
+_S_ACC = 40       # 16 rows: Phong's bracket lo rgb, hi rgb; flat's lo rgb, hi rgb; Gouraud's
+#                   bound rgb; the specular peak
+_S_FACE = 56      # the face index
+CLASSIFY_ROWS = 57
+
+
+# Row r of a group's scratch is s[r * _B : (r + 1) * _B]: a constant row length lets LLVM see
+# that the rows a loop writes never overlap those it reads (with a row stride known only at
+# run time it would not vectorise the loops).
+_B = FACE_BLOCK
+
+
+def classify_scratch() -> np.ndarray:
+    """The work space :func:`classify_faces` takes: (FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK)
+    float64 (its contents on entry do not matter)."""
+    return np.empty((FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK), np.float64)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _unit(x, y, z):
-    """(x, y, z) / length, the length and its inverse (zeros for the zero vector)."""
+    """(x, y, z) / length, the length and its inverse (zeros for the zero vector); selects,
+    no branch."""
     length = math.sqrt(x * x + y * y + z * z)
-    if length > 0.0:
-        inv = 1.0 / length
-        return x * inv, y * inv, z * inv, length, inv
-    return 0.0, 0.0, 0.0, 0.0, 0.0
+    inv = 1.0 / length if length > 0.0 else 0.0
+    return x * inv, y * inv, z * inv, length, inv
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _sq(x):
+    return x * x
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _add_angles(ca, sa, cb, sb):
     """(cos, sin) of a + b for angles a, b in [0, pi] given by (cos, sin), sin >= 0; and False
-    when a + b exceeds pi (then the caller treats the spread as the whole circle)."""
-    if cb < -ca:
-        return -1.0, 0.0, False
-    return ca * cb - sa * sb, max(sa * cb + ca * sb, 0.0), True
+    when a + b exceeds pi (then the caller treats the spread as the whole circle; cos, sin are
+    then -1, 0)."""
+    ok = cb >= -ca
+    c = ca * cb - sa * sb
+    s = max(sa * cb + ca * sb, 0.0)
+    return (c if ok else -1.0), (s if ok else 0.0), ok
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _cos_bracket(c0, s0, cs, ss, ok):
     """[min, max] of cos(a) for a in [a0 - s, a0 + s] clipped to [0, pi]; a0 and s given by
     (cos, sin); ``ok`` False means s >= pi (any angle)."""
-    if not ok:
-        return -1.0, 1.0
     # a0 - s <= 0  <=>  s >= a0  <=>  cos s <= cos a0
     hi = 1.0 if cs <= c0 else c0 * cs + s0 * ss
     # a0 + s >= pi  <=>  s >= pi - a0  <=>  cos s <= -cos a0
     lo = -1.0 if cs <= -c0 else c0 * cs - s0 * ss
-    return max(lo, -1.0), min(hi, 1.0)
+    lo = max(lo, -1.0)
+    hi = min(hi, 1.0)
+    return (lo if ok else -1.0), (hi if ok else 1.0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _power(x, n, whole):
-    """max(x, 0)^n with 0^0 = 1, as the model has it; by repeated squaring when ``whole`` >= 0
-    is n as a whole number (float64: relative rounding ~2·n·1e-16, far below the float32
-    kernels')."""
-    if n == 0.0:
-        return 1.0
-    if x <= 0.0:
-        return 0.0
-    x = min(x, 1.0)
-    if whole < 0.0:
-        return x ** n
-    k = np.int64(whole)
-    result = 1.0
-    while k > 0:
-        if k & 1:
-            result *= x
-        x *= x
-        k >>= 1
-    return result
+def _power(x, n, k, use_pow):
+    """max(x, 0)^n with 0^0 = 1, as the model has it (x clamped to 1): ``x ** n`` when
+    ``use_pow``, else by repeated squaring with k = n as a whole number up to
+    MAX_SQUARING_EXPONENT (float64: relative rounding ~2·n·1e-16, far below the float32
+    kernels'). Straight-line, so a loop of it vectorises."""
+    xc = min(x, 1.0) if x > 0.0 else 0.0
+    if use_pow:
+        p = xc ** n
+    else:
+        p = 1.0
+        base = xc
+        for bit in range(_SQUARING_BITS):
+            if (k >> bit) & 1:
+                p = p * base
+            base = base * base if (k >> (bit + 1)) != 0 else base
+    p = p if x > 0.0 else 0.0
+    return p if n != 0.0 else 1.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def classify_faces(faces, counts, world, normals, lights, material, view, tau, choice):
+def classify_faces(faces, counts, world, normals, lights, material, view, tau, scratch, choice):
     """Pick flat, Gouraud or Phong for every face that reaches the raster (counts[f] > 0).
 
     The arithmetic is float64 on purpose (a bound, not a pixel value; see the module doc).
@@ -161,13 +203,51 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, c
         world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit world normals.
         lights, material, view: packed reflection-model inputs (see reflection.py).
         tau: the tolerance, in intensity units (full intensity = 1).
+        scratch: (FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK) float64 work space
+            (:func:`classify_scratch`).
     Outputs:
         choice: (F,) int8 CHOSE_FLAT / CHOSE_GOURAUD / CHOSE_PHONG (0 for faces not drawn).
+
+    Faces go to the threads in blocks dealt round-robin, as in setup. A block's drawn faces
+    are gathered into the columns of its group's scratch, and each quantity of the bound is
+    then computed for all of them in one loop (per light for the light's terms).
     """
+    nf = faces.shape[0]
+    n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
+    whole = np.float64(material[13])
+    use_pow = whole < 0.0
+    for grp in prange(FACE_GROUPS):
+        s = scratch[grp]
+        for blk in range(grp, n_blocks, FACE_GROUPS):
+            f0 = blk * FACE_BLOCK
+            f1 = min(nf, f0 + FACE_BLOCK)
+            k = 0
+            for f in range(f0, f1):
+                choice[f] = 0
+                if counts[f] == 0:
+                    continue
+                for v in range(3):
+                    p = faces[f, v]
+                    for ax in range(3):
+                        s[(_S_POS + 3 * v + ax) * _B + k] = world[p, ax]
+                        s[(_S_NRM + 3 * v + ax) * _B + k] = normals[p, ax]
+                s[_S_FACE * _B + k] = f
+                k += 1
+            if k == 0:
+                continue
+            if use_pow:
+                _classify_block(s, k, lights, material, view, tau, True, choice)
+            else:
+                _classify_block(s, k, lights, material, view, tau, False, choice)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
+    """The choice for the k faces gathered in the columns of ``s`` (see classify_faces)."""
     kd = np.float64(material[1])
     ks = np.float64(material[2])
     n_exp = np.float64(material[3])
-    n_whole = np.float64(material[13])
+    n_whole = np.int64(max(np.float64(material[13]), 0.0))
     kdc_r = kd * np.float64(material[4])
     kdc_g = kd * np.float64(material[5])
     kdc_b = kd * np.float64(material[6])
@@ -178,140 +258,208 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, c
                                                      abs(np.float64(material[12]))))
     glossy = kss_r != 0.0 or kss_g != 0.0 or kss_b != 0.0
     ortho = view[3] != 0.0
-    nf = faces.shape[0]
-    n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
-    for grp in prange(FACE_GROUPS):  # faces dealt round-robin in blocks, as in setup
-        for blk in range(grp, n_blocks, FACE_GROUPS):
-            for f in range(blk * FACE_BLOCK, min(nf, (blk + 1) * FACE_BLOCK)):
-                _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks,
-                               n_exp, n_whole, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b, ambient,
-                               glossy, ortho, choice)
+    ovx, ovy, ovz, _, _ = _unit(np.float64(view[0]), np.float64(view[1]), np.float64(view[2]))
+    ex = np.float64(view[0])
+    ey = np.float64(view[1])
+    ez = np.float64(view[2])
+    _block_geometry(s, k, ortho, ovx, ovy, ovz, ex, ey, ez)
+    for i in range(lights.shape[0]):
+        point = lights[i, 0] == 0.0
+        dlx, dly, dlz, _, _ = _unit(np.float64(lights[i, 1]), np.float64(lights[i, 2]),
+                                    np.float64(lights[i, 3]))
+        _block_light(s, k, i == 0, point, np.float64(lights[i, 1]), np.float64(lights[i, 2]),
+                     np.float64(lights[i, 3]), dlx, dly, dlz, np.float64(lights[i, 4]),
+                     np.float64(lights[i, 5]), np.float64(lights[i, 6]), glossy, n_exp,
+                     n_whole, use_pow, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b)
+    if lights.shape[0] == 0:
+        for j in range(k):
+            for c in range(16):
+                s[(_S_ACC + c) * _B + j] = 0.0
+    for j in range(k):
+        f = np.int64(s[_S_FACE * _B + j])
+        lo_r = s[(_S_ACC + 0) * _B + j]
+        lo_g = s[(_S_ACC + 1) * _B + j]
+        lo_b = s[(_S_ACC + 2) * _B + j]
+        hi_r = s[(_S_ACC + 3) * _B + j]
+        hi_g = s[(_S_ACC + 4) * _B + j]
+        hi_b = s[(_S_ACC + 5) * _B + j]
+        flo_r = s[(_S_ACC + 6) * _B + j]
+        flo_g = s[(_S_ACC + 7) * _B + j]
+        flo_b = s[(_S_ACC + 8) * _B + j]
+        fhi_r = s[(_S_ACC + 9) * _B + j]
+        fhi_g = s[(_S_ACC + 10) * _B + j]
+        fhi_b = s[(_S_ACC + 11) * _B + j]
+        # flat: its value against every value Phong can take
+        flat_r = max(fhi_r - lo_r, hi_r - flo_r)
+        flat_g = max(fhi_g - lo_g, hi_g - flo_g)
+        flat_b = max(fhi_b - lo_b, hi_b - flo_b)
+        top = ambient + max(max(hi_r, fhi_r), max(max(hi_g, fhi_g), max(hi_b, fhi_b)))
+        limit = tau - (2.0 * FLOAT32_ALLOWANCE * max(1.0, top)
+                       + POW_ALLOWANCE * n_exp * s[(_S_ACC + 15) * _B + j])
+        gour = max(s[(_S_ACC + 12) * _B + j], max(s[(_S_ACC + 13) * _B + j], s[(_S_ACC + 14) * _B + j]))
+        if s[_S_BAD * _B + j] != 0.0:
+            choice[f] = CHOSE_PHONG
+        elif max(flat_r, max(flat_g, flat_b)) < limit:
+            choice[f] = CHOSE_FLAT
+        elif gour < limit:
+            choice[f] = CHOSE_GOURAUD
+        else:
+            choice[f] = CHOSE_PHONG
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks, n_exp, n_whole,
-                   kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b, ambient, glossy, ortho, choice):
-    """The choice for face f (see :func:`classify_faces`); returns early to leave Phong."""
-    choice[f] = 0
-    if counts[f] == 0:
-        return
-    choice[f] = CHOSE_PHONG
-    a = faces[f, 0]
-    b = faces[f, 1]
-    c = faces[f, 2]
-    ax = np.float64(world[a, 0])
-    ay = np.float64(world[a, 1])
-    az = np.float64(world[a, 2])
-    bx = np.float64(world[b, 0])
-    by = np.float64(world[b, 1])
-    bz = np.float64(world[b, 2])
-    qx = np.float64(world[c, 0])
-    qy = np.float64(world[c, 1])
-    qz = np.float64(world[c, 2])
-    cx = (ax + bx + qx) * _THIRD
-    cy = (ay + by + qy) * _THIRD
-    cz = (az + bz + qz) * _THIRD
-    r = math.sqrt(max((ax - cx) ** 2 + (ay - cy) ** 2 + (az - cz) ** 2,
-                      max((bx - cx) ** 2 + (by - cy) ** 2 + (bz - cz) ** 2,
-                          (qx - cx) ** 2 + (qy - cy) ** 2 + (qz - cz) ** 2)))
-    fx, fy, fz, flen, _ = _unit((by - ay) * (qz - az) - (bz - az) * (qy - ay),
-                                (bz - az) * (qx - ax) - (bx - ax) * (qz - az),
-                                (bx - ax) * (qy - ay) - (by - ay) * (qx - ax))
-    if flen == 0.0:
-        return
-    # the view direction at the centroid, its spread over the triangle, the side seen
-    if ortho:
-        vx, vy, vz, _, _ = _unit(np.float64(view[0]), np.float64(view[1]), np.float64(view[2]))
-        cos_e = 1.0
-        sin_e = 0.0
-    else:
-        vx, vy, vz, dist_eye, inv_eye = _unit(view[0] - cx, view[1] - cy, view[2] - cz)
-        if dist_eye <= r:
-            return
-        sin_e = r * inv_eye
-        cos_e = math.sqrt(1.0 - sin_e * sin_e)
-    fv = fx * vx + fy * vy + fz * vz
-    if abs(fv) < _EDGE_ON:
-        return
-    sign = 1.0
-    if fv < 0.0:
-        fx = -fx
-        fy = -fy
-        fz = -fz
-        sign = -1.0
-    nax = sign * np.float64(normals[a, 0])
-    nay = sign * np.float64(normals[a, 1])
-    naz = sign * np.float64(normals[a, 2])
-    nbx = sign * np.float64(normals[b, 0])
-    nby = sign * np.float64(normals[b, 1])
-    nbz = sign * np.float64(normals[b, 2])
-    ncx = sign * np.float64(normals[c, 0])
-    ncy = sign * np.float64(normals[c, 1])
-    ncz = sign * np.float64(normals[c, 2])
-    # the cone of the vertex normals (Phong's and Gouraud's normals): axis m, cos of the
-    # half-angle cos_n; |M| >= cos_n for every interpolated M
-    gx = (nax + nbx + ncx) * _THIRD
-    gy = (nay + nby + ncy) * _THIRD
-    gz = (naz + nbz + ncz) * _THIRD
-    mx, my, mz, mlen, _ = _unit(gx, gy, gz)
-    if mlen == 0.0:
-        return
-    cos_n = min(mx * nax + my * nay + mz * naz,
-                min(mx * nbx + my * nby + mz * nbz, mx * ncx + my * ncy + mz * ncz))
-    if cos_n <= 0.0:
-        return
-    sin_n = math.sqrt(max(1.0 - cos_n * cos_n, 0.0))
-    inv_cos_n = 1.0 / cos_n
-    renorm = 1.0 - cos_n
-    # the vertex normals' largest distance from their mean: sum_i mu_i |n_i - M|² is at
-    # most its square for any weights
-    spread_n = math.sqrt(max((nax - gx) ** 2 + (nay - gy) ** 2 + (naz - gz) ** 2,
-                             max((nbx - gx) ** 2 + (nby - gy) ** 2 + (nbz - gz) ** 2,
-                                 (ncx - gx) ** 2 + (ncy - gy) ** 2 + (ncz - gz) ** 2)))
-    # |N·h| for h in the triangle's plane: N is within theta_n + angle(m, f) of f
-    c_mf = min(max(mx * fx + my * fy + mz * fz, -1.0), 1.0)
-    c_t, s_t, ok_t = _add_angles(cos_n, sin_n, c_mf, math.sqrt(max(1.0 - c_mf * c_mf, 0.0)))
-    tilt = s_t if (ok_t and c_t >= 0.0) else 1.0
-    # R turns by twice the normal's angle: 2 theta_n + theta_eye, the light-free part of the
-    # R·V spread
-    c2n, s2n, ok2n = _add_angles(cos_n, sin_n, cos_n, sin_n)
-    c_ne, s_ne, ok_ne = _add_angles(c2n, s2n, cos_e, sin_e)
-    ok_ne = ok_ne and ok2n
-    # per channel: Phong's bracket [lo, hi], flat's value(s) [flo, fhi], Gouraud's bound
-    lo_r = 0.0
-    lo_g = 0.0
-    lo_b = 0.0
-    hi_r = 0.0
-    hi_g = 0.0
-    hi_b = 0.0
-    flo_r = 0.0
-    flo_g = 0.0
-    flo_b = 0.0
-    fhi_r = 0.0
-    fhi_g = 0.0
-    fhi_b = 0.0
-    gour_r = 0.0
-    gour_g = 0.0
-    gour_b = 0.0
-    spec_peak = 0.0
-    near_light = False
-    for i in range(lights.shape[0]):
-        if lights[i, 0] == 0.0:
-            lx, ly, lz, dist, inv_dist = _unit(lights[i, 1] - cx, lights[i, 2] - cy,
-                                               lights[i, 3] - cz)
-            if dist <= r * (1.0 + 1e-9):
-                near_light = True
-                break
-            sin_l = r * inv_dist
-            cos_l = math.sqrt(1.0 - sin_l * sin_l)
-            chord_l = math.sqrt(2.0 * (1.0 - cos_l))  # |L(p) - L(c)| <= 2 sin(theta_l / 2)
+def _block_geometry(s, k, ortho, ovx, ovy, ovz, ex, ey, ez):
+    """The light-free part of the bound for the block's k faces: centroid, radius, face normal
+    and view direction (and the side seen), the normals' cone and the spreads it gives."""
+    for j in range(k):
+        ax = s[(_S_POS + 0) * _B + j]
+        ay = s[(_S_POS + 1) * _B + j]
+        az = s[(_S_POS + 2) * _B + j]
+        bx = s[(_S_POS + 3) * _B + j]
+        by = s[(_S_POS + 4) * _B + j]
+        bz = s[(_S_POS + 5) * _B + j]
+        qx = s[(_S_POS + 6) * _B + j]
+        qy = s[(_S_POS + 7) * _B + j]
+        qz = s[(_S_POS + 8) * _B + j]
+        cx = (ax + bx + qx) * _THIRD
+        cy = (ay + by + qy) * _THIRD
+        cz = (az + bz + qz) * _THIRD
+        r = math.sqrt(max(_sq(ax - cx) + _sq(ay - cy) + _sq(az - cz),
+                          max(_sq(bx - cx) + _sq(by - cy) + _sq(bz - cz),
+                              _sq(qx - cx) + _sq(qy - cy) + _sq(qz - cz))))
+        fx, fy, fz, flen, _ = _unit((by - ay) * (qz - az) - (bz - az) * (qy - ay),
+                                    (bz - az) * (qx - ax) - (bx - ax) * (qz - az),
+                                    (bx - ax) * (qy - ay) - (by - ay) * (qx - ax))
+        # the view direction at the centroid, its spread over the triangle, the side seen
+        if ortho:
+            vx = ovx
+            vy = ovy
+            vz = ovz
+            cos_e = 1.0
+            sin_e = 0.0
+            eye_clear = True
         else:
-            lx, ly, lz, _, _ = _unit(np.float64(lights[i, 1]), np.float64(lights[i, 2]),
-                                     np.float64(lights[i, 3]))
+            vx, vy, vz, dist_eye, inv_eye = _unit(ex - cx, ey - cy, ez - cz)
+            eye_clear = dist_eye > r
+            sin_e = r * inv_eye
+            cos_e = math.sqrt(max(1.0 - sin_e * sin_e, 0.0))
+        fv = fx * vx + fy * vy + fz * vz
+        sign = -1.0 if fv < 0.0 else 1.0
+        fx = sign * fx
+        fy = sign * fy
+        fz = sign * fz
+        nax = sign * s[(_S_NRM + 0) * _B + j]
+        nay = sign * s[(_S_NRM + 1) * _B + j]
+        naz = sign * s[(_S_NRM + 2) * _B + j]
+        nbx = sign * s[(_S_NRM + 3) * _B + j]
+        nby = sign * s[(_S_NRM + 4) * _B + j]
+        nbz = sign * s[(_S_NRM + 5) * _B + j]
+        ncx = sign * s[(_S_NRM + 6) * _B + j]
+        ncy = sign * s[(_S_NRM + 7) * _B + j]
+        ncz = sign * s[(_S_NRM + 8) * _B + j]
+        # the cone of the vertex normals (Phong's and Gouraud's normals): axis m, cos of the
+        # half-angle cos_n; |M| >= cos_n for every interpolated M
+        gx = (nax + nbx + ncx) * _THIRD
+        gy = (nay + nby + ncy) * _THIRD
+        gz = (naz + nbz + ncz) * _THIRD
+        mx, my, mz, mlen, _ = _unit(gx, gy, gz)
+        cos_n = min(mx * nax + my * nay + mz * naz,
+                    min(mx * nbx + my * nby + mz * nbz, mx * ncx + my * ncy + mz * ncz))
+        sin_n = math.sqrt(max(1.0 - cos_n * cos_n, 0.0))
+        # the vertex normals' largest distance from their mean: sum_i mu_i |n_i - M|² is at
+        # most its square for any weights
+        spread_n = math.sqrt(max(_sq(nax - gx) + _sq(nay - gy) + _sq(naz - gz),
+                                 max(_sq(nbx - gx) + _sq(nby - gy) + _sq(nbz - gz),
+                                     _sq(ncx - gx) + _sq(ncy - gy) + _sq(ncz - gz))))
+        # |N·h| for h in the triangle's plane: N is within theta_n + angle(m, f) of f
+        c_mf = min(max(mx * fx + my * fy + mz * fz, -1.0), 1.0)
+        c_t, s_t, ok_t = _add_angles(cos_n, sin_n, c_mf, math.sqrt(max(1.0 - c_mf * c_mf, 0.0)))
+        # R turns by twice the normal's angle: 2 theta_n + theta_eye, the light-free part of
+        # the R·V spread
+        c2n, s2n, ok2n = _add_angles(cos_n, sin_n, cos_n, sin_n)
+        c_ne, s_ne, ok_ne = _add_angles(c2n, s2n, cos_e, sin_e)
+        # not covered: a degenerate face, the eye within its ball, a face seen edge-on, normals
+        # with no mean direction or 90 degrees or more from it
+        bad = ((flen == 0.0) | (not eye_clear) | (abs(fv) < _EDGE_ON) | (mlen == 0.0)
+               | (cos_n <= 0.0))
+        s[(_S_C + 0) * _B + j] = cx
+        s[(_S_C + 1) * _B + j] = cy
+        s[(_S_C + 2) * _B + j] = cz
+        s[_S_R * _B + j] = r
+        s[(_S_F + 0) * _B + j] = fx
+        s[(_S_F + 1) * _B + j] = fy
+        s[(_S_F + 2) * _B + j] = fz
+        s[(_S_V + 0) * _B + j] = vx
+        s[(_S_V + 1) * _B + j] = vy
+        s[(_S_V + 2) * _B + j] = vz
+        s[(_S_NRM + 0) * _B + j] = nax
+        s[(_S_NRM + 1) * _B + j] = nay
+        s[(_S_NRM + 2) * _B + j] = naz
+        s[(_S_NRM + 3) * _B + j] = nbx
+        s[(_S_NRM + 4) * _B + j] = nby
+        s[(_S_NRM + 5) * _B + j] = nbz
+        s[(_S_NRM + 6) * _B + j] = ncx
+        s[(_S_NRM + 7) * _B + j] = ncy
+        s[(_S_NRM + 8) * _B + j] = ncz
+        s[(_S_M + 0) * _B + j] = mx
+        s[(_S_M + 1) * _B + j] = my
+        s[(_S_M + 2) * _B + j] = mz
+        s[_S_COS_N * _B + j] = cos_n
+        s[_S_SIN_N * _B + j] = sin_n
+        s[_S_INV_COS_N * _B + j] = 1.0 / cos_n if cos_n > 0.0 else 0.0
+        s[_S_SPREAD_N * _B + j] = spread_n
+        s[_S_TILT * _B + j] = s_t if (ok_t and c_t >= 0.0) else 1.0
+        s[_S_C_NE * _B + j] = c_ne
+        s[_S_S_NE * _B + j] = s_ne
+        s[_S_OK_NE * _B + j] = 1.0 if (ok_ne and ok2n) else 0.0
+        s[_S_BAD * _B + j] = 1.0 if bad else 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _add_to(s, row, j, first, value):
+    """Row ``row`` of the scratch, column j: set to ``value`` (``first``) or add it."""
+    i = row * _B + j
+    s[i] = value if first else s[i] + value
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _block_light(s, k, first, point, px, py, pz, dlx, dly, dlz, ir, ig, ib, glossy, n_exp,
+                 n_whole, use_pow, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b):
+    """One light's terms of the bound for the block's k faces, added to the sums in
+    s[_S_ACC:] (set, for the ``first`` light). ``point``: a point light at (px, py, pz); else
+    directional, towards the unit (dlx, dly, dlz). ir, ig, ib: its intensity."""
+    for j in range(k):
+        cx = s[(_S_C + 0) * _B + j]
+        cy = s[(_S_C + 1) * _B + j]
+        cz = s[(_S_C + 2) * _B + j]
+        r = s[_S_R * _B + j]
+        if point:
+            lx, ly, lz, dist, inv_dist = _unit(px - cx, py - cy, pz - cz)
+            near_light = dist <= r * (1.0 + 1e-9)
+            sin_l = r * inv_dist
+            cos_l = math.sqrt(max(1.0 - sin_l * sin_l, 0.0))
+            chord_l = math.sqrt(max(2.0 * (1.0 - cos_l), 0.0))  # |L(p) - L(c)| <= 2 sin(theta_l/2)
+        else:
+            lx = dlx
+            ly = dly
+            lz = dlz
             dist = 0.0
+            near_light = False
             sin_l = 0.0
             cos_l = 1.0
             chord_l = 0.0
+        mx = s[(_S_M + 0) * _B + j]
+        my = s[(_S_M + 1) * _B + j]
+        mz = s[(_S_M + 2) * _B + j]
+        cos_n = s[_S_COS_N * _B + j]
+        sin_n = s[_S_SIN_N * _B + j]
+        inv_cos_n = s[_S_INV_COS_N * _B + j]
+        fx = s[(_S_F + 0) * _B + j]
+        fy = s[(_S_F + 1) * _B + j]
+        fz = s[(_S_F + 2) * _B + j]
+        vx = s[(_S_V + 0) * _B + j]
+        vy = s[(_S_V + 1) * _B + j]
+        vz = s[(_S_V + 2) * _B + j]
         # N·L over the triangle: (A) the cone, angle(m, L(c)) +- (theta_n + theta_l) ...
         c_ml = mx * lx + my * ly + mz * lz
         s_ml = math.sqrt(max(1.0 - c_ml * c_ml, 0.0))
@@ -319,9 +467,9 @@ def _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks, 
         nl_lo, nl_hi = _cos_bracket(c_ml, s_ml, c_sp, s_sp, ok_sp)
         # ... (B) Phong's M·L(c) lies between the vertex values n_i·L(c), |M| in
         # [cos_n, 1], and L(p) within chord_l of L(c); Gouraud's n_i·L(p_i) lie in it too
-        d_a = nax * lx + nay * ly + naz * lz
-        d_b = nbx * lx + nby * ly + nbz * lz
-        d_c = ncx * lx + ncy * ly + ncz * lz
+        d_a = s[(_S_NRM + 0) * _B + j] * lx + s[(_S_NRM + 1) * _B + j] * ly + s[(_S_NRM + 2) * _B + j] * lz
+        d_b = s[(_S_NRM + 3) * _B + j] * lx + s[(_S_NRM + 4) * _B + j] * ly + s[(_S_NRM + 5) * _B + j] * lz
+        d_c = s[(_S_NRM + 6) * _B + j] * lx + s[(_S_NRM + 7) * _B + j] * ly + s[(_S_NRM + 8) * _B + j] * lz
         lo_v = min(d_a, min(d_b, d_c))
         hi_v = max(d_a, max(d_b, d_c))
         nl_lo = max(nl_lo, min(lo_v, lo_v * inv_cos_n) - chord_l)
@@ -332,77 +480,66 @@ def _classify_face(f, faces, counts, world, normals, lights, view, tau, kd, ks, 
         # specular: R·V within angle(R(m, L(c)), V(c)) +- (2 theta_n + theta_l + theta_eye)
         s_lo = 0.0
         s_hi = 0.0
-        if glossy and nl_hi > 0.0:
+        fs_lo = 0.0
+        fs_hi = 0.0
+        # flat's own value: face normal, centroid (unlit, lit, or either near MIN_NL)
+        d_f = fx * lx + fy * ly + fz * lz
+        if glossy:
             rx = 2.0 * c_ml * mx - lx
             ry = 2.0 * c_ml * my - ly
             rz = 2.0 * c_ml * mz - lz
             c_rv = min(max(rx * vx + ry * vy + rz * vz, -1.0), 1.0)
             s_rv = math.sqrt(max(1.0 - c_rv * c_rv, 0.0))
-            c_sp, s_sp, ok_sp = _add_angles(c_ne, s_ne, cos_l, sin_l)
-            rv_lo, rv_hi = _cos_bracket(c_rv, s_rv, c_sp, s_sp, ok_sp and ok_ne)
-            s_hi = _power(rv_hi, n_exp, n_whole)
-            if lit_everywhere:
-                s_lo = _power(rv_lo, n_exp, n_whole)
-        # flat's own value: face normal, centroid (unlit, lit, or either near MIN_NL)
-        d_f = fx * lx + fy * ly + fz * lz
+            c_sp, s_sp, ok_sp = _add_angles(s[_S_C_NE * _B + j], s[_S_S_NE * _B + j], cos_l, sin_l)
+            rv_lo, rv_hi = _cos_bracket(c_rv, s_rv, c_sp, s_sp,
+                                        ok_sp and s[_S_OK_NE * _B + j] != 0.0)
+            p_hi = _power(rv_hi, n_exp, n_whole, use_pow)
+            p_lo = _power(rv_lo, n_exp, n_whole, use_pow)
+            s_hi = p_hi if nl_hi > 0.0 else 0.0
+            s_lo = p_lo if (nl_hi > 0.0 and lit_everywhere) else 0.0
+            rfv = 2.0 * d_f * (fx * vx + fy * vy + fz * vz) - (lx * vx + ly * vy + lz * vz)
+            p_f = _power(rfv, n_exp, n_whole, use_pow)
+            fs_hi = p_f if d_f > 0.0 else 0.0
+            fs_lo = fs_hi if d_f > _LIT else 0.0
         fd_lo = d_f if d_f > _LIT else 0.0
         fd_hi = max(d_f, 0.0)
-        fs_lo = 0.0
-        fs_hi = 0.0
-        if glossy and d_f > 0.0:
-            rfv = 2.0 * d_f * (fx * vx + fy * vy + fz * vz) - (lx * vx + ly * vy + lz * vz)
-            fs_hi = _power(rfv, n_exp, n_whole)
-            if d_f > _LIT:
-                fs_lo = fs_hi
         # Gouraud against Phong, diffuse (see the module doc): the interpolated vertex
         # values against N·L at the pixel -- the renormalisation |N·L|(1 - |M|), for a
         # point light the interpolation of L along the triangle and the product of the two
         # spreads -- plus, where a vertex may be unlit, how far below 0 its N·L can be (the
         # clamp); or the bracket, if smaller
         nl_abs = max(abs(nl_lo), abs(nl_hi))
-        lin = nl_abs * renorm
-        if dist > 0.0:
+        lin = nl_abs * (1.0 - cos_n)
+        if point:
             # M·D²(x/|x|)[h, h] = (-2 t M·h + M·u (3t² - 1)) / |x|² for unit h in the
             # triangle's plane, u = L at a point of it, t = u·h, t² <= 1 - (f·u)²
             fu = max(abs(d_f) - chord_l, 0.0)
             t_max = math.sqrt(max(1.0 - fu * fu, 0.0))
-            curv = nl_abs * max(1.0, 2.0 - 3.0 * fu * fu) + 2.0 * t_max * tilt
-            lin += 0.5 * curv * r * r / ((dist - r) * (dist - r)) + spread_n * chord_l
-        if not lit_everywhere:
-            lin += max(chord_l - lo_v, 0.0) + 2.0 * _MIN_NL
+            curv = nl_abs * max(1.0, 2.0 - 3.0 * fu * fu) + 2.0 * t_max * s[_S_TILT * _B + j]
+            lin += (0.5 * curv * r * r / ((dist - r) * (dist - r))
+                    + s[_S_SPREAD_N * _B + j] * chord_l)
+        lin += 0.0 if lit_everywhere else max(chord_l - lo_v, 0.0) + 2.0 * _MIN_NL
         diff_err = min(lin, d_hi - d_lo)
         spec_range = s_hi - s_lo
-        ir = np.float64(lights[i, 4])
-        ig = np.float64(lights[i, 5])
-        ib = np.float64(lights[i, 6])
-        lo_r += ir * (kdc_r * d_lo + kss_r * s_lo)
-        lo_g += ig * (kdc_g * d_lo + kss_g * s_lo)
-        lo_b += ib * (kdc_b * d_lo + kss_b * s_lo)
-        hi_r += ir * (kdc_r * d_hi + kss_r * s_hi)
-        hi_g += ig * (kdc_g * d_hi + kss_g * s_hi)
-        hi_b += ib * (kdc_b * d_hi + kss_b * s_hi)
-        flo_r += ir * (kdc_r * fd_lo + kss_r * fs_lo)
-        flo_g += ig * (kdc_g * fd_lo + kss_g * fs_lo)
-        flo_b += ib * (kdc_b * fd_lo + kss_b * fs_lo)
-        fhi_r += ir * (kdc_r * fd_hi + kss_r * fs_hi)
-        fhi_g += ig * (kdc_g * fd_hi + kss_g * fs_hi)
-        fhi_b += ib * (kdc_b * fd_hi + kss_b * fs_hi)
-        gour_r += ir * (kdc_r * diff_err + kss_r * spec_range)
-        gour_g += ig * (kdc_g * diff_err + kss_g * spec_range)
-        gour_b += ib * (kdc_b * diff_err + kss_b * spec_range)
-        spec_peak += max(ir * kss_r, max(ig * kss_g, ib * kss_b)) * max(s_hi, fs_hi)
-    if near_light:
-        return
-    # flat: its value against every value Phong can take
-    flat_r = max(fhi_r - lo_r, hi_r - flo_r)
-    flat_g = max(fhi_g - lo_g, hi_g - flo_g)
-    flat_b = max(fhi_b - lo_b, hi_b - flo_b)
-    top = ambient + max(max(hi_r, fhi_r), max(max(hi_g, fhi_g), max(hi_b, fhi_b)))
-    limit = tau - (2.0 * FLOAT32_ALLOWANCE * max(1.0, top) + POW_ALLOWANCE * n_exp * spec_peak)
-    if max(flat_r, max(flat_g, flat_b)) < limit:
-        choice[f] = CHOSE_FLAT
-    elif max(gour_r, max(gour_g, gour_b)) < limit:
-        choice[f] = CHOSE_GOURAUD
+        _add_to(s, _S_ACC + 0, j, first, ir * (kdc_r * d_lo + kss_r * s_lo))
+        _add_to(s, _S_ACC + 1, j, first, ig * (kdc_g * d_lo + kss_g * s_lo))
+        _add_to(s, _S_ACC + 2, j, first, ib * (kdc_b * d_lo + kss_b * s_lo))
+        _add_to(s, _S_ACC + 3, j, first, ir * (kdc_r * d_hi + kss_r * s_hi))
+        _add_to(s, _S_ACC + 4, j, first, ig * (kdc_g * d_hi + kss_g * s_hi))
+        _add_to(s, _S_ACC + 5, j, first, ib * (kdc_b * d_hi + kss_b * s_hi))
+        _add_to(s, _S_ACC + 6, j, first, ir * (kdc_r * fd_lo + kss_r * fs_lo))
+        _add_to(s, _S_ACC + 7, j, first, ig * (kdc_g * fd_lo + kss_g * fs_lo))
+        _add_to(s, _S_ACC + 8, j, first, ib * (kdc_b * fd_lo + kss_b * fs_lo))
+        _add_to(s, _S_ACC + 9, j, first, ir * (kdc_r * fd_hi + kss_r * fs_hi))
+        _add_to(s, _S_ACC + 10, j, first, ig * (kdc_g * fd_hi + kss_g * fs_hi))
+        _add_to(s, _S_ACC + 11, j, first, ib * (kdc_b * fd_hi + kss_b * fs_hi))
+        _add_to(s, _S_ACC + 12, j, first, ir * (kdc_r * diff_err + kss_r * spec_range))
+        _add_to(s, _S_ACC + 13, j, first, ig * (kdc_g * diff_err + kss_g * spec_range))
+        _add_to(s, _S_ACC + 14, j, first, ib * (kdc_b * diff_err + kss_b * spec_range))
+        _add_to(s, _S_ACC + 15, j, first,
+                max(ir * kss_r, max(ig * kss_g, ib * kss_b)) * max(s_hi, fs_hi))
+        if near_light:
+            s[_S_BAD * _B + j] = 1.0
 
 
 def classify(scene, camera=None, *, lights=None, material=None, ambient=None, shading=None,
@@ -456,7 +593,8 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
                                       clip_matrix, world, normals, clip)
             classify_faces(mesh.faces, np.ones(nf, np.int32), world, normals, packed_lights,
-                           pack_material(obj.material, sc.ambient), view, np.float64(tau), choice)
+                           pack_material(obj.material, sc.ambient), view, np.float64(tau),
+                           classify_scratch(), choice)
         elif mode != ts.WIREFRAME:
             choice[:] = mode
         choices.append(choice)

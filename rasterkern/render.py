@@ -285,7 +285,11 @@ class Renderer:
             if mode == ts.AUTO:
                 face_choice = ws.get("face_choice", (nf,), np.int8)
                 auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
-                                    view, np.float64(tau), face_choice)
+                                    view, np.float64(tau),
+                                    ws.get("classify_scratch", (ts.FACE_GROUPS,
+                                                                auto.CLASSIFY_ROWS * ts.FACE_BLOCK),
+                                           np.float64),
+                                    face_choice)
                 choice_info = {
                     "flat": int(np.count_nonzero(face_choice == auto.CHOSE_FLAT)),
                     "gouraud": int(np.count_nonzero(face_choice == auto.CHOSE_GOURAUD)),

@@ -306,7 +306,8 @@ def test_the_bound_holds_on_random_triangles():
         normals = n.astype(np.float32)
         choice = np.zeros(1, np.int8)
         auto.classify_faces(faces, np.ones(1, np.int32), world, normals, pack_lights(lights),
-                            pack_material(mat, 0.5), pack_view(cam), np.float64(tau), choice)
+                            pack_material(mat, 0.5), pack_view(cam), np.float64(tau),
+                            auto.classify_scratch(), choice)
         if choice[0] == PHONG:
             continue
         cheap += 1
