@@ -140,7 +140,6 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         s12 = _inverse_slope(x1, y1, x2, y2)
         long_left = x0 + (y1 - y0) * s02 < x1
         fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
-        planes = tri_planes[t]
         fnx = tri_normal[t, 0]
         fny = tri_normal[t, 1]
         fnz = tri_normal[t, 2]
@@ -169,49 +168,48 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                 dirty[row, 1] = xe
             ddx = np.float32(xs + 0.5 - x0)
             ddy = np.float32(yc - y0)
-            zrow = zbuf[row]
-            frow = face_id[row]
-            crow = color[row]
-            key = planes[0, 0] + planes[0, 1] * ddx + planes[0, 2] * ddy
-            dkey = planes[0, 1]
+            # the buffers are indexed [row, x], not through views of the row: a view made per
+            # span (a few pixels) costs reference counting that outweighs the span's pixels
+            key = tri_planes[t, 0, 0] + tri_planes[t, 0, 1] * ddx + tri_planes[t, 0, 2] * ddy
+            dkey = tri_planes[t, 0, 1]
             if not write_color:
                 for x in range(xs, xe):
-                    if key > zrow[x]:
-                        zrow[x] = key
-                        frow[x] = fid
-                        crow[x, 0] = background[0]
-                        crow[x, 1] = background[1]
-                        crow[x, 2] = background[2]
+                    if key > zbuf[row, x]:
+                        zbuf[row, x] = key
+                        face_id[row, x] = fid
+                        color[row, x, 0] = background[0]
+                        color[row, x, 1] = background[1]
+                        color[row, x, 2] = background[2]
                     key += dkey
             elif tmode == FLAT:
-                r = planes[2, 0]
-                g = planes[3, 0]
-                b = planes[4, 0]
+                r = tri_planes[t, 2, 0]
+                g = tri_planes[t, 3, 0]
+                b = tri_planes[t, 4, 0]
                 for x in range(xs, xe):
-                    if key > zrow[x]:
-                        zrow[x] = key
-                        frow[x] = fid
-                        crow[x, 0] = r
-                        crow[x, 1] = g
-                        crow[x, 2] = b
+                    if key > zbuf[row, x]:
+                        zbuf[row, x] = key
+                        face_id[row, x] = fid
+                        color[row, x, 0] = r
+                        color[row, x, 1] = g
+                        color[row, x, 2] = b
                     key += dkey
             elif tmode == GOURAUD:
-                q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
-                dq = planes[1, 1]
-                ir = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
-                ig = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
-                ib = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
-                dir_ = planes[2, 1]
-                dig = planes[3, 1]
-                dib = planes[4, 1]
+                q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
+                dq = tri_planes[t, 1, 1]
+                ir = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
+                ig = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
+                ib = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
+                dir_ = tri_planes[t, 2, 1]
+                dig = tri_planes[t, 3, 1]
+                dib = tri_planes[t, 4, 1]
                 for x in range(xs, xe):
-                    if key > zrow[x]:
-                        zrow[x] = key
-                        frow[x] = fid
+                    if key > zbuf[row, x]:
+                        zbuf[row, x] = key
+                        face_id[row, x] = fid
                         iq = _ONE / q
-                        crow[x, 0] = ir * iq
-                        crow[x, 1] = ig * iq
-                        crow[x, 2] = ib * iq
+                        color[row, x, 0] = ir * iq
+                        color[row, x, 1] = ig * iq
+                        color[row, x, 2] = ib * iq
                     key += dkey
                     q += dq
                     ir += dir_
@@ -224,27 +222,25 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                     gspan[grow, 0] = xs
                 if xe > gspan[grow, 1]:
                     gspan[grow, 1] = xe
-                gb = gbuf[grow]
-                gf = gface[grow]
-                q = planes[1, 0] + planes[1, 1] * ddx + planes[1, 2] * ddy
-                dq = planes[1, 1]
-                nx = planes[2, 0] + planes[2, 1] * ddx + planes[2, 2] * ddy
-                ny = planes[3, 0] + planes[3, 1] * ddx + planes[3, 2] * ddy
-                nz = planes[4, 0] + planes[4, 1] * ddx + planes[4, 2] * ddy
-                px = planes[5, 0] + planes[5, 1] * ddx + planes[5, 2] * ddy
-                py = planes[6, 0] + planes[6, 1] * ddx + planes[6, 2] * ddy
-                pz = planes[7, 0] + planes[7, 1] * ddx + planes[7, 2] * ddy
-                dnx = planes[2, 1]
-                dny = planes[3, 1]
-                dnz = planes[4, 1]
-                dpx = planes[5, 1]
-                dpy = planes[6, 1]
-                dpz = planes[7, 1]
+                q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
+                dq = tri_planes[t, 1, 1]
+                nx = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
+                ny = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
+                nz = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
+                px = tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx + tri_planes[t, 5, 2] * ddy
+                py = tri_planes[t, 6, 0] + tri_planes[t, 6, 1] * ddx + tri_planes[t, 6, 2] * ddy
+                pz = tri_planes[t, 7, 0] + tri_planes[t, 7, 1] * ddx + tri_planes[t, 7, 2] * ddy
+                dnx = tri_planes[t, 2, 1]
+                dny = tri_planes[t, 3, 1]
+                dnz = tri_planes[t, 4, 1]
+                dpx = tri_planes[t, 5, 1]
+                dpy = tri_planes[t, 6, 1]
+                dpz = tri_planes[t, 7, 1]
                 for x in range(xs, xe):
-                    if key > zrow[x]:
-                        zrow[x] = key
-                        frow[x] = fid
-                        gf[x] = fid
+                    if key > zbuf[row, x]:
+                        zbuf[row, x] = key
+                        face_id[row, x] = fid
+                        gface[grow, x] = fid
                         # the stepped normal is N·q: divide by q first, so the length
                         # test applies to N itself at any depth (and N·q cannot overflow
                         # when squared)
@@ -253,16 +249,16 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
                         my = ny * iq
                         mz = nz * iq
                         if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
-                            gb[0, x] = mx
-                            gb[1, x] = my
-                            gb[2, x] = mz
+                            gbuf[grow, 0, x] = mx
+                            gbuf[grow, 1, x] = my
+                            gbuf[grow, 2, x] = mz
                         else:
-                            gb[0, x] = fnx
-                            gb[1, x] = fny
-                            gb[2, x] = fnz
-                        gb[3, x] = px * iq
-                        gb[4, x] = py * iq
-                        gb[5, x] = pz * iq
+                            gbuf[grow, 0, x] = fnx
+                            gbuf[grow, 1, x] = fny
+                            gbuf[grow, 2, x] = fnz
+                        gbuf[grow, 3, x] = px * iq
+                        gbuf[grow, 4, x] = py * iq
+                        gbuf[grow, 5, x] = pz * iq
                     key += dkey
                     q += dq
                     nx += dnx
