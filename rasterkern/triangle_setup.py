@@ -288,9 +288,11 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
         row_shaded = m == FLAT and facing != 0
         if row_shaded:
             fr, fg, fb = flat[0], flat[1], flat[2]
-        else:
+        elif m == FLAT:
             fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
                                      lights, material, view)
+        else:  # (calling _face_color for every face, to return this, cost 12-20% of setup)
+            fr, fg, fb = face_color[0], face_color[1], face_color[2]
         _write_triangle(m, base, f, a, b, c,
                         (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
                         (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
@@ -567,7 +569,7 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
         tri_rows[t, 1] = 0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def _edge_bit(p, q):
     lo = min(p, q)
     hi = max(p, q)
