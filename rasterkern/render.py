@@ -26,6 +26,7 @@ from .auto import DEFAULT_TAU
 from .validate import MAX_MAGNITUDE, positive_int, positive_number, rgb
 
 BAND_HEIGHT = 8        # rows per band owned by one thread
+GBUFFER_PAD = 16       # extra columns per G-buffer row (see Renderer._deferred_scratch)
 BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any value is exact)
 GUARD_MARGIN = 8192.0  # guard band, in pixels beyond each side of the image
 WIRE_DEPTH_TOLERANCE = 1e-4  # relative depth-key slack that lets a line show on its own surface
@@ -143,10 +144,13 @@ class Renderer:
             return (np.empty((groups, 0, 6, 0), np.float32), np.empty((groups, 0, 0), np.int32),
                     np.empty((groups, 0, 2), np.int32), np.empty((groups, 13, 0), np.float32))
         if self._gbuffer is None:
-            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, 6, self.width), np.float32),
-                             np.full((groups, BAND_HEIGHT, self.width), -1, np.int32),
+            # rows padded by GBUFFER_PAD columns: with a row length that is a multiple of 4 KB
+            # (W = 1024, 2048, ...) the six rows a pixel's stores go to share cache sets
+            padded = self.width + GBUFFER_PAD
+            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, 6, padded), np.float32),
+                             np.full((groups, BAND_HEIGHT, padded), -1, np.int32),
                              np.zeros((groups, BAND_HEIGHT, 2), np.int32),
-                             np.zeros((groups, 13, self.width), np.float32))
+                             np.zeros((groups, 13, padded), np.float32))
         return self._gbuffer
 
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
