@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import get_thread_id, njit, prange
 
 from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
@@ -67,16 +67,20 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    gbuf, gface, gspan, rowwork):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
-    (BAND_GROUPS, band_height, 6, W) float32, ``gface`` (BAND_GROUPS, band_height, W) int32 (all
-    -1 between calls), ``gspan`` (BAND_GROUPS, band_height, 2) int32 and ``rowwork``
-    (BAND_GROUPS, 13, W) float32 are per-group scratch for deferred Phong shading, reused from
-    frame to frame."""
+    (T, band_height, 6, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
+    calls), ``gspan`` (T, band_height, 2) int32 and ``rowwork`` (T, 13, W') float32 (W' >= W)
+    are the deferred Phong shading's scratch, one per thread (T at least the number of
+    threads), reused from band to band and frame to frame: a band leaves them as it found them,
+    so which thread's copy it uses does not change the image, and one thread's copy stays in
+    its cache (one per band group, 32 of them, did not: the Phong raster spent a third of its
+    time storing into cold G-buffer lines)."""
     for g in prange(BAND_GROUPS):
+        tid = get_thread_id()
         for bnd in range(g, n_bands, BAND_GROUPS):
             fill_band(mode, write_color, bnd, band_height, band_start, bins,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                      gbuf[g], gface[g], gspan[g], rowwork[g])
+                      gbuf[tid], gface[tid], gspan[tid], rowwork[tid])
 
 
 @njit(cache=True, error_model="numpy", inline="always")

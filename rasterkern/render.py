@@ -138,19 +138,20 @@ class Renderer:
     def _deferred_scratch(self, phong: bool) -> tuple:
         """The per-group G-buffer scratch of :func:`rasterkern.raster.fill_triangles`: full
         size when the object has Phong triangles (made once, then reused; the raster leaves
-        ``gface`` all -1), empty otherwise."""
-        groups = raster.BAND_GROUPS
+        ``gface`` all -1), empty otherwise. One copy per thread Numba can run (the most
+        ``threads=`` can ask for)."""
+        copies = numba.config.NUMBA_NUM_THREADS
         if not phong:
-            return (np.empty((groups, 0, 6, 0), np.float32), np.empty((groups, 0, 0), np.int32),
-                    np.empty((groups, 0, 2), np.int32), np.empty((groups, 13, 0), np.float32))
+            return (np.empty((copies, 0, 6, 0), np.float32), np.empty((copies, 0, 0), np.int32),
+                    np.empty((copies, 0, 2), np.int32), np.empty((copies, 13, 0), np.float32))
         if self._gbuffer is None:
             # rows padded by GBUFFER_PAD columns: with a row length that is a multiple of 4 KB
             # (W = 1024, 2048, ...) the six rows a pixel's stores go to share cache sets
             padded = self.width + GBUFFER_PAD
-            self._gbuffer = (np.zeros((groups, BAND_HEIGHT, 6, padded), np.float32),
-                             np.full((groups, BAND_HEIGHT, padded), -1, np.int32),
-                             np.zeros((groups, BAND_HEIGHT, 2), np.int32),
-                             np.zeros((groups, 13, padded), np.float32))
+            self._gbuffer = (np.zeros((copies, BAND_HEIGHT, 6, padded), np.float32),
+                             np.full((copies, BAND_HEIGHT, padded), -1, np.int32),
+                             np.zeros((copies, BAND_HEIGHT, 2), np.int32),
+                             np.zeros((copies, 13, padded), np.float32))
         return self._gbuffer
 
     def render(self, scene, camera=None, *, lights=None, material: Material | None = None,
