@@ -136,7 +136,7 @@ class Renderer:
         self._gbuffer = None
 
     def _deferred_scratch(self, phong: bool) -> tuple:
-        """The per-group G-buffer scratch of :func:`rasterkern.raster.fill_triangles`: full
+        """The per-thread G-buffer scratch of :func:`rasterkern.raster.fill_triangles`: full
         size when the object has Phong triangles (made once, then reused; the raster leaves
         ``gface`` all -1), empty otherwise. One copy per thread Numba can run (the most
         ``threads=`` can ask for)."""
