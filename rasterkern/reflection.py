@@ -193,6 +193,18 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
     return combine(material, dr, dg, db, sr, sg, sb)
 
 
+# A block of scratch for the callers of shade_rows that gather their own points: rows 0..5
+# the points (N, P), 6..15 shade_rows' work, 16..18 its output (see row_scratch).
+ROW_SCRATCH_ROWS = 19
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def row_scratch(block):
+    """(points (6, n), work (10, n), out (3, n)): the views of a (ROW_SCRATCH_ROWS, n) float32
+    scratch block that :func:`shade_rows` takes as ``g``, ``work`` and ``out``."""
+    return block[0:6], block[6:16], block[16:19]
+
+
 @njit(cache=True, error_model="numpy")
 def shade_rows(g, lo, hi, lights, material, view, work, out):
     """:func:`shade` for the points ``lo:hi`` of a row at once (the same arithmetic, point by

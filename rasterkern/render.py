@@ -18,7 +18,7 @@ from . import auto, raster, triangle_setup as ts, vertex
 from .camera import Camera, OrthographicCamera
 from .framebuffer import Framebuffer
 from .output import save_image
-from .reflection import pack_lights, pack_material, pack_view
+from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view
 from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
                     default_lights_for, iter_lights)
@@ -262,7 +262,8 @@ class Renderer:
             if mode in (ts.GOURAUD, ts.AUTO):
                 front = ws.get("int_front", (nv, 3), np.float32)
                 vscratch = ws.get("vertex_scratch",
-                                  (vertex.VERTEX_GROUPS, 19, vertex.VERTEX_BLOCK), np.float32)
+                                  (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS, vertex.VERTEX_BLOCK),
+                                  np.float32)
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, vscratch, front)
                 if obj_cull:
@@ -319,7 +320,8 @@ class Renderer:
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
                                    perspective_interp, packed_lights, material, view,
-                                   ws.get("setup_scratch", (ts.FACE_GROUPS, 19, ts.FACE_BLOCK),
+                                   ws.get("setup_scratch",
+                                          (ts.FACE_GROUPS, ROW_SCRATCH_ROWS, ts.FACE_BLOCK),
                                           np.float32),
                                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
             timings["setup"] += time.perf_counter() - t

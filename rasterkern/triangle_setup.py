@@ -30,7 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from .clip import FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_triangle, outcode
-from .reflection import shade, shade_rows, view_vector
+from .reflection import row_scratch, shade, shade_rows, view_vector
 
 WIREFRAME = 0
 FLAT = 1
@@ -185,7 +185,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         face_color: (3,) float32 colour for wireframe lines.
         ortho: the camera is orthographic.  perspective_interp: perspective-correct (else affine).
         lights, material, view: packed reflection-model inputs.
-        scratch: (FACE_GROUPS, 19, FACE_BLOCK) float32 work space: flat shading evaluates the
+        scratch: (FACE_GROUPS, ROW_SCRATCH_ROWS, FACE_BLOCK) float32 work space
+            (:func:`rasterkern.reflection.row_scratch`): flat shading evaluates the
             model for a block's unclipped faces at once (:func:`rasterkern.reflection.shade_rows`).
     Outputs (T = offsets[-1] + counts[-1] rows):
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
@@ -199,9 +200,7 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     for g in prange(FACE_GROUPS):
-        points = scratch[g, 0:6]
-        work = scratch[g, 6:16]
-        colors = scratch[g, 16:19]
+        points, work, colors = row_scratch(scratch[g])
         for blk in range(g, n_blocks, FACE_GROUPS):
             f0 = blk * FACE_BLOCK
             f1 = min(nf, f0 + FACE_BLOCK)

@@ -10,14 +10,14 @@ import numpy as np
 from numba import njit, prange
 
 from .clip import outcode
-from .reflection import shade_rows, view_vector
+from .reflection import row_scratch, shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 # True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
 # (vectorised); False in the modules compiled for a user's shader, which call vertex_shader
 # once per vertex (see rasterkern.shader_kernels).
 ROW_SHADING = True  # SHADER-ROWS
 # Vertices per block of the row-shaded path, and the groups the blocks are dealt to (one
-# scratch block each: ``scratch`` is (VERTEX_GROUPS, 19, VERTEX_BLOCK) float32).
+# scratch block each: ``scratch`` is (VERTEX_GROUPS, ROW_SCRATCH_ROWS, VERTEX_BLOCK) float32).
 VERTEX_BLOCK = 256
 VERTEX_GROUPS = 16
 
@@ -106,7 +106,8 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
         sign: float32, +1 for the front side, -1 to light the back side (normals flipped).
         lights, material, view: packed as in :mod:`rasterkern.reflection`; camera: packed
             shader camera (:func:`rasterkern.shaders.pack_camera`).
-        scratch: (VERTEX_GROUPS, 19, VERTEX_BLOCK) float32 work space.
+        scratch: (VERTEX_GROUPS, ROW_SCRATCH_ROWS, VERTEX_BLOCK) float32 work space
+            (:func:`rasterkern.reflection.row_scratch`).
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
@@ -114,9 +115,7 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
     if ROW_SHADING:
         n_blocks = (nv + VERTEX_BLOCK - 1) // VERTEX_BLOCK
         for grp in prange(VERTEX_GROUPS):
-            g = scratch[grp, 0:6]
-            work = scratch[grp, 6:16]
-            out = scratch[grp, 16:19]
+            g, work, out = row_scratch(scratch[grp])
             for blk in range(grp, n_blocks, VERTEX_GROUPS):
                 lo = blk * VERTEX_BLOCK
                 count = min(nv - lo, VERTEX_BLOCK)
