@@ -871,8 +871,10 @@ def read_points(path) -> list:
 
 
 def _csv_value(v):
+    # repr: the shortest text that reads back as the same float, so a chart redrawn with
+    # --from-csv ranks and prints exactly the points that were measured
     if isinstance(v, float):
-        return f"{v:.6g}" if math.isfinite(v) else str(v)
+        return repr(v)
     return v
 
 

@@ -288,6 +288,20 @@ def test_chart_quick_writes_every_output(tmp_path, capsys):
     assert (again / "pareto.png").stat().st_size > 0 and not (again / "precision.csv").exists()
 
 
+def test_points_csv_reads_back_the_floats_written(tmp_path):
+    # a time of 1.1549996 ms printed to two places is 1.15; rounded to six digits on the way
+    # through the CSV it would be 1.155 and print as 1.16 in a redrawn chart
+    from dataclasses import fields
+    values = {"int": 3, "float": 1.1549996183218, "str": "ico3", "bool": True}
+    p = acc.StudyPoint(**{f.name: values[f.type] for f in fields(acc.StudyPoint)})
+    p.psnr, p.highlight_pos_error = math.inf, math.nan
+    acc.write_csv(tmp_path / "points.csv", [p])
+    (q,) = acc.read_points(tmp_path / "points.csv")
+    assert q.time_ms == p.time_ms and f"{q.time_ms:.2f}" == "1.15"
+    assert q.psnr == math.inf and math.isnan(q.highlight_pos_error)
+    assert q == acc.StudyPoint(**{**p.__dict__, "highlight_pos_error": q.highlight_pos_error})
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["--surfaces", "cube"], "unknown surface 'cube'"),
     (["--algorithms", "raytrace"], "unknown algorithm 'raytrace'"),
