@@ -591,7 +591,9 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
-                                      clip_matrix, world, normals, clip)
+                                      clip_matrix, cam.width, cam.height, (1.0, 1.0), world,
+                                      normals, clip, np.empty((nv, 2)),
+                                      np.empty(nv, np.int32))
             classify_faces(mesh.faces, np.ones(nf, np.int32), world, normals, packed_lights,
                            pack_material(obj.material, sc.ambient), view, np.float64(tau),
                            classify_scratch(), choice)

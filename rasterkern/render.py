@@ -254,10 +254,13 @@ class Renderer:
             world = ws.get("world", (nv, 3), np.float32)
             normals = ws.get("normals", (nv, 3), np.float32)
             clip = ws.get("clip", (nv, 4), np.float64)
+            screen = ws.get("screen", (nv, 2), np.float64)
+            codes = ws.get("codes", (nv,), np.int32)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
-                                      world, normals, clip)
+                                      self.width, self.height, guard, world, normals, clip, screen,
+                                      codes)
             kernels = _kernels_for(obj, mode)
             if mode in (ts.GOURAUD, ts.AUTO):
                 front = ws.get("int_front", (nv, 3), np.float32)
@@ -278,9 +281,6 @@ class Renderer:
             # -- clipping and triangle setup
             t = time.perf_counter()
             counts = ws.get("counts", (nf,), np.int32)
-            screen = ws.get("screen", (nv, 2), np.float64)
-            codes = ws.get("codes", (nv,), np.int32)
-            vertex.project_vertices(clip, self.width, self.height, guard, screen, codes)
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, counts)
             offsets = ws.get("offsets", (nf,), np.int64)

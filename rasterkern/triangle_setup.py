@@ -112,7 +112,7 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, coun
 
     Args:
         faces: (F, 3) int32.  clip: (V, 4) float64 clip-space vertices.
-        screen: (V, 2) float64 and codes: (V,) int32 from :func:`rasterkern.vertex.project_vertices`.
+        screen: (V, 2) float64 and codes: (V,) int32 from :func:`rasterkern.vertex.transform_vertices`.
         width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
     Output:
         counts: (F,) int32.

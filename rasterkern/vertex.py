@@ -1,4 +1,4 @@
-"""Vertex stage: object space to world space and clip space, one parallel pass over the vertices.
+"""Vertex stage: object space to world, clip and screen space, one parallel pass over the vertices.
 
 For Gouraud shading the reflection model is also evaluated here, once per vertex (not once per
 triangle corner): the intensities the raster kernels interpolate.
@@ -26,9 +26,10 @@ _ONE = np.float32(1.0)
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
-                       world_out, normal_out, clip_out):
-    """Transform every vertex.
+def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
+                       world_out, normal_out, clip_out, screen_out, code_out):
+    """Transform every vertex, and project it to the screen once for all the faces that share
+    it (one kernel launch for both: a launch costs ~0.1 ms of waking the threads).
 
     Args:
         positions: (V, 3) float64 object-space positions.
@@ -36,10 +37,15 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
         model: (4, 4) float64 object-to-world matrix (affine).
         normal_matrix: (3, 3) float64 inverse-transpose of the model's linear part.
         clip_matrix: (4, 4) float64 world-to-clip matrix (projection @ view).
+        width, height: image size in pixels.
+        guard: the guard band (Gx, Gy) of :mod:`rasterkern.clip`.
     Outputs (preallocated):
         world_out: (V, 3) float32 world positions.
         normal_out: (V, 3) float32 world unit normals (zero where the input was zero).
         clip_out: (V, 4) float64 clip-space positions.
+        screen_out: (V, 2) float64 screen position (pixels, row 0 at the top); meaningless for
+            vertices outside the near plane or the guard band (their faces are clipped first).
+        code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
     """
     for i in prange(positions.shape[0]):
         x = positions[i, 0]
@@ -51,9 +57,22 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
         world_out[i, 0] = wx
         world_out[i, 1] = wy
         world_out[i, 2] = wz
-        for r in range(4):
-            clip_out[i, r] = (clip_matrix[r, 0] * wx + clip_matrix[r, 1] * wy
-                              + clip_matrix[r, 2] * wz + clip_matrix[r, 3])
+        cx = clip_matrix[0, 0] * wx + clip_matrix[0, 1] * wy + clip_matrix[0, 2] * wz + clip_matrix[0, 3]
+        cy = clip_matrix[1, 0] * wx + clip_matrix[1, 1] * wy + clip_matrix[1, 2] * wz + clip_matrix[1, 3]
+        cz = clip_matrix[2, 0] * wx + clip_matrix[2, 1] * wy + clip_matrix[2, 2] * wz + clip_matrix[2, 3]
+        cw = clip_matrix[3, 0] * wx + clip_matrix[3, 1] * wy + clip_matrix[3, 2] * wz + clip_matrix[3, 3]
+        clip_out[i, 0] = cx
+        clip_out[i, 1] = cy
+        clip_out[i, 2] = cz
+        clip_out[i, 3] = cw
+        code_out[i] = outcode(cx, cy, cz, cw, guard)
+        if cw > 0.0:
+            inv = 1.0 / cw
+            screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
+            screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
+        else:
+            screen_out[i, 0] = 0.0
+            screen_out[i, 1] = 0.0
         nx = normals[i, 0]
         ny = normals[i, 1]
         nz = normals[i, 2]
@@ -68,31 +87,6 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix,
         normal_out[i, 0] = mx
         normal_out[i, 1] = my
         normal_out[i, 2] = mz
-
-
-@njit(cache=True, parallel=True, error_model="numpy")
-def project_vertices(clip, width, height, guard, screen_out, code_out):
-    """Project every vertex to the screen once, for all the faces that share it.
-
-    Args:
-        clip: (V, 4) float64 clip-space positions.  width, height: image size in pixels.
-        guard: the guard band (Gx, Gy) of :mod:`rasterkern.clip`.
-    Outputs:
-        screen_out: (V, 2) float64 screen position (pixels, row 0 at the top); meaningless for
-            vertices outside the near plane or the guard band (their faces are clipped first).
-        code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
-    """
-    for i in prange(clip.shape[0]):
-        w = clip[i, 3]
-        code = outcode(clip[i, 0], clip[i, 1], clip[i, 2], w, guard)
-        code_out[i] = code
-        if w > 0.0:
-            inv = 1.0 / w
-            screen_out[i, 0] = (clip[i, 0] * inv + 1.0) * 0.5 * width
-            screen_out[i, 1] = (1.0 - clip[i, 1] * inv) * 0.5 * height
-        else:
-            screen_out[i, 0] = 0.0
-            screen_out[i, 1] = 0.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
