@@ -31,6 +31,18 @@ BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any va
 GUARD_MARGIN = 8192.0  # guard band, in pixels beyond each side of the image
 WIRE_DEPTH_TOLERANCE = 1e-4  # relative depth-key slack that lets a line show on its own surface
 WIREFRAME_STYLES = ("hidden", "all")
+# Below these sizes a stage runs on one thread: waking the other threads for a kernel launch
+# costs ~0.1 ms, more than they save on little work (measured per stage; bench/NOTES.md "Small
+# stages on one thread"). The images are the same either way.
+SERIAL_BELOW = {
+    "transform": 8192,      # vertices
+    "shade_vertices": 4096,  # vertices (Gouraud, auto)
+    "count": 16384,         # faces
+    "setup": 4096,          # faces (also the auto classifier)
+    "binning": 16384,       # screen triangles
+    "clear": 1 << 19,       # pixels
+    "raster": 1 << 14,      # pixels
+}
 
 
 class Frame:
@@ -174,7 +186,8 @@ class Renderer:
             interpolation: "perspective" (perspective-correct) or "affine" (screen-linear).
             cull_backfaces: drop faces seen from behind; if False they are lit with flipped normals.
             wireframe: "hidden" (edges depth-tested against the object's own surface) or "all".
-            threads: number of threads for the kernels (default: Numba's setting).
+            threads: number of threads for the kernels (default: Numba's setting); a stage
+                with little work (a small mesh or image, see ``SERIAL_BELOW``) runs on one.
             shader: a shading function (or built-in shader name) for every object, replacing
                 their materials' own; see :mod:`rasterkern.shaders`.
             tau: for shading="auto", the largest intensity error allowed against Phong (default
@@ -228,8 +241,15 @@ class Renderer:
         choices = []
         ws = self._ws
         timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0}
+        frame_threads = numba.get_num_threads()
+
+        def threads_for(stage, size):
+            numba.set_num_threads(1 if size < SERIAL_BELOW[stage] else frame_threads)
+
+        pixels = self.width * self.height
         t0 = time.perf_counter()
         far_key = -1.0 if cam.orthographic else 1.0 / cam.far
+        threads_for("clear", pixels)
         fb.clear(scene.background, far_key)
         timings["clear"] = time.perf_counter() - t0
         clip_matrix = cam.clip_matrix()
@@ -258,11 +278,13 @@ class Renderer:
             codes = ws.get("codes", (nv,), np.int32)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
+            threads_for("transform", nv)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
                                       self.width, self.height, guard, world, normals, clip, screen,
                                       codes)
             kernels = _kernels_for(obj, mode)
             if mode in (ts.GOURAUD, ts.AUTO):
+                threads_for("shade_vertices", nv)
                 front = ws.get("int_front", (nv, 3), np.float32)
                 vscratch = ws.get("vertex_scratch",
                                   (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS, vertex.VERTEX_BLOCK),
@@ -281,6 +303,7 @@ class Renderer:
             # -- clipping and triangle setup
             t = time.perf_counter()
             counts = ws.get("counts", (nf,), np.int32)
+            threads_for("count", nf)
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, counts)
             offsets = ws.get("offsets", (nf,), np.int64)
@@ -288,6 +311,7 @@ class Renderer:
             n_tri = int(offsets[-1])
             offsets -= counts
             choice_info = None
+            threads_for("setup", nf)
             if mode == ts.AUTO:
                 face_choice = ws.get("face_choice", (nf,), np.int8)
                 auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
@@ -330,6 +354,7 @@ class Renderer:
             chunk_counts = ws.get("chunk_counts", (BIN_CHUNKS, n_bands), np.int64)
             chunk_offsets = ws.get("chunk_offsets", (BIN_CHUNKS, n_bands), np.int64)
             band_start = ws.get("band_start", (n_bands + 1,), np.int64)
+            threads_for("binning", n_tri)
             ts.bin_count(tri_rows, BAND_HEIGHT, n_bands, BIN_CHUNKS, chunk_counts)
             n_entries = ts.bin_offsets(chunk_counts, band_start, chunk_offsets)
             bins = ws.get("bins", (n_entries,), np.int32)
@@ -338,6 +363,7 @@ class Renderer:
             # -- raster
             t = time.perf_counter()
             gbuf, gface, gspan, rowwork = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
+            threads_for("raster", pixels)
             if n_tri:
                 if mode == ts.WIREFRAME:
                     if wireframe == "hidden":
@@ -368,7 +394,7 @@ class Renderer:
             face_offset += nf
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
-                "faces": face_offset, "threads": numba.get_num_threads(),
+                "faces": face_offset, "threads": frame_threads,
                 "interpolation": interpolation}
         autos = [o["auto"] for o in objects_info if "auto" in o]
         if autos:

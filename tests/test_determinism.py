@@ -23,7 +23,10 @@ SCRIPT = textwrap.dedent('''
     import rasterkern as rk
     from rasterkern import primitives
 
-    out, bunny_path = sys.argv[1], sys.argv[2]
+    out, bunny_path, every_stage = sys.argv[1], sys.argv[2], sys.argv[3] == "every-stage"
+    if every_stage:  # no stage left to one thread for being small: all of them run in parallel
+        stages = sys.modules["rasterkern.render"].SERIAL_BELOW
+        stages.update(dict.fromkeys(stages, 0))
     frames = {}
 
     def keep(name, frame):
@@ -88,30 +91,36 @@ SCRIPT = textwrap.dedent('''
 ''')
 
 
-def _run_both(tmp_path):
+# (NUMBA_NUM_THREADS, stages): the small frames here leave some stages to one thread
+# (render.SERIAL_BELOW); "every-stage" runs all of them on both threads.
+RUNS = ((1, ""), (2, ""), (2, "every-stage"))
+
+
+def _run_all(tmp_path):
     bunny = MESH_DIR / "stanford-bunny.obj"
     procs = {}
-    for n in (1, 2):
+    for n, stages in RUNS:
         env = dict(os.environ, NUMBA_NUM_THREADS=str(n))
-        out = tmp_path / f"threads{n}.npz"
-        procs[n] = (out, subprocess.Popen(
-            [sys.executable, "-c", SCRIPT, str(out), str(bunny) if bunny.is_file() else ""],
+        out = tmp_path / f"threads{n}{stages}.npz"
+        procs[n, stages] = (out, subprocess.Popen(
+            [sys.executable, "-c", SCRIPT, str(out), str(bunny) if bunny.is_file() else "", stages],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     results = {}
-    for n, (out, proc) in procs.items():
+    for key, (out, proc) in procs.items():
         stdout, stderr = proc.communicate(timeout=900)
-        assert proc.returncode == 0, f"NUMBA_NUM_THREADS={n} failed:\n{stderr}"
-        results[n] = dict(np.load(out))
+        assert proc.returncode == 0, f"NUMBA_NUM_THREADS={key[0]} {key[1]} failed:\n{stderr}"
+        results[key] = dict(np.load(out))
     return results
 
 
 @pytest.fixture(scope="module")
 def thread_runs(tmp_path_factory):
-    return _run_both(tmp_path_factory.mktemp("determinism"))
+    return _run_all(tmp_path_factory.mktemp("determinism"))
 
 
-def test_same_bytes_for_one_and_two_threads(thread_runs):
-    one, two = thread_runs[1], thread_runs[2]
+@pytest.mark.parametrize("stages", ["", "every-stage"])
+def test_same_bytes_for_one_and_two_threads(thread_runs, stages):
+    one, two = thread_runs[1, ""], thread_runs[2, stages]
     assert one.keys() == two.keys()
     names = sorted({k.rsplit(".", 1)[0] for k in one})
     assert len(names) >= 11
@@ -131,7 +140,7 @@ def test_same_bytes_for_one_and_two_threads(thread_runs):
 def test_frames_are_not_trivial(thread_runs):
     """The scene frames really contain the cases they are meant to: the floor crossing the near
     plane reaches the bottom rows, and the coplanar quads overlap."""
-    one = thread_runs[1]
+    one = thread_runs[1, ""]
     fid = one["scene.face_id"]
     floor_faces = 2 * 16 * 16
     assert (fid[-1] >= 0).all() and (fid[-1] < floor_faces).all(), "floor must fill the bottom row"
