@@ -120,9 +120,11 @@ class _Workspace:
         self._bufs: dict = {}
 
     def get(self, name: str, shape: tuple, dtype) -> np.ndarray:
-        size = int(np.prod(shape, dtype=np.int64))
+        size = 1
+        for n in shape:
+            size *= int(n)
         buf = self._bufs.get(name)
-        if buf is None or buf.dtype != np.dtype(dtype) or buf.size < size:
+        if buf is None or buf.dtype != dtype or buf.size < size:
             buf = np.empty(max(size, 1), dtype=dtype)
             self._bufs[name] = buf
         return buf[:size].reshape(shape)
@@ -217,14 +219,13 @@ class Renderer:
             if threads > numba.config.NUMBA_NUM_THREADS:
                 raise ValueError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
                                  f"(NUMBA_NUM_THREADS), got {threads}")
-        checked_lights = (iter_lights(lights) if lights is not None
-                          else scene.lights or default_lights_for(np.zeros((2, 3))))
-        for obj, name, box in zip(scene.objects, names, boxes):
-            _check_ranges(obj, name, box, cam, checked_lights, scene.ambient,
-                          interpolation == "perspective")
-        scene_lights = scene.lights if scene.lights else default_lights_for(scene.bounds)
         if lights is not None:
             scene_lights = iter_lights(lights)
+        else:
+            scene_lights = scene.lights if scene.lights else default_lights_for(scene.bounds)
+        for obj, name, box in zip(scene.objects, names, boxes):
+            _check_ranges(obj, name, box, cam, scene_lights, scene.ambient,
+                          interpolation == "perspective")
         with self._lock:
             previous = numba.get_num_threads()
             if threads is not None:
