@@ -478,7 +478,6 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     dx2 = x2 - x0
     dy2 = y2 - y0
     pl = tri_planes[t]
-    nslots = 8 if mode == PHONG else 5
     ex12 = x2 - x1
     ey12 = y2 - y1
     l01 = dx1 * dx1 + dy1 * dy1
@@ -486,86 +485,90 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     l12 = ex12 * ex12 + ey12 * ey12
     lmax = max(l01, max(l02, l12))
     sliver = lmax > _SLIVER_ASPECT * abs(area2)
-    largest = 0.0
-    q0 = 1.0 / c0[3] if (perspective_interp and not ortho) else 1.0
-    q1 = 1.0 / c1[3] if (perspective_interp and not ortho) else 1.0
-    q2 = 1.0 / c2[3] if (perspective_interp and not ortho) else 1.0
-    for s in range(nslots):
-        if s == 0:
-            if ortho:
-                v0 = -c0[2] / c0[3]
-                v1 = -c1[2] / c1[3]
-                v2 = -c2[2] / c2[3]
-            else:
-                v0 = 1.0 / c0[3]
-                v1 = 1.0 / c1[3]
-                v2 = 1.0 / c2[3]
-        elif s == 1:
-            v0 = q0
-            v1 = q1
-            v2 = q2
-        elif mode == FLAT or mode == WIREFRAME:
-            pl[s, 0] = fr if s == 2 else (fg if s == 3 else fb)
-            pl[s, 1] = 0.0
-            pl[s, 2] = 0.0
-            continue
-        else:
-            if mode == GOURAUD:
-                ch = s - 2
-                if facing < 0:
-                    ea = intensity_back[a, ch]
-                    eb = intensity_back[b, ch]
-                    ec = intensity_back[c, ch]
-                else:
-                    ea = intensity_front[a, ch]
-                    eb = intensity_front[b, ch]
-                    ec = intensity_front[c, ch]
-                sq = 1.0
-            elif s < 5:
-                ch = s - 2
-                ea = normals[a, ch]
-                eb = normals[b, ch]
-                ec = normals[c, ch]
-                sq = -1.0 if facing < 0 else 1.0
-            else:
-                ch = s - 5
-                ea = world[a, ch]
-                eb = world[b, ch]
-                ec = world[c, ch]
-                sq = 1.0
-            v0 = (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq
-            v1 = (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq
-            v2 = (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq
-        if sliver:
-            # along the longest edge only (see _SLIVER_ASPECT)
-            if lmax == l02:
-                dv = (v2 - v0) / lmax
-                gx = dv * dx2
-                gy = dv * dy2
-                p0 = v0
-            elif lmax == l01:
-                dv = (v1 - v0) / lmax
-                gx = dv * dx1
-                gy = dv * dy1
-                p0 = v0
-            else:
-                dv = (v2 - v1) / lmax
-                gx = dv * ex12
-                gy = dv * ey12
-                p0 = v1 - gx * dx1 - gy * dy1
-        else:
-            d1 = v1 - v0
-            d2 = v2 - v0
-            p0 = v0
-            gx = (d1 * dy2 - d2 * dy1) * inv_area
-            gy = (d2 * dx1 - d1 * dx2) * inv_area
-        pl[s, 0] = p0
-        pl[s, 1] = gx
-        pl[s, 2] = gy
-        largest = max(largest, abs(p0) + abs(gx) + abs(gy))
+    geom = (sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area)
+    perspective_q = perspective_interp and not ortho
+    q0 = 1.0 / c0[3] if perspective_q else 1.0
+    q1 = 1.0 / c1[3] if perspective_q else 1.0
+    q2 = 1.0 / c2[3] if perspective_q else 1.0
+    # slot 0, the depth key; slot 1, q (see the module doc)
+    if ortho:
+        largest = _plane(pl, 0, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
+    else:
+        largest = _plane(pl, 0, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
+    largest = max(largest, _plane(pl, 1, q0, q1, q2, geom))
+    # slots 2..: the attribute times q, each with the same straight-line code per mode
+    if mode == FLAT or mode == WIREFRAME:
+        for s in range(3):
+            pl[2 + s, 0] = fr if s == 0 else (fg if s == 1 else fb)
+            pl[2 + s, 1] = 0.0
+            pl[2 + s, 2] = 0.0
+    elif mode == GOURAUD:
+        inten = intensity_back if facing < 0 else intensity_front
+        for ch in range(3):
+            largest = max(largest, _plane(
+                pl, 2 + ch,
+                _corner_value(c0, inten[a, ch], inten[b, ch], inten[c, ch]) * q0,
+                _corner_value(c1, inten[a, ch], inten[b, ch], inten[c, ch]) * q1,
+                _corner_value(c2, inten[a, ch], inten[b, ch], inten[c, ch]) * q2, geom))
+    else:
+        sq = -1.0 if facing < 0 else 1.0
+        for ch in range(3):
+            largest = max(largest, _plane(
+                pl, 2 + ch,
+                _corner_value(c0, normals[a, ch], normals[b, ch], normals[c, ch]) * q0 * sq,
+                _corner_value(c1, normals[a, ch], normals[b, ch], normals[c, ch]) * q1 * sq,
+                _corner_value(c2, normals[a, ch], normals[b, ch], normals[c, ch]) * q2 * sq,
+                geom))
+        for ch in range(3):
+            largest = max(largest, _plane(
+                pl, 5 + ch,
+                _corner_value(c0, world[a, ch], world[b, ch], world[c, ch]) * q0,
+                _corner_value(c1, world[a, ch], world[b, ch], world[c, ch]) * q1,
+                _corner_value(c2, world[a, ch], world[b, ch], world[c, ch]) * q2, geom))
     if not largest <= _MAX_PLANE:  # also catches NaN
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _corner_value(corner, ea, eb, ec):
+    """An attribute at a (possibly clipped) corner from its values at the face's vertices a, b,
+    c, by the corner's weights (corner[4:7])."""
+    return corner[4] * ea + corner[5] * eb + corner[6] * ec
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _plane(pl, s, v0, v1, v2, geom):
+    """Write plane slot ``s`` of the values v0, v1, v2 at the sorted corners: [value at corner
+    0, d/dx, d/dy] (a sliver's along its longest edge only, see _SLIVER_ASPECT). Returns
+    |value| + |d/dx| + |d/dy|, for the overflow check."""
+    sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area = geom
+    if sliver:
+        if lmax == l02:
+            dv = (v2 - v0) / lmax
+            gx = dv * dx2
+            gy = dv * dy2
+            p0 = v0
+        elif lmax == l01:
+            dv = (v1 - v0) / lmax
+            gx = dv * dx1
+            gy = dv * dy1
+            p0 = v0
+        else:
+            dv = (v2 - v1) / lmax
+            gx = dv * ex12
+            gy = dv * ey12
+            p0 = v1 - gx * dx1 - gy * dy1
+    else:
+        d1 = v1 - v0
+        d2 = v2 - v0
+        p0 = v0
+        gx = (d1 * dy2 - d2 * dy1) * inv_area
+        gy = (d2 * dx1 - d1 * dx2) * inv_area
+    pl[s, 0] = p0
+    pl[s, 1] = gx
+    pl[s, 2] = gy
+    return abs(p0) + abs(gx) + abs(gy)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
