@@ -234,7 +234,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
                         f, mode, face_choice, faces, offsets, clip, screen, codes, world,
                         normals, intensity_front, intensity_back, face_color, width, height,
                         guard, cull, ortho, perspective_interp, lights, material, view,
-                        (colors[0, k], colors[1, k], colors[2, k]),
+                        (colors[0, k], colors[1, k], colors[2, k],
+                         points[0, k], points[1, k], points[2, k]),
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
                     k += 1
 
@@ -265,15 +266,14 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
                 perspective_interp, lights, material, view, flat,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
-    (r, g, b), the flat colour the block's pre-pass computed for f if f is an unclipped,
-    front- or back-facing flat face (see :func:`_row_flat_facing`); returns whether it was
-    used. (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
+    (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
+    pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
+    :func:`_row_flat_facing`); returns whether it was used. (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a = faces[f, 0]
     b = faces[f, 1]
     c = faces[f, 2]
     m = mode if mode != AUTO else np.int64(face_choice[f])
-    fnx, fny, fnz = _face_normal(world, a, b, c)
     clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
     if not clipped:
         xa = screen[a, 0]
@@ -287,11 +287,17 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
         row_shaded = m == FLAT and facing != 0
         if row_shaded:
             fr, fg, fb = flat[0], flat[1], flat[2]
-        elif m == FLAT:
-            fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
-                                     lights, material, view)
-        else:  # (calling _face_color for every face, to return this, cost 12-20% of setup)
-            fr, fg, fb = face_color[0], face_color[1], face_color[2]
+            # the pre-pass's normal, flipped back: float32 of the face normal, which is all
+            # that _write_triangle keeps of it
+            sign = -1.0 if facing < 0 else 1.0
+            fnx, fny, fnz = sign * flat[3], sign * flat[4], sign * flat[5]
+        else:
+            fnx, fny, fnz = _face_normal(world, a, b, c)
+            if m == FLAT:
+                fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                                         lights, material, view)
+            else:  # (calling _face_color for every face, to return this, cost 12-20% of setup)
+                fr, fg, fb = face_color[0], face_color[1], face_color[2]
         _write_triangle(m, base, f, a, b, c,
                         (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
                         (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
@@ -301,6 +307,7 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
                         intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                         tri_planes)
         return row_shaded
+    fnx, fny, fnz = _face_normal(world, a, b, c)
     _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
                    intensity_front, intensity_back, face_color, width, height, guard,
                    cull, ortho, perspective_interp, lights, material, view,
