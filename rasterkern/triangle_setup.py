@@ -499,11 +499,11 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     q2 = 1.0 / c2[3] if perspective_q else 1.0
     # slot 0, the depth key; slot 1, q (see the module doc)
     if ortho:
-        largest = _plane(pl, 0, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
+        ok = _plane(pl, 0, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
     else:
-        largest = _plane(pl, 0, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
-    largest = max(largest, _plane(pl, 1, q0, q1, q2, geom))
-    # slots 2..: the attribute times q, each with the same straight-line code per mode
+        ok = _plane(pl, 0, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
+    ok = _plane(pl, 1, q0, q1, q2, geom) and ok
+    # slots 2..: the attribute times q, the same straight-line code for every mode
     if mode == FLAT or mode == WIREFRAME:
         for s in range(3):
             pl[2 + s, 0] = fr if s == 0 else (fg if s == 1 else fb)
@@ -511,44 +511,39 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
             pl[2 + s, 2] = 0.0
     elif mode == GOURAUD:
         inten = intensity_back if facing < 0 else intensity_front
-        for ch in range(3):
-            largest = max(largest, _plane(
-                pl, 2 + ch,
-                _corner_value(c0, inten[a, ch], inten[b, ch], inten[c, ch]) * q0,
-                _corner_value(c1, inten[a, ch], inten[b, ch], inten[c, ch]) * q1,
-                _corner_value(c2, inten[a, ch], inten[b, ch], inten[c, ch]) * q2, geom))
+        ok = _attribute_planes(pl, 2, inten, 1.0, a, b, c, c0, c1, c2, q0, q1, q2, geom) and ok
     else:
         sq = -1.0 if facing < 0 else 1.0
-        for ch in range(3):
-            largest = max(largest, _plane(
-                pl, 2 + ch,
-                _corner_value(c0, normals[a, ch], normals[b, ch], normals[c, ch]) * q0 * sq,
-                _corner_value(c1, normals[a, ch], normals[b, ch], normals[c, ch]) * q1 * sq,
-                _corner_value(c2, normals[a, ch], normals[b, ch], normals[c, ch]) * q2 * sq,
-                geom))
-        for ch in range(3):
-            largest = max(largest, _plane(
-                pl, 5 + ch,
-                _corner_value(c0, world[a, ch], world[b, ch], world[c, ch]) * q0,
-                _corner_value(c1, world[a, ch], world[b, ch], world[c, ch]) * q1,
-                _corner_value(c2, world[a, ch], world[b, ch], world[c, ch]) * q2, geom))
-    if not largest <= _MAX_PLANE:  # also catches NaN
+        ok = _attribute_planes(pl, 2, normals, sq, a, b, c, c0, c1, c2, q0, q1, q2, geom) and ok
+        ok = _attribute_planes(pl, 5, world, 1.0, a, b, c, c0, c1, c2, q0, q1, q2, geom) and ok
+    if not ok:
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _corner_value(corner, ea, eb, ec):
-    """An attribute at a (possibly clipped) corner from its values at the face's vertices a, b,
-    c, by the corner's weights (corner[4:7])."""
-    return corner[4] * ea + corner[5] * eb + corner[6] * ec
+def _attribute_planes(pl, first, attribute, scale, a, b, c, c0, c1, c2, q0, q1, q2, geom):
+    """Plane slots first..first+2 of a per-vertex (V, 3) attribute times ``scale`` (a facing
+    sign, or 1), at the (possibly clipped) corners c0..c2 by their weights (corner[4:7]),
+    times q. Returns whether all three are within range (see :func:`_plane`)."""
+    ok = True
+    for ch in range(3):
+        ea = attribute[a, ch]
+        eb = attribute[b, ch]
+        ec = attribute[c, ch]
+        ok = _plane(pl, first + ch,
+                    (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * scale,
+                    (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * scale,
+                    (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * scale, geom) and ok
+    return ok
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _plane(pl, s, v0, v1, v2, geom):
     """Write plane slot ``s`` of the values v0, v1, v2 at the sorted corners: [value at corner
     0, d/dx, d/dy] (a sliver's along its longest edge only, see _SLIVER_ASPECT). Returns
-    |value| + |d/dx| + |d/dy|, for the overflow check."""
+    whether |value| + |d/dx| + |d/dy| is at most _MAX_PLANE (False for NaN too): a triangle
+    with any plane out of range is dropped."""
     sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area = geom
     if sliver:
         if lmax == l02:
@@ -575,7 +570,7 @@ def _plane(pl, s, v0, v1, v2, geom):
     pl[s, 0] = p0
     pl[s, 1] = gx
     pl[s, 2] = gy
-    return abs(p0) + abs(gx) + abs(gy)
+    return abs(p0) + abs(gx) + abs(gy) <= _MAX_PLANE
 
 
 @njit(cache=True, error_model="numpy", inline="always")

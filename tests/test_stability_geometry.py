@@ -392,3 +392,22 @@ def test_span_drift_is_bounded_and_every_span_is_reseeded():
     # and the error does not grow from row to row
     per_row = err.max(axis=1)
     assert per_row[-8:].max() <= 2.0 * per_row[:8].max() + 1e-6
+
+
+def test_a_triangle_with_a_nan_attribute_is_dropped_not_drawn():
+    """The last guard of setup: a plane value or gradient out of range, or NaN, drops the
+    triangle. Validation keeps NaN out of a Mesh; here one is written into the normals after
+    it, as a kernel bug or a caller writing into the arrays could. Phong interpolates the
+    normals, so they are planes of its triangles. Each of the two triangles draws its own half
+    of the screen; the one using the NaN vertex must draw nothing at all, the other as before."""
+    shading = "phong"
+    v = world([(4, 4), (60, 4), (4, 28), (60, 28)])
+    faces = [[0, 2, 1], [1, 2, 3]]
+    mesh = rk.Mesh(v, faces, normals=np.tile([0.0, 0.0, 1.0], (4, 1)))
+    clean = rk.render(mesh, camera=screen_camera(), shading=shading)
+    mesh.normals[3] = np.nan
+    frame = rk.render(mesh, camera=screen_camera(), shading=shading)
+    assert np.isfinite(frame.color).all()
+    assert (clean.face_id == 1).sum() > 100
+    assert not (frame.face_id == 1).any(), "the triangle with the NaN normal was drawn"
+    np.testing.assert_array_equal(frame.face_id == 0, clean.face_id == 0)
