@@ -25,6 +25,12 @@ _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _affine_row(m, r, x, y, z):
+    """Row r of the 4x4 matrix m applied to the point (x, y, z, 1)."""
+    return m[r, 0] * x + m[r, 1] * y + m[r, 2] * z + m[r, 3]
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
                        world_out, normal_out, clip_out, screen_out, code_out):
@@ -51,16 +57,16 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         x = positions[i, 0]
         y = positions[i, 1]
         z = positions[i, 2]
-        wx = model[0, 0] * x + model[0, 1] * y + model[0, 2] * z + model[0, 3]
-        wy = model[1, 0] * x + model[1, 1] * y + model[1, 2] * z + model[1, 3]
-        wz = model[2, 0] * x + model[2, 1] * y + model[2, 2] * z + model[2, 3]
+        wx = _affine_row(model, 0, x, y, z)
+        wy = _affine_row(model, 1, x, y, z)
+        wz = _affine_row(model, 2, x, y, z)
         world_out[i, 0] = wx
         world_out[i, 1] = wy
         world_out[i, 2] = wz
-        cx = clip_matrix[0, 0] * wx + clip_matrix[0, 1] * wy + clip_matrix[0, 2] * wz + clip_matrix[0, 3]
-        cy = clip_matrix[1, 0] * wx + clip_matrix[1, 1] * wy + clip_matrix[1, 2] * wz + clip_matrix[1, 3]
-        cz = clip_matrix[2, 0] * wx + clip_matrix[2, 1] * wy + clip_matrix[2, 2] * wz + clip_matrix[2, 3]
-        cw = clip_matrix[3, 0] * wx + clip_matrix[3, 1] * wy + clip_matrix[3, 2] * wz + clip_matrix[3, 3]
+        cx = _affine_row(clip_matrix, 0, wx, wy, wz)
+        cy = _affine_row(clip_matrix, 1, wx, wy, wz)
+        cz = _affine_row(clip_matrix, 2, wx, wy, wz)
+        cw = _affine_row(clip_matrix, 3, wx, wy, wz)
         clip_out[i, 0] = cx
         clip_out[i, 1] = cy
         clip_out[i, 2] = cz
