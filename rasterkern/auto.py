@@ -235,15 +235,30 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
                 k += 1
             if k == 0:
                 continue
+            # (np.int64: a k typed from its literal start would compile the block twice)
             if use_pow:
-                _classify_block(s, k, lights, material, view, tau, True, choice)
+                _classify_block_pow(s, np.int64(k), lights, material, view, tau, choice)
             else:
-                _classify_block(s, k, lights, material, view, tau, False, choice)
+                _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
+
+
+# The block's work is a call, not inlined into the parallel loop: a call per 64 faces costs
+# nothing, and Numba's parallel-loop passes over the whole inlined bound took most of the
+# kernel's compile time (bench/NOTES.md). One compiled copy per way of raising to the power n.
+@njit(cache=True, error_model="numpy")
+def _classify_block_pow(s, k, lights, material, view, tau, choice):
+    _classify_block(s, k, lights, material, view, tau, True, choice)
+
+
+@njit(cache=True, error_model="numpy")
+def _classify_block_whole(s, k, lights, material, view, tau, choice):
+    _classify_block(s, k, lights, material, view, tau, False, choice)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
-    """The choice for the k faces gathered in the columns of ``s`` (see classify_faces)."""
+    """The choice for the k faces gathered in the columns of ``s`` (see classify_faces);
+    ``use_pow``: n is not a whole number up to 128 (a constant in each caller)."""
     kd = np.float64(material[1])
     ks = np.float64(material[2])
     n_exp = np.float64(material[3])

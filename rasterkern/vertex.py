@@ -126,7 +126,7 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
                     g[3, k] = world[lo + k, 0]
                     g[4, k] = world[lo + k, 1]
                     g[5, k] = world[lo + k, 2]
-                shade_rows(g, 0, count, lights, material, view, work, out)
+                shade_rows(g, np.int64(0), np.int64(count), lights, material, view, work, out)
                 for k in range(count):
                     intensity_out[lo + k, 0] = out[0, k]
                     intensity_out[lo + k, 1] = out[1, k]
