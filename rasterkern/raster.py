@@ -83,7 +83,7 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                       gbuf[tid], gface[tid], gspan[tid], rowwork[tid])
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
               lights, material, view, camera, background, color, zbuf, face_id, dirty,
