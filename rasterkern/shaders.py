@@ -48,7 +48,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .reflection import shade, unit_vector
+from .reflection import MIN_NL, shade, unit_vector
 
 # Extra material slots available to shaders (Material.shader_params).
 SHADER_PARAMS = 8
@@ -106,7 +106,7 @@ def blinn_phong(n, p, v, lights, material, camera):
         if not ok:
             continue
         nl = n[0] * lx + n[1] * ly + n[2] * lz
-        if nl <= _ZERO:
+        if nl <= MIN_NL:  # unlit, as in the built-in model (rounding noise at the terminator)
             continue
         hx, hy, hz, hok = unit_vector(lx + v[0], ly + v[1], lz + v[2])
         spec = _ZERO
@@ -146,7 +146,7 @@ def toon(n, p, v, lights, material, camera):
         if not ok:
             continue
         nl = n[0] * lx + n[1] * ly + n[2] * lz
-        if nl <= _ZERO:
+        if nl <= MIN_NL:  # unlit, as in the built-in model (rounding noise at the terminator)
             nl = _ZERO
         band = np.float32(math.floor(nl * k))
         if band > k - _ONE:

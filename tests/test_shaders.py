@@ -287,8 +287,9 @@ def _blinn_phong_numpy(N, P, eye, view_dir, lights, ambient, material):
         H = L + V
         H = H / np.linalg.norm(H, axis=-1, keepdims=True)
         nh = np.clip(np.sum(N * H, axis=-1), 0.0, 1.0)
-        spec = np.where(nl > 0, nh ** material["shininess"], 0.0)
-        out += rgb * (material["kd"] * C * np.maximum(nl, 0.0)[..., None]
+        lit = nl > 1e-5            # MIN_NL: rounding noise at the terminator counts as unlit
+        spec = np.where(lit, nh ** material["shininess"], 0.0)
+        out += rgb * (material["kd"] * C * np.where(lit, nl, 0.0)[..., None]
                       + material["ks"] * S * spec[..., None])
     return out
 

@@ -313,17 +313,21 @@ def test_point_light_at_the_shaded_point_contributes_nothing():
     np.testing.assert_array_equal([r, g, b], np.float32(0.2 * np.array([0.5, 0.7, 0.9])))  # ka·Ia·C
 
 
-@pytest.mark.parametrize("mode", ["flat", "gouraud", "phong"])
-def test_point_light_lying_in_a_surface_leaves_it_unlit(mode):
+@pytest.mark.parametrize("mode,shader", [("flat", None), ("gouraud", None), ("phong", None),
+                                         ("phong", "blinn_phong"), ("phong", "toon")])
+def test_point_light_lying_in_a_surface_leaves_it_unlit(mode, shader):
     """The light lies in the plane of a tilted floor, so N·L = 0 everywhere and only the ambient
     term may show. In float32 the sign of N·L at such points is rounding noise; a naive N·L > 0
     test lit 10-30% of the pixels in speckles with the full (R·V)^n term. N·L up to MIN_NL
     (1e-5) counts as unlit: that removes the speckles for flat and Gouraud shading; Phong's
-    interpolated positions carry more rounding, and a few pixels near the light remain."""
+    interpolated positions carry more rounding, and a few pixels near the light remain. The
+    built-in Blinn-Phong and toon shaders (toon without its outline, which would darken the
+    grazing view) follow the same rule."""
     rng = np.random.default_rng(11)
     t = primitives.plane(size=4.0, segments=8)
     mesh = rk.Mesh(t.vertices, t.faces, normals=t.normals)
-    mat = rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=1.0)
+    mat = rk.Material(ka=0.1, kd=0.6, ks=0.3, shininess=1.0, shader=shader,
+                      shader_params=(4.0, -1.0, 0.5) if shader == "toon" else ())
     naive_lit = 0
     for _ in range(4):
         m = rk.transform_matrix(rotate=tuple(rng.uniform(0, 360, 3)),
