@@ -605,6 +605,8 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             clip = np.empty((nv, 4), np.float64)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
+            # (the kernel also projects to the screen; the classifier needs only world space,
+            # so the screen positions and outcodes go to scratch, with any guard band)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
                                       clip_matrix, cam.width, cam.height, (1.0, 1.0), world,
                                       normals, clip, np.empty((nv, 2)),

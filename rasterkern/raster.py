@@ -83,6 +83,9 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                       gbuf[tid], gface[tid], gspan[tid], rowwork[tid])
 
 
+# A band is a call from fill_triangles' parallel loop, not inlined into it: one call per band
+# costs nothing measurable, and inlined it took the kernel 9.8 s instead of 6.0 s to compile
+# (bench/NOTES.md).
 @njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,

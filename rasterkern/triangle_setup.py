@@ -271,7 +271,8 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
     """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
     (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
     pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
-    :func:`_row_flat_facing`); returns whether it was used. (Calls with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
+    :func:`_row_flat_facing`); returns whether it was used. (Calls with over 30 arguments
+    compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a = faces[f, 0]
     b = faces[f, 1]
