@@ -31,7 +31,6 @@ used.
 from __future__ import annotations
 
 import hashlib
-import io
 import itertools
 import json
 import math
@@ -53,7 +52,7 @@ import numpy as np
 
 from . import __version__
 from .camera import MAX_SIDE, Camera, OrthographicCamera
-from .output import FORMATS, to_uint8
+from .output import FORMATS, encode_image, to_uint8
 from .scene import SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for
 from .scenefile import (SceneError, _camera, _Context, _light, _material, _object, _transform, load_scene,
                         tomllib)
@@ -1001,18 +1000,6 @@ def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
         lights = [_light(ctx, ld, f"lights[{i}]") for i, ld in enumerate(p["lights"])]
     return Scene(objects=objects, lights=lights, ambient=p.get("ambient", scene.ambient), camera=scene.camera,
                  background=p.get("background", scene.background))
-
-
-def encode_image(color: np.ndarray, ext: str) -> bytes:
-    """The file bytes of an image, as :func:`rasterkern.output.save_image` would write them."""
-    ext = ext.lower()
-    if ext == ".npy":
-        buf = io.BytesIO()
-        np.save(buf, np.asarray(color, dtype=np.float32))
-        return buf.getvalue()
-    import imageio.v3 as iio
-    data = np.asarray(color, dtype=np.float32) if ext == ".exr" else to_uint8(color)
-    return iio.imwrite("<bytes>", data, extension=ext)
 
 
 _STATE = threading.local()

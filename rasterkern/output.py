@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 from pathlib import Path
 
@@ -12,13 +13,60 @@ FLOAT_FORMATS = (".npy", ".exr")
 FORMATS = IMAGE_FORMATS + FLOAT_FORMATS
 
 
+# to_uint8 converts this many rows at a time: a 1080p frame in one piece needed a 25 MB float32
+# temporary (its first touch alone cost ~45 ms of a command-line render, bench/NOTES.md)
+_ROWS_AT_A_TIME = 64
+
+
 def to_uint8(color: np.ndarray) -> np.ndarray:
-    """(H, W, 3) linear float colour to 8-bit, clamped to [0, 1] and rounded (no gamma). One
-    float32 temporary (a 1080p frame: 25 MB), worked on in place."""
-    scaled = np.clip(np.asarray(color, dtype=np.float32), 0.0, 1.0)
-    scaled *= np.float32(255.0)
-    scaled += np.float32(0.5)
-    return scaled.astype(np.uint8)
+    """(H, W, 3) linear float colour to 8-bit, clamped to [0, 1] and rounded (no gamma):
+    ``uint8(clip(c, 0, 1) * 255 + 0.5)`` in float32, worked out a few rows at a time."""
+    color = np.asarray(color)
+    if color.ndim == 0 or color.shape[0] <= _ROWS_AT_A_TIME:
+        return _scaled(np.array(color, dtype=np.float32)).astype(np.uint8)
+    out = np.empty(color.shape, dtype=np.uint8)
+    rows = _ROWS_AT_A_TIME
+    work = np.empty((rows,) + color.shape[1:], dtype=np.float32)
+    for r0 in range(0, color.shape[0], rows):
+        r1 = min(r0 + rows, color.shape[0])
+        part = work[:r1 - r0]
+        part[...] = color[r0:r1]
+        out[r0:r1] = _scaled(part)
+    return out
+
+
+def _scaled(part: np.ndarray) -> np.ndarray:
+    """clip(part, 0, 1) * 255 + 0.5, in place (float32)."""
+    np.clip(part, 0.0, 1.0, out=part)
+    part *= np.float32(255.0)
+    part += np.float32(0.5)
+    return part
+
+
+# Pillow's name for each 8-bit format
+_PILLOW_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".bmp": "BMP", ".tif": "TIFF",
+                   ".tiff": "TIFF", ".gif": "GIF", ".webp": "WEBP"}
+
+
+def encode_image(color: np.ndarray, ext: str) -> bytes:
+    """The bytes of an image file of format ``ext`` (".png", ".npy", ...) holding the (H, W, 3)
+    colour: 8-bit clamped (:func:`to_uint8`) for image formats, float32 for .npy and .exr.
+
+    The 8-bit formats go straight to Pillow, which imageio would use for them (the same bytes),
+    without imageio's plugin look-up, which imports every format Pillow has (~60 ms of a
+    command-line render), and without its TIFF writer, which fails under numpy 2."""
+    ext = ext.lower()
+    if ext == ".npy":
+        buf = io.BytesIO()
+        np.save(buf, np.asarray(color, dtype=np.float32))
+        return buf.getvalue()
+    if ext in _PILLOW_FORMATS:
+        from PIL import Image
+        buf = io.BytesIO()
+        Image.fromarray(to_uint8(color)).save(buf, format=_PILLOW_FORMATS[ext])
+        return buf.getvalue()
+    import imageio.v3 as iio
+    return iio.imwrite("<bytes>", np.asarray(color, dtype=np.float32), extension=ext)
 
 
 def check_output_path(path) -> Path:
@@ -40,13 +88,9 @@ def save_image(path, color: np.ndarray) -> Path:
     ext = p.suffix.lower()
     tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp{ext}")
     try:
-        if ext == ".npy":
-            with open(tmp, "wb") as fh:
-                np.save(fh, np.asarray(color, dtype=np.float32))
-        else:
-            import imageio.v3 as iio
-            data = np.asarray(color, dtype=np.float32) if ext == ".exr" else to_uint8(color)
-            iio.imwrite(tmp, data, extension=ext)
+        data = encode_image(color, ext)
+        with open(tmp, "wb") as fh:
+            fh.write(data)
         os.replace(tmp, p)
     finally:
         if tmp.exists():

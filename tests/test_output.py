@@ -1,0 +1,62 @@
+"""Writing frames: the 8-bit conversion (done a few rows at a time) and the file formats."""
+
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from rasterkern.output import (IMAGE_FORMATS, _PILLOW_FORMATS, _ROWS_AT_A_TIME, encode_image,
+                               save_image, to_uint8)
+
+
+def one_piece(color):
+    """The conversion written out for the whole array at once, in float32."""
+    c = np.clip(np.asarray(color, dtype=np.float32), np.float32(0), np.float32(1))
+    return (c * np.float32(255) + np.float32(0.5)).astype(np.uint8)
+
+
+@pytest.mark.parametrize("rows", [1, _ROWS_AT_A_TIME - 1, _ROWS_AT_A_TIME, _ROWS_AT_A_TIME + 1,
+                                  3 * _ROWS_AT_A_TIME + 7])
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_to_uint8_clamps_and_rounds_every_row(rows, dtype):
+    rng = np.random.default_rng(rows)
+    color = (rng.random((rows, 13, 3)) * 1.6 - 0.3).astype(dtype)
+    color[0, 0] = (0.0, 1.0, 0.5 / 255)        # the ends and a value half way between levels
+    color[-1, -1] = (-np.inf, np.inf, 254.5 / 255)
+    got = to_uint8(color)
+    assert got.dtype == np.uint8 and got.shape == color.shape
+    np.testing.assert_array_equal(got, one_piece(color))
+    assert tuple(got[0, 0]) == (0, 255, 1) and tuple(got[-1, -1])[:2] == (0, 255)
+
+
+def test_to_uint8_of_an_empty_frame():
+    assert to_uint8(np.zeros((0, 4, 3), np.float32)).shape == (0, 4, 3)
+
+
+@pytest.mark.parametrize("ext", [".png", ".bmp", ".tif", ".tiff"])
+def test_lossless_formats_hold_the_8_bit_colour(tmp_path, ext):
+    rng = np.random.default_rng(3)
+    color = rng.random((2 * _ROWS_AT_A_TIME + 5, 21, 3)).astype(np.float32)
+    path = save_image(tmp_path / f"f{ext}", color)
+    np.testing.assert_array_equal(iio.imread(path), one_piece(color))
+    assert path.read_bytes() == encode_image(color, ext)
+    assert [p.name for p in tmp_path.iterdir()] == [f"f{ext}"], "a temporary file was left"
+
+
+@pytest.mark.parametrize("ext", sorted(set(IMAGE_FORMATS) - {".tif", ".tiff"}))
+def test_8_bit_files_are_those_imageio_writes(ext):
+    """The 8-bit formats are written by Pillow directly; imageio (through Pillow) gives the
+    same file. (Its TIFF writer fails under numpy 2: TIFF is checked by reading it back.)"""
+    color = np.random.default_rng(4).random((70, 30, 3)).astype(np.float32)
+    assert encode_image(color, ext) == iio.imwrite("<bytes>", one_piece(color), extension=ext)
+
+
+def test_every_image_format_is_written():
+    assert set(_PILLOW_FORMATS) == set(IMAGE_FORMATS)
+
+
+def test_float_formats_keep_float32(tmp_path):
+    color = np.random.default_rng(5).random((9, 8, 3)) * 3 - 1
+    path = save_image(tmp_path / "f.npy", color)
+    back = np.load(path)
+    assert back.dtype == np.float32
+    np.testing.assert_array_equal(back, color.astype(np.float32))
