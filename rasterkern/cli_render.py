@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import re
 import sys
@@ -92,6 +93,19 @@ def load_shader(spec: str):
 
 
 def run(args) -> int:
+    # One frame leaves little garbage, while the cycle collector's passes over all that Numba
+    # sets up at its first kernel took ~0.1 s of a one-frame render (bench/NOTES.md): it is
+    # paused until the frame is written.
+    paused = gc.isenabled()
+    gc.disable()
+    try:
+        return _render_and_save(args)
+    finally:
+        if paused:
+            gc.enable()
+
+
+def _render_and_save(args) -> int:
     if args.threads:
         # must be set before Numba starts its thread pool
         os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
