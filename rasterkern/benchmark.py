@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "MODES", "PEER_MODES", "STAGES", "BenchConfig", "BenchMesh", "quick_config", "full_config",
+    "MODES", "PEER_MODES", "NUMPY_MODES", "STAGES", "BenchConfig", "BenchMesh", "quick_config", "full_config",
     "build_mesh", "build_scene", "parse_size", "parse_sizes", "time_frames", "summarize",
     "fit_cost_model", "run_benchmark", "format_report", "format_markdown", "write_json",
     "write_chart",
@@ -50,7 +50,8 @@ __all__ = [
 ]
 
 MODES = ("wireframe", "flat", "gouraud", "phong", "mixed")
-PEER_MODES = ("flat", "gouraud", "phong")
+PEER_MODES = ("wireframe", "flat", "gouraud", "phong")  # llvmpipe (hidden-line wireframe too)
+NUMPY_MODES = ("flat", "gouraud", "phong")  # the numpy reference
 # Frame.info["timings"] keys in pipeline order (a stage the renderer does not report is left out)
 STAGES = ("clear", "vertex", "setup", "binning", "raster", "resolve")
 SIZE_ALIASES = {"256": (256, 256), "1024": (1024, 1024), "1080p": (1920, 1080),
@@ -393,7 +394,25 @@ def _measure_gl(glr, scene, frame, *, mode, interpolation, repeats, warmup) -> d
                 "coverage_mismatch_px": mismatch,
                 "coverage_mismatch_frac": mismatch / covered if covered else None,
                 "covered_px": int(out["mask"].sum())})
+    if mode == "wireframe":
+        # one-pixel lines drawn by two line rules: the share of each one's line pixels that
+        # lie within a pixel (8-neighbourhood) of the other's
+        res["lines_within_1px"] = min(_share_near(frame.mask, out["mask"]),
+                                      _share_near(out["mask"], frame.mask))
     return res
+
+
+def _share_near(a: np.ndarray, b: np.ndarray) -> float | None:
+    """The share of a's True pixels with a True pixel of b within one pixel (8-neighbourhood)."""
+    if not np.any(a):
+        return None
+    p = np.pad(b, 1)
+    h, w = b.shape
+    near = np.zeros_like(b)
+    for dy in range(3):
+        for dx in range(3):
+            near |= p[dy:dy + h, dx:dx + w]
+    return float(np.count_nonzero(a & near) / np.count_nonzero(a))
 
 
 @contextmanager
@@ -425,7 +444,7 @@ def _measure_numpy(bm, size, *, interpolation, repeats, rk_repeats, rk_warmup, l
     w, h = size
     renderer = rk.Renderer(w, h)
     cases = []
-    for mode in PEER_MODES:
+    for mode in NUMPY_MODES:
         scene = build_scene(bm, mode, w, h)
         rk_summary, _, frame = time_frames(renderer, scene, repeats=rk_repeats, warmup=rk_warmup,
                                            interpolation=interpolation)

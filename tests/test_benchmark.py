@@ -125,7 +125,7 @@ def test_quick_bench_peers_did_the_same_work(quick_run):
     _, out = quick_run
     data = _strict_json(out / "bench.json")
     npy = data["peers"]["numpy"]
-    assert npy["available"] and [c["mode"] for c in npy["cases"]] == list(bm.PEER_MODES)
+    assert npy["available"] and [c["mode"] for c in npy["cases"]] == list(bm.NUMPY_MODES)
     for c in npy["cases"]:
         # float32 kernels against the float64 reference: agreement to ~1e-5 is > 90 dB
         assert c["numpy"]["psnr_db"] is None or c["numpy"]["psnr_db"] > 90.0
@@ -137,11 +137,15 @@ def test_quick_bench_peers_did_the_same_work(quick_run):
         assert gl["note"] and not with_gl
         return
     assert "llvmpipe" in gl["renderer"].lower()
-    assert {c["mode"] for c in with_gl} == set(bm.PEER_MODES) and len(with_gl) == 12
+    assert {c["mode"] for c in with_gl} == set(bm.PEER_MODES) and len(with_gl) == 16
     for c in with_gl:
         g = c["llvmpipe"]
         assert g["psnr_db"] is None or g["psnr_db"] > 40.0, c
-        assert g["coverage_mismatch_frac"] < 0.02
+        if c["mode"] == "wireframe":
+            # one-pixel lines by two line rules: a pixel apart here and there, no further
+            assert g["lines_within_1px"] > 0.99 and g["coverage_mismatch_frac"] < 0.15, c
+        else:
+            assert g["coverage_mismatch_frac"] < 0.02
         assert _finite_positive(c["ratio_rk_over_llvmpipe"])
 
 

@@ -494,3 +494,64 @@ def test_threads_option_sets_llvmpipe_thread_count():
     res = json.loads(proc.stdout.strip().splitlines()[-1])
     assert res == {"t1": 1, "mismatch": "RuntimeError", "t3": 3, "same": True,
                    "covered": res["covered"]} and res["covered"] > 100
+
+
+# ----------------------------------------------------------------------------- wireframe
+def _near(a, b):
+    """The share of a's pixels with a pixel of b within one pixel (8-neighbourhood)."""
+    p = np.pad(b, 1)
+    near = np.zeros_like(b)
+    for dy in range(3):
+        for dx in range(3):
+            near |= p[dy:dy + b.shape[0], dx:dx + b.shape[1]]
+    return np.count_nonzero(a & near) / np.count_nonzero(a)
+
+
+def test_wireframe_draws_the_edges_in_the_material_colour(r64):
+    # the square of test_ortho_square_analytic: rows 8..24, columns 8..40 on screen
+    V, F, N = square(-0.75, 0.25, 0.25, 0.75)
+    out = r64.render(V, F, N, ORTHO_VIEW, ORTHO_PROJ, lights=DIR_ALONG_VIEW, ambient=AMBIENT,
+                     material=MAT, mode="wireframe", ortho=True)
+    mask = out["mask"]
+    np.testing.assert_array_equal(out["color"][mask], np.tile(np.float32(MAT["color"]),
+                                                              (mask.sum(), 1)))
+    rows, cols = np.nonzero(mask)
+    assert rows.min() >= 7 and rows.max() <= 24 and cols.min() >= 7 and cols.max() <= 40
+    # the four sides and the diagonal, and nothing else inside
+    for r in range(9, 23):
+        assert mask[r, 7:10].any() and mask[r, 38:41].any(), r
+        on_diagonal = 40 - (r + 0.5 - 8) * 2   # the shared edge, (x, y) (40, 8) to (8, 24)
+        inside = np.nonzero(mask[r, 10:38])[0] + 10
+        assert len(inside) and np.all(np.abs(inside + 0.5 - on_diagonal) <= 2.0), (r, inside)
+    np.testing.assert_allclose(out["depth"][mask], 5.0, rtol=1e-6)
+
+
+def test_wireframe_hides_edges_behind_faces(r64):
+    front = square(-0.75, 0.25, -0.5, 0.75, z=0.5)
+    behind = square(-0.5, 0.0, -0.25, 0.5, z=-0.5)   # wholly behind the front square
+    aside = square(0.4, 0.8, -0.5, 0.5, z=-0.5)      # behind it, but off to the side
+    kw = dict(lights=DIR_ALONG_VIEW, ambient=AMBIENT, material=MAT, mode="wireframe", ortho=True)
+    alone = r64.render(*front, ORTHO_VIEW, ORTHO_PROJ, **kw)["mask"]
+    V = np.vstack([front[0], behind[0], aside[0]])
+    F = np.vstack([front[1], behind[1] + 4, aside[1] + 8])
+    N = np.vstack([front[2], behind[2], aside[2]])
+    both = r64.render(V, F, N, ORTHO_VIEW, ORTHO_PROJ, **kw)["mask"]
+    left = np.s_[:, :38]   # the front square's columns (screen x < 0.3)
+    np.testing.assert_array_equal(both[left], alone[left])
+    assert both[:, 44:].sum() > 40, "the edges beside it are drawn"
+
+
+def test_wireframe_lines_lie_where_rasterkern_draws_them():
+    rk = pytest.importorskip("rasterkern")
+    from rasterkern.peers.common import peer_inputs
+    V, F, N = sphere()
+    cam = rk.Camera(eye=(0.3, 0.5, 3.2), target=(0, 0, 0), width=96, height=80)
+    obj = rk.SceneObject(rk.Mesh(V, F, normals=N), rk.Material(color=(0.2, 0.9, 0.4)),
+                         "wireframe")
+    frame = rk.render(rk.Scene(objects=[obj], camera=cam))
+    kw = peer_inputs(obj, cam, [rk.PointLight((2, 2, 3), 1.0)], (0.1, 0.1, 0.1))
+    kw.pop("ortho")
+    with gl.GLRenderer(96, 80) as r:
+        out = r.render(**kw, mode="wireframe")
+    assert 0.9 < out["mask"].sum() / frame.mask.sum() < 1.1
+    assert _near(frame.mask, out["mask"]) > 0.99 and _near(out["mask"], frame.mask) > 0.99

@@ -305,7 +305,37 @@ void main() {
 """
 
 
+# Hidden-line wireframe: the faces fill depth only (pushed back by a polygon offset), then their
+# edges are drawn as lines in one colour, depth-tested but not writing depth.
+_WIRE_VERT = """
+#version 330
+uniform mat4 u_mvp;
+uniform vec4 u_view_z;
+in vec3 in_pos;
+smooth out float v_depth;
+void main() {
+    vec4 p = vec4(in_pos, 1.0);
+    gl_Position = u_mvp * p;
+    v_depth = -dot(u_view_z, p);
+}
+"""
+
+_WIRE_FRAG = """
+#version 330
+uniform vec4 u_line_color;   // rgb and coverage: (0, 0, 0, 0) for the depth-only fill
+smooth in float v_depth;
+layout(location = 0) out vec4 f_color;
+layout(location = 1) out float f_depth;
+void main() {
+    f_color = u_line_color;
+    f_depth = v_depth;
+}
+"""
+
+
 def _sources(mode: str, affine: bool, two_sided: bool) -> tuple[str, str]:
+    if mode == "wireframe":
+        return _WIRE_VERT, _WIRE_FRAG
     head = _COMMON.format(
         flat=int(mode == "flat"), gouraud=int(mode == "gouraud"), phong=int(mode == "phong"),
         two_sided=int(two_sided), interp="noperspective" if affine else "smooth",
@@ -439,8 +469,8 @@ class GLRenderer:
     def _prepare(self, vertices, faces, normals, view, proj, lights, ambient, material, mode,
                  interpolation, cull_backfaces, ortho):
         """Validate inputs, upload geometry, set uniforms; returns (vao, buffers) or None."""
-        if mode not in ("flat", "gouraud", "phong"):
-            raise ValueError(f"mode must be 'flat', 'gouraud' or 'phong', got {mode!r}")
+        if mode not in ("wireframe", "flat", "gouraud", "phong"):
+            raise ValueError(f"mode must be 'wireframe', 'flat', 'gouraud' or 'phong', got {mode!r}")
         if interpolation not in ("perspective", "affine"):
             raise ValueError(f"interpolation must be 'perspective' or 'affine', got {interpolation!r}")
         V = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
@@ -501,6 +531,12 @@ class GLRenderer:
 
         if len(F) == 0:
             return None
+        if mode == "wireframe":
+            vbo = self.ctx.buffer(V.astype(np.float32).tobytes())
+            ibo = self.ctx.buffer(F.astype(np.uint32).tobytes())
+            vao = self.ctx.vertex_array(prog, [(vbo, "3f", "in_pos")], index_buffer=ibo,
+                                        index_element_size=4)
+            return vao, [vbo, ibo], (prog, C)
         if mode == "flat":
             tri = V[F]                                            # (F, 3, 3)
             fn = _unit_rows(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
@@ -512,7 +548,7 @@ class GLRenderer:
             vbo = self.ctx.buffer(data.tobytes())
             vao = self.ctx.vertex_array(prog, [(vbo, "3f 3f 3f", "in_pos", "in_fnormal",
                                                 "in_centroid")])
-            return vao, [vbo]
+            return vao, [vbo], None
         N = _unit_rows(np.asarray(normals, dtype=np.float64).reshape(-1, 3))
         if len(N) != len(V):
             raise ValueError("normals must have the same shape as vertices")
@@ -521,7 +557,7 @@ class GLRenderer:
         ibo = self.ctx.buffer(F.astype(np.uint32).tobytes())
         vao = self.ctx.vertex_array(prog, [(vbo, "3f 3f", "in_pos", "in_normal")],
                                     index_buffer=ibo, index_element_size=4)
-        return vao, [vbo, ibo]
+        return vao, [vbo, ibo], None
 
     def _set_state(self, cull_backfaces: bool):
         import moderngl
@@ -541,13 +577,35 @@ class GLRenderer:
 
     def _draw(self, prepared):
         self.fbo.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
-        if prepared is not None:
-            prepared[0].render()
+        if prepared is None:
+            return
+        vao, _, wire = prepared
+        if wire is None:
+            vao.render()
+            return
+        prog, color = wire
+        ctx = self.ctx
+        # the faces, depth only, pushed back so their own edges pass the depth test
+        prog["u_line_color"].value = (0.0, 0.0, 0.0, 0.0)
+        ctx.polygon_offset = (1.0, 1.0)
+        vao.render()
+        # their edges (GL_LINE polygon mode: the culled faces' edges are culled with them)
+        prog["u_line_color"].value = (float(color[0]), float(color[1]), float(color[2]), 1.0)
+        ctx.polygon_offset = (0.0, 0.0)
+        ctx.wireframe = True
+        ctx.depth_func = "<="
+        self.fbo.depth_mask = False
+        try:
+            vao.render()
+        finally:
+            ctx.wireframe = False
+            ctx.depth_func = "<"
+            self.fbo.depth_mask = True
 
     @staticmethod
     def _release(prepared):
         if prepared is not None:
-            vao, bufs = prepared
+            vao, bufs, _ = prepared
             vao.release()
             for b in bufs:
                 b.release()
@@ -569,7 +627,9 @@ class GLRenderer:
         ambient : rgb3 ambient intensity Ia.
         material : dict with ka, kd, ks (scalar or rgb3), shininess n, color C (rgb3),
             specular_color S (rgb3).
-        mode : "flat" | "gouraud" | "phong".
+        mode : "wireframe" | "flat" | "gouraud" | "phong". Wireframe is hidden-line: the faces
+            fill depth only (with a polygon offset), their edges are drawn as lines of the
+            material colour C, unlit, depth-tested, not writing depth.
         interpolation : "perspective" (GLSL smooth) | "affine" (GLSL noperspective); flat
             mode is constant per triangle either way.  Depth is always the true view depth.
         cull_backfaces : cull clockwise faces; when False back faces are lit with flipped normals.
