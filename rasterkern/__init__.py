@@ -11,11 +11,15 @@ numpy in, numpy out::
 
 import os as _os
 
-# Numba's OpenMP threads spin while they wait for work; on a machine whose cores are busy with
-# other processes that makes 2-thread frames hundreds of times slower than 1-thread ones. A
-# passive wait costs microseconds per kernel launch instead. Set OMP_WAIT_POLICY yourself to
-# choose otherwise (it must be set before the first kernel runs).
+# Numba's OpenMP threads spin while they wait for work (for ~0.3 s by default); on a machine
+# whose cores are busy with other processes that makes 2-thread frames hundreds of times slower
+# than 1-thread ones. Here they wait passively, but spin first for GOMP_SPINCOUNT = 3000 rounds
+# (~0.1 ms): long enough to catch the next kernel of the same frame (waking a sleeping thread
+# costs 60-110 us a launch, and a frame runs 8-9 kernels), too short to take much from other
+# processes (bench/NOTES.md). Set either yourself to choose otherwise (before the first kernel
+# runs; GOMP_SPINCOUNT=0 waits purely passively).
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+_os.environ.setdefault("GOMP_SPINCOUNT", "3000")
 
 from ._cache import invalidate_stale as _invalidate_stale_kernels  # noqa: E402
 

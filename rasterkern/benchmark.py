@@ -697,7 +697,8 @@ def machine_info(gl_renderer: str | None = None) -> dict:
         "numba_threading_layer": layer,
         "gl_renderer": gl_renderer,
         "env": {k: os.environ[k] for k in ("NUMBA_NUM_THREADS", "NUMBA_THREADING_LAYER",
-                                           "OMP_WAIT_POLICY", "OMP_NUM_THREADS", "LP_NUM_THREADS")
+                                           "OMP_WAIT_POLICY", "GOMP_SPINCOUNT", "OMP_NUM_THREADS",
+                                           "LP_NUM_THREADS")
                 if k in os.environ},
         "loadavg": _loadavg(),
     }
