@@ -42,7 +42,8 @@ from pathlib import Path
 import numpy as np
 
 __all__ = [
-    "MODES", "PEER_MODES", "NUMPY_MODES", "STAGES", "BenchConfig", "BenchMesh", "quick_config", "full_config",
+    "MODES", "PEER_MODES", "NUMPY_MODES", "STAGES", "BenchConfig", "BenchMesh", "quick_config",
+    "full_config",
     "build_mesh", "build_scene", "parse_size", "parse_sizes", "time_frames", "summarize",
     "fit_cost_model", "run_benchmark", "format_report", "format_markdown", "write_json",
     "write_chart",

@@ -468,7 +468,9 @@ class GLRenderer:
 
     def _prepare(self, vertices, faces, normals, view, proj, lights, ambient, material, mode,
                  interpolation, cull_backfaces, ortho):
-        """Validate inputs, upload geometry, set uniforms; returns (vao, buffers) or None."""
+        """Validate inputs, upload geometry, set uniforms; returns (vao, buffers, wire) or None
+        (no faces), ``wire`` being (program, line colour) for the wireframe's two passes, else
+        None."""
         if mode not in ("wireframe", "flat", "gouraud", "phong"):
             raise ValueError(f"mode must be 'wireframe', 'flat', 'gouraud' or 'phong', got {mode!r}")
         if interpolation not in ("perspective", "affine"):
