@@ -358,6 +358,8 @@ def test_sigkill_leaves_no_partial_frames_and_rerun_repairs(tmp_path):
     lines = manifest_lines(out)
     assert 6 <= len(lines) < 240
     for p in out.glob("*.png"):               # whatever is visible under a frame's name is whole
+        if batch._TEMP_RE.match(p.name):       # a write the kill cut short (the rerun removes it)
+            continue
         assert iio.imread(p).shape == (48, 64, 3)
     # what a kill in the middle of a write leaves, made certain: a torn manifest line, a temp
     # file; and a frame damaged on disk afterwards
@@ -374,6 +376,7 @@ def test_sigkill_leaves_no_partial_frames_and_rerun_repairs(tmp_path):
     assert final[lines[2]["id"]]["time"] >= lines[2]["time"]
     assert final[lines[2]["id"]]["worker"]["pid"] != lines[2]["worker"]["pid"]   # rendered again
     assert final[lines[3]["id"]]["worker"]["pid"] == lines[3]["worker"]["pid"]   # kept
+    assert not [p.name for p in out.iterdir() if batch._TEMP_RE.match(p.name)], "temp files left"
 
 
 def test_changed_or_missing_frames_are_rendered_again(tmp_path):
