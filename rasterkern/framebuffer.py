@@ -6,7 +6,7 @@ import numpy as np
 from numba import njit, prange
 
 from .camera import MAX_PIXELS, MAX_SIDE
-from .raster import clear_buffers
+from .raster import CLEAR_ALL, CLEAR_WRITTEN, clear_buffers
 
 
 class Framebuffer:
@@ -38,12 +38,20 @@ class Framebuffer:
 
     def clear(self, background, far_key: float) -> None:
         """Reset colour, depth keys and face ids for a new frame."""
-        bg = np.asarray(background, dtype=np.float32)
-        state = (tuple(bg.tolist()), float(np.float32(far_key)))
-        everything = state != self._cleared_with
-        clear_buffers(self.color, self.zbuf, self.face_id, bg, np.float32(far_key), self.dirty,
-                      everything)
+        kind = self.clear_kind(background, far_key)
+        clear_buffers(self.color, self.zbuf, self.face_id, np.asarray(background, np.float32),
+                      np.float32(far_key), self.dirty, kind == CLEAR_ALL)
+
+    def clear_kind(self, background, far_key: float) -> int:
+        """How much a clear to ``background`` (3,) and ``far_key`` must reset: CLEAR_ALL when
+        either differs from the last clear's, else CLEAR_WRITTEN (the ``dirty`` columns). For
+        a caller that clears itself (the raster kernels, band by band): the buffers count as
+        cleared with these values from here on."""
+        state = (tuple(np.asarray(background, dtype=np.float32).tolist()),
+                 float(np.float32(far_key)))
+        kind = CLEAR_ALL if state != self._cleared_with else CLEAR_WRITTEN
         self._cleared_with = state
+        return kind
 
     def resolve(self, camera) -> None:
         """Turn depth keys into view-space depth (inf where no face was drawn)."""

@@ -44,6 +44,10 @@ _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 # An interpolated normal shorter than this (squared) has no direction: the face normal is used.
 _MIN_NORMAL2 = np.float32(1e-12)
+# What the frame's first raster call clears before drawing a band (see fill_triangles).
+NO_CLEAR = 0
+CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
+CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
 # The parallel loops deal bands to BAND_GROUPS groups round-robin (group g owns bands g, g + G,
 # ...), and the threads split the groups: each thread's bands are spread over the whole image
 # rather than one contiguous block of it (where an object's pixels are rarely evenly spread).
@@ -64,7 +68,7 @@ def _inverse_slope(xa, ya, xb, yb):
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                    lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                   gbuf, gface, gspan, rowwork):
+                   gbuf, gface, gspan, rowwork, clear, far_key):
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
     (T, band_height, 6, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
@@ -73,10 +77,18 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
     threads), reused from band to band and frame to frame: a band leaves them as it found them,
     so which thread's copy it uses does not change the image, and one thread's copy stays in
     its cache (one per band group, 32 of them, did not: the Phong raster spent a third of its
-    time storing into cold G-buffer lines)."""
+    time storing into cold G-buffer lines).
+
+    ``clear`` (NO_CLEAR, CLEAR_WRITTEN or CLEAR_ALL) clears each band's rows first, as
+    :func:`clear_buffers` would (to ``background`` and ``far_key``), right before drawing
+    into them: the frame's first raster call clears the frame."""
     for g in prange(BAND_GROUPS):
         tid = get_thread_id()
         for bnd in range(g, n_bands, BAND_GROUPS):
+            if clear != NO_CLEAR:
+                row0 = bnd * band_height
+                clear_rows(row0, min(row0 + band_height, zbuf.shape[0]), color, zbuf, face_id,
+                           background, far_key, dirty, clear == CLEAR_ALL)
             fill_band(mode, write_color, bnd, band_height, band_start, bins,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
@@ -474,20 +486,29 @@ def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything):
     (anything not nearer than the far plane fails the depth test), face ids to -1.
 
     Only the columns ``dirty[row]`` = [lo, hi) written since the last clear are reset, unless
-    ``everything``; afterwards every row is marked clean (lo = W, hi = 0).
+    ``everything``; afterwards every row is marked clean (lo = W, hi = 0). (A frame's first
+    raster call does this itself, band by band, see :func:`fill_triangles`; this is for a frame
+    without one.)
     """
     height = zbuf.shape[0]
-    width = zbuf.shape[1]
     for g in prange(BAND_GROUPS):
         # rows dealt round-robin: the written rows of a frame are usually one contiguous block
         for row in range(g, height, BAND_GROUPS):
-            lo = 0 if everything else max(dirty[row, 0], 0)
-            hi = width if everything else min(dirty[row, 1], width)
-            for x in range(lo, hi):
-                zbuf[row, x] = far_key
-                face_id[row, x] = -1
-                color[row, x, 0] = background[0]
-                color[row, x, 1] = background[1]
-                color[row, x, 2] = background[2]
-            dirty[row, 0] = width
-            dirty[row, 1] = 0
+            clear_rows(row, row + 1, color, zbuf, face_id, background, far_key, dirty, everything)
+
+
+@njit(cache=True, error_model="numpy")
+def clear_rows(row0, row1, color, zbuf, face_id, background, far_key, dirty, everything):
+    """:func:`clear_buffers` for the rows row0 .. row1 - 1."""
+    width = zbuf.shape[1]
+    for row in range(row0, row1):
+        lo = 0 if everything else max(dirty[row, 0], 0)
+        hi = width if everything else min(dirty[row, 1], width)
+        for x in range(lo, hi):
+            zbuf[row, x] = far_key
+            face_id[row, x] = -1
+            color[row, x, 0] = background[0]
+            color[row, x, 1] = background[1]
+            color[row, x, 2] = background[2]
+        dirty[row, 0] = width
+        dirty[row, 1] = 0

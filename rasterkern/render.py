@@ -248,16 +248,25 @@ class Renderer:
             numba.set_num_threads(1 if size < SERIAL_BELOW[stage] else frame_threads)
 
         pixels = self.width * self.height
-        t0 = time.perf_counter()
-        far_key = -1.0 if cam.orthographic else 1.0 / cam.far
-        threads_for("clear", pixels)
-        fb.clear(scene.background, far_key)
-        timings["clear"] = time.perf_counter() - t0
+        far_key = np.float32(-1.0 if cam.orthographic else 1.0 / cam.far)
+        # The frame's first raster call clears each band right before drawing into it (one
+        # pass over those rows instead of two, bench/NOTES.md); a frame without a raster call
+        # clears on its own (clear_now).
+        pending_clear = fb.clear_kind(scene.background, far_key)
+        timings["clear"] = 0.0
+
+        def clear_now():
+            t = time.perf_counter()
+            threads_for("clear", pixels)
+            raster.clear_buffers(fb.color, fb.zbuf, fb.face_id, background, far_key, fb.dirty,
+                                 pending_clear == raster.CLEAR_ALL)
+            timings["clear"] += time.perf_counter() - t
+
+        background = np.asarray(scene.background, dtype=np.float32)
         clip_matrix = cam.clip_matrix()
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
         camera_block = pack_camera(cam)
-        background = np.asarray(scene.background, dtype=np.float32)
         guard = (1.0 + 2.0 * GUARD_MARGIN / self.width, 1.0 + 2.0 * GUARD_MARGIN / self.height)
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
@@ -364,6 +373,10 @@ class Renderer:
             # -- raster
             t = time.perf_counter()
             gbuf, gface, gspan, rowwork = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
+            fills = n_tri and not (mode == ts.WIREFRAME and wireframe != "hidden")
+            if pending_clear != raster.NO_CLEAR and not fills:
+                clear_now()
+                pending_clear = raster.NO_CLEAR
             threads_for("raster", pixels)
             if n_tri:
                 if mode == ts.WIREFRAME:
@@ -374,7 +387,8 @@ class Renderer:
                                               face_offset, packed_lights, material, view,
                                               camera_block, background, fb.color, fb.zbuf,
                                               fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                           rowwork)
+                                              rowwork, pending_clear, far_key)
+                        pending_clear = raster.NO_CLEAR
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -386,13 +400,16 @@ class Renderer:
                                            face_offset, packed_lights, material, view,
                                            camera_block, background, fb.color, fb.zbuf,
                                            fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                           rowwork)
+                                           rowwork, pending_clear, far_key)
+                    pending_clear = raster.NO_CLEAR
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
             if choice_info is not None:
                 objects_info[-1]["auto"] = choice_info
             face_offset += nf
+        if pending_clear != raster.NO_CLEAR:  # nothing was drawn
+            clear_now()
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
                 "faces": face_offset, "threads": frame_threads,

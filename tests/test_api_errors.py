@@ -290,6 +290,35 @@ def test_renderer_reuse_equals_fresh_renders():
             assert reused.mask.sum() > 100
 
 
+def test_both_ways_of_clearing_give_the_fresh_frame():
+    """A reused Renderer clears what the last frame wrote inside the frame's first raster call,
+    band by band, or in a pass of its own when there is no such call (nothing drawn, or
+    wireframe with every edge and no fill). Frames of large and small objects in turn, those
+    two, and a background change, equal fresh renders, and both ways are taken."""
+    cam = framing_camera((0, 0, 0), 0.6, (0.2, 0.3, 1.0), 80, 64)   # the ball fills the frame
+    ball = icosphere_mesh(3)
+    bead = icosphere_mesh(2, radius=0.15)                              # ~5 % of it
+    jobs = [dict(scene=ball, shading="phong"), dict(scene=bead, shading="gouraud"),
+            dict(scene=ball, shading="flat"), dict(scene=rk.Scene(objects=[])),
+            dict(scene=ball, shading="wireframe", wireframe="all"), dict(scene=bead, shading="auto"),
+            dict(scene=ball, shading="auto"), dict(scene=bead, shading="wireframe"),
+            dict(scene=ball, shading="gouraud")]
+    renderer = rk.Renderer(80, 64)
+    separate = 0
+    for k, job in enumerate(jobs * 2):
+        job = dict(job, camera=cam)
+        if k >= len(jobs):                  # the second time round on another background
+            job["scene"] = rk.Scene(objects=[rk.SceneObject(rk.as_mesh(job["scene"]))]
+                                    if not isinstance(job["scene"], rk.Scene) else [],
+                                    background=(0.2, 0.1, 0.3))
+        kw = dict(job)
+        scene = kw.pop("scene")
+        reused = renderer.render(scene, **kw).copy()
+        separate += reused.info["timings"]["clear"] > 0.0
+        _assert_same(reused, rk.render(**job), f"frame {k}")
+    assert 0 < separate < 2 * len(jobs), "both ways of clearing should have been taken"
+
+
 def test_renderer_frames_share_buffers_until_copied():
     renderer = rk.Renderer(80, 64)
     a, b = _frames_to_render()[:2]
