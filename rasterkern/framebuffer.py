@@ -41,17 +41,22 @@ class Framebuffer:
         kind = self.clear_kind(background, far_key)
         clear_buffers(self.color, self.zbuf, self.face_id, np.asarray(background, np.float32),
                       np.float32(far_key), self.dirty, kind == CLEAR_ALL)
+        self.mark_cleared(background, far_key)
 
     def clear_kind(self, background, far_key: float) -> int:
         """How much a clear to ``background`` (3,) and ``far_key`` must reset: CLEAR_ALL when
-        either differs from the last clear's, else CLEAR_WRITTEN (the ``dirty`` columns). For
-        a caller that clears itself (the raster kernels, band by band): the buffers count as
-        cleared with these values from here on."""
-        state = (tuple(np.asarray(background, dtype=np.float32).tolist()),
-                 float(np.float32(far_key)))
-        kind = CLEAR_ALL if state != self._cleared_with else CLEAR_WRITTEN
-        self._cleared_with = state
-        return kind
+        either differs from the last clear's, else CLEAR_WRITTEN (the ``dirty`` columns)."""
+        return CLEAR_ALL if self._state(background, far_key) != self._cleared_with else CLEAR_WRITTEN
+
+    def mark_cleared(self, background, far_key: float) -> None:
+        """Record a clear to these values, done (by :meth:`clear` or by the raster kernels, band
+        by band): what the next :meth:`clear_kind` compares with. Only once it is done: a frame
+        that fails before clearing leaves the record as it was."""
+        self._cleared_with = self._state(background, far_key)
+
+    @staticmethod
+    def _state(background, far_key: float) -> tuple:
+        return (tuple(np.asarray(background, dtype=np.float32).tolist()), float(np.float32(far_key)))
 
     def resolve(self, camera) -> None:
         """Turn depth keys into view-space depth (inf where no face was drawn)."""

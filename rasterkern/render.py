@@ -260,6 +260,7 @@ class Renderer:
             threads_for("clear", pixels)
             raster.clear_buffers(fb.color, fb.zbuf, fb.face_id, background, far_key, fb.dirty,
                                  pending_clear == raster.CLEAR_ALL)
+            fb.mark_cleared(background, far_key)
             timings["clear"] += time.perf_counter() - t
 
         background = np.asarray(scene.background, dtype=np.float32)
@@ -388,7 +389,9 @@ class Renderer:
                                               camera_block, background, fb.color, fb.zbuf,
                                               fb.face_id, fb.dirty, gbuf, gface, gspan,
                                               rowwork, pending_clear, far_key)
-                        pending_clear = raster.NO_CLEAR
+                        if pending_clear != raster.NO_CLEAR:
+                            fb.mark_cleared(background, far_key)
+                            pending_clear = raster.NO_CLEAR
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -401,7 +404,9 @@ class Renderer:
                                            camera_block, background, fb.color, fb.zbuf,
                                            fb.face_id, fb.dirty, gbuf, gface, gspan,
                                            rowwork, pending_clear, far_key)
-                    pending_clear = raster.NO_CLEAR
+                    if pending_clear != raster.NO_CLEAR:
+                        fb.mark_cleared(background, far_key)
+                        pending_clear = raster.NO_CLEAR
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})

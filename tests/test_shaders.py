@@ -513,6 +513,20 @@ def test_bad_shader_fails_at_the_first_call_naming_it(shader, message, mode):
     assert isinstance(info.value, ValueError)
 
 
+def test_a_frame_that_fails_leaves_the_next_one_right():
+    """A frame that fails in the middle (here: its shader does not compile) has not cleared the
+    buffers: the next frame, on the failed one's new background, must clear all of them."""
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=24)
+    first = rk.Scene(objects=[rk.SceneObject(mesh)], camera=cam, background=(0.1, 0.2, 0.3))
+    other = rk.Scene(objects=[rk.SceneObject(mesh)], camera=cam, background=(0.6, 0.5, 0.4))
+    renderer = rk.Renderer(32, 24)
+    renderer.render(first)
+    with pytest.raises(rk.ShaderError):
+        renderer.render(other, shader=broken_shader)
+    np.testing.assert_array_equal(renderer.render(other).color, rk.render(other).color)
+
+
 def test_shader_must_be_a_numba_function_or_a_builtin_name():
     with pytest.raises(rk.ShaderError, match=r"shader 'plain_python_shader' is not a Numba function: "
                                              r"decorate it with @rasterkern.shader"):
