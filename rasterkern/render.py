@@ -249,21 +249,19 @@ class Renderer:
 
         pixels = self.width * self.height
         far_key = np.float32(-1.0 if cam.orthographic else 1.0 / cam.far)
+        background = np.asarray(scene.background, dtype=np.float32)
         # The frame's first raster call clears each band right before drawing into it (one
         # pass over those rows instead of two, bench/NOTES.md); a frame without a raster call
         # clears on its own (clear_now).
-        pending_clear = fb.clear_kind(scene.background, far_key)
+        pending_clear = fb.clear_kind(background, far_key)
         timings["clear"] = 0.0
 
         def clear_now():
             t = time.perf_counter()
             threads_for("clear", pixels)
-            raster.clear_buffers(fb.color, fb.zbuf, fb.face_id, background, far_key, fb.dirty,
-                                 pending_clear == raster.CLEAR_ALL)
-            fb.mark_cleared(background, far_key)
+            fb.clear(background, far_key)
             timings["clear"] += time.perf_counter() - t
 
-        background = np.asarray(scene.background, dtype=np.float32)
         clip_matrix = cam.clip_matrix()
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
@@ -374,10 +372,12 @@ class Renderer:
             # -- raster
             t = time.perf_counter()
             gbuf, gface, gspan, rowwork = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
+            # what this object's fill clears: the frame, if it is the first fill and there is one
             fills = n_tri and not (mode == ts.WIREFRAME and wireframe != "hidden")
+            clear = pending_clear if fills else raster.NO_CLEAR
             if pending_clear != raster.NO_CLEAR and not fills:
                 clear_now()
-                pending_clear = raster.NO_CLEAR
+            pending_clear = raster.NO_CLEAR
             threads_for("raster", pixels)
             if n_tri:
                 if mode == ts.WIREFRAME:
@@ -388,10 +388,7 @@ class Renderer:
                                               face_offset, packed_lights, material, view,
                                               camera_block, background, fb.color, fb.zbuf,
                                               fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                              rowwork, pending_clear, far_key)
-                        if pending_clear != raster.NO_CLEAR:
-                            fb.mark_cleared(background, far_key)
-                            pending_clear = raster.NO_CLEAR
+                                              rowwork, clear, far_key)
                     raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                       tri_rows, tri_flags, tri_planes, face_offset,
                                       np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
@@ -403,17 +400,16 @@ class Renderer:
                                            face_offset, packed_lights, material, view,
                                            camera_block, background, fb.color, fb.zbuf,
                                            fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                           rowwork, pending_clear, far_key)
-                    if pending_clear != raster.NO_CLEAR:
-                        fb.mark_cleared(background, far_key)
-                        pending_clear = raster.NO_CLEAR
+                                           rowwork, clear, far_key)
+            if clear != raster.NO_CLEAR:  # done, by the fill above (not before: it may fail)
+                fb.mark_cleared(background, far_key)
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
             if choice_info is not None:
                 objects_info[-1]["auto"] = choice_info
             face_offset += nf
-        if pending_clear != raster.NO_CLEAR:  # nothing was drawn
+        if pending_clear != raster.NO_CLEAR:  # no object at all
             clear_now()
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
