@@ -134,7 +134,9 @@ def classify_scratch() -> np.ndarray:
     return np.empty((FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK), np.float64)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# The classifier's helpers are inlined by LLVM, not by Numba (see the note above
+# rasterkern.raster._draw_line): inlined by Numba, its compile took 28 s instead of 8.
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _unit(x, y, z):
     """(x, y, z) / length, the length and its inverse (zeros for the zero vector); selects,
     no branch."""
@@ -143,12 +145,12 @@ def _unit(x, y, z):
     return x * inv, y * inv, z * inv, length, inv
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _sq(x):
     return x * x
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _add_angles(ca, sa, cb, sb):
     """(cos, sin) of a + b for angles a, b in [0, pi] given by (cos, sin), sin >= 0; and False
     when a + b exceeds pi (then the caller treats the spread as the whole circle; cos, sin are
@@ -159,7 +161,7 @@ def _add_angles(ca, sa, cb, sb):
     return (c if ok else -1.0), (s if ok else 0.0), ok
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _cos_bracket(c0, s0, cs, ss, ok):
     """[min, max] of cos(a) for a in [a0 - s, a0 + s] clipped to [0, pi]; a0 and s given by
     (cos, sin); ``ok`` False means s >= pi (any angle)."""
@@ -172,7 +174,7 @@ def _cos_bracket(c0, s0, cs, ss, ok):
     return (lo if ok else -1.0), (hi if ok else 1.0)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _power(x, n, k, use_pow):
     """max(x, 0)^n with 0^0 = 1, as the model has it (x clamped to 1): ``x ** n`` when
     ``use_pow``, else by repeated squaring with k = n as a whole number up to
@@ -255,7 +257,7 @@ def _classify_block_whole(s, k, lights, material, view, tau, choice):
     _classify_block(s, k, lights, material, view, tau, False, choice)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
     """The choice for the k faces gathered in the columns of ``s`` (see classify_faces);
     ``use_pow``: n is not a whole number up to 128 (a constant in each caller)."""
@@ -322,7 +324,7 @@ def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
             choice[f] = CHOSE_PHONG
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _block_geometry(s, k, ortho, ovx, ovy, ovz, ex, ey, ez):
     """The light-free part of the bound for the block's k faces: centroid, radius, face normal
     and view direction (and the side seen), the normals' cone and the spreads it gives."""
@@ -430,14 +432,14 @@ def _block_geometry(s, k, ortho, ovx, ovy, ovz, ex, ey, ez):
         s[_S_BAD * _B + j] = 1.0 if bad else 0.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _add_to(s, row, j, first, value):
     """Row ``row`` of the scratch, column j: set to ``value`` (``first``) or add it."""
     i = row * _B + j
     s[i] = value if first else s[i] + value
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _block_light(s, k, first, point, px, py, pz, dlx, dly, dlz, ir, ig, ib, glossy, n_exp,
                  n_whole, use_pow, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b):
     """One light's terms of the bound for the block's k faces, added to the sums in

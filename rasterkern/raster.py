@@ -424,7 +424,14 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
                                dirty)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# Two ways to inline a helper. Numba's inline="always" copies the helper's IR into every caller
+# before typing: fine for small helpers, but a large one copied into a parallel loop makes
+# Numba's parallel-loop passes take seconds longer. forceinline=True compiles the helper once
+# and leaves the inlining to LLVM; _nrt=False drops the reference counting Numba adds around
+# the arrays a called function uses, which LLVM does not remove after inlining (left in, it
+# made the wireframe 40 % slower). Only for helpers that allocate nothing (bench/NOTES.md,
+# "Compile time: helpers inlined by LLVM").
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol,
                color, zbuf, face_id, dirty):
     dx = xb - xa
@@ -463,7 +470,7 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
     # the depth of the triangle's plane at the pixel centre: the same value its own surface
     # wrote there, so a visible edge passes however steeply the surface recedes

@@ -434,7 +434,9 @@ def _sorted_edge_bits(edges, o0, o1, o2):
     return out
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# Inlined by LLVM, not by Numba (see the note above rasterkern.raster._draw_line): its IR
+# copied into setup's parallel loop took setup ~7 s more to compile.
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fnz, fr, fg, fb,
                     height, ortho, perspective_interp, world, normals, intensity_front,
                     intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
