@@ -503,58 +503,47 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     q0 = 1.0 / c0[3] if perspective_q else 1.0
     q1 = 1.0 / c1[3] if perspective_q else 1.0
     q2 = 1.0 / c2[3] if perspective_q else 1.0
-    # one loop over the slots, each slot's corner values picked by branches, and one plane
-    # computation: writing the slots out in straight-line code ran 5-11 % faster but made this
-    # kernel take half as long again to compile (bench/NOTES.md)
-    nslots = 8 if mode == PHONG else 5
-    ok = True
-    for s in range(nslots):
-        if s == 0:  # the depth key
-            if ortho:
-                v0 = -c0[2] / c0[3]
-                v1 = -c1[2] / c1[3]
-                v2 = -c2[2] / c2[3]
-            else:
-                v0 = 1.0 / c0[3]
-                v1 = 1.0 / c1[3]
-                v2 = 1.0 / c2[3]
-        elif s == 1:  # q
-            v0 = q0
-            v1 = q1
-            v2 = q2
-        elif mode == FLAT or mode == WIREFRAME:
-            pl[s, 0] = fr if s == 2 else (fg if s == 3 else fb)
+    # The slots in straight-line code: faster than one loop with a branch per slot, and cheap
+    # to compile now that this function is compiled once, not copied into setup's parallel
+    # loop (bench/NOTES.md). Slot 0, the depth key; slot 1, q (see the module doc).
+    if ortho:
+        ok = _plane(pl, 0, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
+    else:
+        ok = _plane(pl, 0, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
+    ok = _plane(pl, 1, q0, q1, q2, geom) and ok
+    # slots 2..: the attribute times q
+    if mode == FLAT or mode == WIREFRAME:
+        pl[2, 0] = fr
+        pl[3, 0] = fg
+        pl[4, 0] = fb
+        for s in range(2, 5):
             pl[s, 1] = 0.0
             pl[s, 2] = 0.0
-            continue
-        else:  # the attribute times q
-            if mode == GOURAUD:
-                ch = s - 2
-                if facing < 0:
-                    ea = intensity_back[a, ch]
-                    eb = intensity_back[b, ch]
-                    ec = intensity_back[c, ch]
-                else:
-                    ea = intensity_front[a, ch]
-                    eb = intensity_front[b, ch]
-                    ec = intensity_front[c, ch]
-                sq = 1.0
-            elif s < 5:
-                ch = s - 2
-                ea = normals[a, ch]
-                eb = normals[b, ch]
-                ec = normals[c, ch]
-                sq = -1.0 if facing < 0 else 1.0
-            else:
-                ch = s - 5
-                ea = world[a, ch]
-                eb = world[b, ch]
-                ec = world[c, ch]
-                sq = 1.0
-            v0 = (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq
-            v1 = (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq
-            v2 = (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq
-        ok = _plane(pl, s, v0, v1, v2, geom) and ok
+    elif mode == GOURAUD:
+        inten = intensity_back if facing < 0 else intensity_front
+        for ch in range(3):
+            ea = inten[a, ch]
+            eb = inten[b, ch]
+            ec = inten[c, ch]
+            ok = _plane(pl, 2 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0,
+                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1,
+                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2, geom) and ok
+    else:
+        sq = -1.0 if facing < 0 else 1.0
+        for ch in range(3):
+            ea = normals[a, ch]
+            eb = normals[b, ch]
+            ec = normals[c, ch]
+            ok = _plane(pl, 2 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq,
+                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq,
+                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq, geom) and ok
+        for ch in range(3):
+            ea = world[a, ch]
+            eb = world[b, ch]
+            ec = world[c, ch]
+            ok = _plane(pl, 5 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0,
+                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1,
+                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2, geom) and ok
     if not ok:
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
