@@ -316,9 +316,7 @@ class Renderer:
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, counts)
             offsets = ws.get("offsets", (nf,), np.int64)
-            np.cumsum(counts, out=offsets)
-            n_tri = int(offsets[-1])
-            offsets -= counts
+            n_tri = ts.face_offsets(counts, offsets)
             choice_info = None
             threads_for("setup", nf)
             if mode == ts.AUTO:

@@ -144,6 +144,23 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, coun
 
 
 @njit(cache=True, error_model="numpy")
+def face_offsets(counts, offsets):
+    """Exclusive prefix sum of pass 1's counts: face f's triangles are the slots
+    ``offsets[f] : offsets[f] + counts[f]``. Returns the total (the number of slots).
+
+    Args:
+        counts: (F,) int32 from :func:`count_triangles`.
+    Output:
+        offsets: (F,) int64.
+    """
+    run = 0
+    for f in range(counts.shape[0]):
+        offsets[f] = run
+        run += counts[f]
+    return run
+
+
+@njit(cache=True, error_model="numpy")
 def _clipped_count(ca, cb, cc, width, height, guard, cull):
     poly = np.empty((MAX_POLY, 4))
     bary = np.empty((MAX_POLY, 3))
