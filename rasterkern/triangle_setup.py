@@ -566,7 +566,7 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
         tri_rows[t, 1] = 0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _plane(pl, s, v0, v1, v2, geom):
     """Write plane slot ``s`` of the values v0, v1, v2 at the sorted corners: [value at corner
     0, d/dx, d/dy] (a sliver's along its longest edge only, see _SLIVER_ASPECT). Returns
