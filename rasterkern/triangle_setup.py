@@ -539,31 +539,30 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     elif mode == GOURAUD:
         inten = intensity_back if facing < 0 else intensity_front
         for ch in range(3):
-            ea = inten[a, ch]
-            eb = inten[b, ch]
-            ec = inten[c, ch]
-            ok = _plane(pl, 2 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0,
-                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1,
-                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2, geom) and ok
+            ok = _attribute_plane(pl, 2 + ch, c0, c1, c2, inten[a, ch], inten[b, ch],
+                                  inten[c, ch], q0, q1, q2, geom) and ok
     else:
+        # the normal flipped for a back face (the sign on q: exact, the same bits)
         sq = -1.0 if facing < 0 else 1.0
         for ch in range(3):
-            ea = normals[a, ch]
-            eb = normals[b, ch]
-            ec = normals[c, ch]
-            ok = _plane(pl, 2 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0 * sq,
-                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1 * sq,
-                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2 * sq, geom) and ok
+            ok = _attribute_plane(pl, 2 + ch, c0, c1, c2, normals[a, ch], normals[b, ch],
+                                  normals[c, ch], q0 * sq, q1 * sq, q2 * sq, geom) and ok
         for ch in range(3):
-            ea = world[a, ch]
-            eb = world[b, ch]
-            ec = world[c, ch]
-            ok = _plane(pl, 5 + ch, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0,
-                        (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1,
-                        (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2, geom) and ok
+            ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
+                                  world[c, ch], q0, q1, q2, geom) and ok
     if not ok:
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
+
+
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
+def _attribute_plane(pl, s, c0, c1, c2, ea, eb, ec, q0, q1, q2, geom):
+    """Plane slot ``s`` of an attribute whose values at the face's vertices a, b, c are ea, eb,
+    ec: at each (possibly clipped) corner, its weights (corner[4:7]) applied to them, times the
+    corner's q. Returns :func:`_plane`'s range check."""
+    return _plane(pl, s, (c0[4] * ea + c0[5] * eb + c0[6] * ec) * q0,
+                  (c1[4] * ea + c1[5] * eb + c1[6] * ec) * q1,
+                  (c2[4] * ea + c2[5] * eb + c2[6] * ec) * q2, geom)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
