@@ -371,34 +371,26 @@ class Renderer:
             t = time.perf_counter()
             gbuf, gface, gspan, rowwork = self._deferred_scratch(mode in (ts.PHONG, ts.AUTO))
             # what this object's fill clears: the frame, if it is the first fill and there is one
-            fills = n_tri and not (mode == ts.WIREFRAME and wireframe != "hidden")
+            # (a wireframe fills for its hidden lines only)
+            fills = n_tri > 0 and (mode != ts.WIREFRAME or wireframe == "hidden")
             clear = pending_clear if fills else raster.NO_CLEAR
             if pending_clear != raster.NO_CLEAR and not fills:
                 clear_now()
             pending_clear = raster.NO_CLEAR
             threads_for("raster", pixels)
-            if n_tri:
-                if mode == ts.WIREFRAME:
-                    if wireframe == "hidden":
-                        raster.fill_triangles(mode, False, BAND_HEIGHT, n_bands, band_start, bins,
-                                              tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
-                                              tri_planes,
-                                              face_offset, packed_lights, material, view,
-                                              camera_block, background, fb.color, fb.zbuf,
-                                              fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                              rowwork, clear, far_key)
-                    raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
-                                      tri_rows, tri_flags, tri_planes, face_offset,
-                                      np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
-                                      fb.dirty)
-                else:
-                    kernels.fill_triangles(mode, True, BAND_HEIGHT, n_bands, band_start, bins,
-                                           tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
-                                           tri_planes,
-                                           face_offset, packed_lights, material, view,
-                                           camera_block, background, fb.color, fb.zbuf,
-                                           fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                           rowwork, clear, far_key)
+            if fills:
+                # a wireframe's faces write depth only (write_color False: invisible occluders)
+                kernels.fill_triangles(mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands,
+                                       band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
+                                       tri_normal, tri_planes, face_offset, packed_lights,
+                                       material, view, camera_block, background, fb.color,
+                                       fb.zbuf, fb.face_id, fb.dirty, gbuf, gface, gspan,
+                                       rowwork, clear, far_key)
+            if n_tri and mode == ts.WIREFRAME:
+                raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
+                                  tri_rows, tri_flags, tri_planes, face_offset,
+                                  np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,
+                                  fb.dirty)
             if clear != raster.NO_CLEAR:  # done, by the fill above (not before: it may fail)
                 fb.mark_cleared(background, far_key)
             timings["raster"] += time.perf_counter() - t
