@@ -8,7 +8,10 @@ from pathlib import Path
 
 import numpy as np
 
-IMAGE_FORMATS = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff", ".gif", ".webp")
+# The 8-bit formats, each with Pillow's name for it (see encode_image)
+_PILLOW_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".bmp": "BMP", ".tif": "TIFF",
+                   ".tiff": "TIFF", ".gif": "GIF", ".webp": "WEBP"}
+IMAGE_FORMATS = tuple(_PILLOW_FORMATS)
 FLOAT_FORMATS = (".npy", ".exr")
 FORMATS = IMAGE_FORMATS + FLOAT_FORMATS
 
@@ -41,11 +44,6 @@ def _scaled(part: np.ndarray) -> np.ndarray:
     part *= np.float32(255.0)
     part += np.float32(0.5)
     return part
-
-
-# Pillow's name for each 8-bit format
-_PILLOW_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".bmp": "BMP", ".tif": "TIFF",
-                   ".tiff": "TIFF", ".gif": "GIF", ".webp": "WEBP"}
 
 
 def encode_image(color: np.ndarray, ext: str) -> bytes:
