@@ -497,16 +497,6 @@ def test_threads_option_sets_llvmpipe_thread_count():
 
 
 # ----------------------------------------------------------------------------- wireframe
-def _near(a, b):
-    """The share of a's pixels with a pixel of b within one pixel (8-neighbourhood)."""
-    p = np.pad(b, 1)
-    near = np.zeros_like(b)
-    for dy in range(3):
-        for dx in range(3):
-            near |= p[dy:dy + b.shape[0], dx:dx + b.shape[1]]
-    return np.count_nonzero(a & near) / np.count_nonzero(a)
-
-
 def test_wireframe_draws_the_edges_in_the_material_colour(r64):
     # the square of test_ortho_square_analytic: rows 8..24, columns 8..40 on screen
     V, F, N = square(-0.75, 0.25, 0.25, 0.75)
@@ -543,6 +533,7 @@ def test_wireframe_hides_edges_behind_faces(r64):
 
 def test_wireframe_lines_lie_where_rasterkern_draws_them():
     rk = pytest.importorskip("rasterkern")
+    from rasterkern.benchmark import _share_near  # the share the bench reports
     from rasterkern.peers.common import peer_inputs
     V, F, N = sphere()
     cam = rk.Camera(eye=(0.3, 0.5, 3.2), target=(0, 0, 0), width=96, height=80)
@@ -554,4 +545,5 @@ def test_wireframe_lines_lie_where_rasterkern_draws_them():
     with gl.GLRenderer(96, 80) as r:
         out = r.render(**kw, mode="wireframe")
     assert 0.9 < out["mask"].sum() / frame.mask.sum() < 1.1
-    assert _near(frame.mask, out["mask"]) > 0.99 and _near(out["mask"], frame.mask) > 0.99
+    assert (_share_near(frame.mask, out["mask"]) > 0.99
+            and _share_near(out["mask"], frame.mask) > 0.99)
