@@ -90,6 +90,7 @@ def view_vector(px, py, pz, view):
 POW = 0        # math.pow, for n not a whole number up to MAX_SQUARING_EXPONENT
 SQUARING = 1   # repeated squaring with a loop over the bits of n (fastest for one point)
 SELECTS = 2    # the same products in straight-line code, for loops that vectorise
+MATTE = 3      # no specular term at all (ks·S is zero: the term adds exactly nothing)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -132,9 +133,12 @@ def light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power):
     """One light's two factors at a point: (max(N·L, 0), max(R·V, 0)^n), both 0 where the
     light does not reach (``lit`` False: no direction to it) or N·L <= MIN_NL; R·V is formed as
     2(N·L)(N·V) − L·V, without R, and clamped to [0, 1]. nv = N·V; ``power`` is POW, SQUARING
-    or SELECTS (m = n as a whole number for the last two)."""
+    or SELECTS (m = n as a whole number for the last two), or MATTE (no specular: 0, and V is
+    not read)."""
     nl = nx * lx + ny * ly + nz * lz
     lit = lit and nl > MIN_NL
+    if power == MATTE:
+        return (nl if lit else _ZERO), _ZERO
     rv = _TWO * nl * nv - (lx * vx + ly * vy + lz * vz)
     rv = min(max(rv, _ZERO), _ONE)
     if power == SELECTS:
@@ -233,7 +237,13 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
     vy = work[1, lo:hi]
     vz = work[2, lo:hi]
     nv = work[3, lo:hi]
-    if view[3] != _ZERO:
+    # a matte material (ks·S zero in every channel, as combine forms it) needs neither V nor
+    # the specular sums: the term adds exactly zero, so skipping it changes no bit
+    ks = material[2]
+    matte = ks * material[7] == _ZERO and ks * material[8] == _ZERO and ks * material[9] == _ZERO
+    if matte:
+        pass
+    elif view[3] != _ZERO:
         for x in range(count):
             vx[x] = view[0]
             vy[x] = view[1]
@@ -260,7 +270,10 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
         sg[x] = _ZERO
         sb[x] = _ZERO
     for i in range(lights.shape[0]):
-        if m >= _ZERO:
+        if matte:
+            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, MATTE,
+                       dr, dg, db, sr, sg, sb)
+        elif m >= _ZERO:
             _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, SELECTS,
                        dr, dg, db, sr, sg, sb)
         else:
@@ -298,9 +311,10 @@ def _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, power,
         dr[x] += ir * d
         dg[x] += ig * d
         db[x] += ib * d
-        sr[x] += ir * s
-        sg[x] += ig * s
-        sb[x] += ib * s
+        if power != MATTE:
+            sr[x] += ir * s
+            sg[x] += ig * s
+            sb[x] += ib * s
 
 
 def pack_lights(lights) -> np.ndarray:
