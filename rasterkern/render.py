@@ -292,7 +292,9 @@ class Renderer:
                                       self.width, self.height, guard, world, normals, clip, screen,
                                       codes)
             kernels = _kernels_for(obj, mode)
-            if mode in (ts.GOURAUD, ts.AUTO):
+
+            def vertex_intensities():
+                """Gouraud's (front, back) intensities of every vertex."""
                 threads_for("shade_vertices", nv)
                 front = ws.get("int_front", (nv, 3), np.float32)
                 vscratch = ws.get("vertex_scratch",
@@ -301,13 +303,16 @@ class Renderer:
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, vscratch, front)
                 if obj_cull:
-                    back = front
-                else:
-                    back = ws.get("int_back", (nv, 3), np.float32)
-                    kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
-                                           material, view, camera_block, vscratch, back)
-            else:
-                front = back = ws.get("int_none", (1, 3), np.float32)
+                    return front, front
+                back = ws.get("int_back", (nv, 3), np.float32)
+                kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
+                                       material, view, camera_block, vscratch, back)
+                return front, back
+
+            # (auto shades its vertices once it knows some face is Gouraud, after classifying)
+            front = back = ws.get("int_none", (1, 3), np.float32)
+            if mode == ts.GOURAUD:
+                front, back = vertex_intensities()
             timings["vertex"] += time.perf_counter() - t
             # -- clipping and triangle setup
             t = time.perf_counter()
@@ -327,13 +332,19 @@ class Renderer:
                                                                 auto.CLASSIFY_ROWS * ts.FACE_BLOCK),
                                            np.float64),
                                     face_choice)
-                choice_info = {
-                    "flat": int(np.count_nonzero(face_choice == auto.CHOSE_FLAT)),
-                    "gouraud": int(np.count_nonzero(face_choice == auto.CHOSE_GOURAUD)),
-                    "phong": int(np.count_nonzero(face_choice == auto.CHOSE_PHONG)),
-                    "tau": float(tau)}
+                chosen = np.bincount(face_choice, minlength=4)
+                choice_info = {"flat": int(chosen[auto.CHOSE_FLAT]),
+                               "gouraud": int(chosen[auto.CHOSE_GOURAUD]),
+                               "phong": int(chosen[auto.CHOSE_PHONG]), "tau": float(tau)}
                 if show_choice:
                     choices.append(face_choice.copy())
+                if choice_info["gouraud"]:
+                    t_vertex = time.perf_counter()
+                    front, back = vertex_intensities()
+                    t_vertex = time.perf_counter() - t_vertex
+                    timings["vertex"] += t_vertex
+                    t += t_vertex  # (not setup's time)
+                    threads_for("setup", nf)
             else:
                 face_choice = ws.get("face_choice_none", (1,), np.int8)
                 if show_choice:
