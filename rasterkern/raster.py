@@ -31,6 +31,7 @@ import math
 import numpy as np
 from numba import get_thread_id, njit, prange
 
+from .prefetch import prefetch
 from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # True for the built-in model: deferred Phong pixels are shaded a row at a time by
@@ -52,6 +53,25 @@ CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
 # ...), and the threads split the groups: each thread's bands are spread over the whole image
 # rather than one contiguous block of it (where an object's pixels are rarely evenly spread).
 BAND_GROUPS = 32
+
+
+# How many bin entries ahead the raster kernels ask for a triangle's records: a record's loads
+# wait on memory (a frame's records do not stay in cache), so they are fetched while the
+# triangles before it are drawn (bench/NOTES.md).
+PREFETCH_AHEAD = 4
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_record(t, tri_xy, tri_face, tri_flags, tri_planes):
+    """Start fetching triangle t's corners, face, flags and planes (first and last element of
+    each, so both cache lines of a record that straddles two)."""
+    n = tri_planes.shape[1] * 3
+    prefetch(tri_xy, 6 * t)
+    prefetch(tri_xy, 6 * t + 5)
+    prefetch(tri_face, t)
+    prefetch(tri_flags, t)
+    prefetch(tri_planes, n * t)
+    prefetch(tri_planes, n * t + n - 1)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -141,7 +161,13 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         for r in range(band_hi - band_lo):
             gspan[r, 0] = width
             gspan[r, 1] = 0
-    for k in range(band_start[bnd], band_start[bnd + 1]):
+    k_end = band_start[bnd + 1]
+    for k in range(band_start[bnd], k_end):
+        if k + PREFETCH_AHEAD < k_end:
+            ahead = np.int64(bins[k + PREFETCH_AHEAD])
+            _prefetch_record(ahead, tri_xy, tri_face, tri_flags, tri_planes)
+            prefetch(tri_rows, 2 * ahead)
+            prefetch(tri_normal, 3 * ahead)
         t = bins[k]
         row0 = max(tri_rows[t, 0], band_lo)
         row1 = min(tri_rows[t, 1], band_hi)
@@ -404,7 +430,11 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
         for bnd in range(g, n_bands, BAND_GROUPS):
             band_lo = bnd * band_height
             band_hi = min(band_lo + band_height, height)
-            for k in range(band_start[bnd], band_start[bnd + 1]):
+            k_end = band_start[bnd + 1]
+            for k in range(band_start[bnd], k_end):
+                if k + PREFETCH_AHEAD < k_end:
+                    _prefetch_record(np.int64(bins[k + PREFETCH_AHEAD]), tri_xy, tri_face,
+                                     tri_flags, tri_planes)
                 t = bins[k]
                 flags = tri_flags[t]
                 planes = tri_planes[t]
