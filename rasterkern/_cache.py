@@ -46,12 +46,16 @@ def _cache_dirs() -> list:
     def probe():  # any function: the locators only read its first line number
         pass
 
+    # (Numba 0.59 names them with a leading underscore, later versions without)
+    user_wide = getattr(caching, "UserWideCacheLocator", None) or caching._UserWideCacheLocator
+    user_provided = (getattr(caching, "UserProvidedCacheLocator", None)
+                     or caching._UserProvidedCacheLocator)
     dirs = []
     for source_dir in {p.parent for p in PACKAGE_DIR.rglob("*.py") if "__pycache__" not in p.parts}:
         dirs.append(source_dir / "__pycache__")
         py_file = str(source_dir / "__init__.py")
-        for locator in (caching.UserWideCacheLocator, caching.UserProvidedCacheLocator):
-            if locator is caching.UserProvidedCacheLocator and not config.CACHE_DIR:
+        for locator in (user_wide, user_provided):
+            if locator is user_provided and not config.CACHE_DIR:
                 continue
             try:
                 dirs.append(Path(locator(probe, py_file).get_cache_path()))
