@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from .clip import FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_triangle, outcode
+from .prefetch import prefetch
 from .reflection import row_scratch, shade, shade_rows, view_vector
 
 WIREFRAME = 0
@@ -64,6 +65,8 @@ _MAX_PLANE = 1e30
 # left one of two threads ~84% of the bunny's work (its front faces cluster in face order).
 FACE_BLOCK = 64
 FACE_GROUPS = 64
+# How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
+VERTEX_PREFETCH = 8
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -117,7 +120,13 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, coun
     Output:
         counts: (F,) int32.
     """
-    for f in prange(faces.shape[0]):
+    nf = faces.shape[0]
+    for f in prange(nf):
+        if f + VERTEX_PREFETCH < nf:
+            for v in range(3):
+                p = np.int64(faces[f + VERTEX_PREFETCH, v])
+                prefetch(codes, p)
+                prefetch(screen, 2 * p)
         a = faces[f, 0]
         b = faces[f, 1]
         c = faces[f, 2]
@@ -225,6 +234,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
             if mode == FLAT or mode == AUTO:
                 # the block's unclipped flat faces: the model at their centroids, all at once
                 for f in range(f0, f1):
+                    _prefetch_face(f + VERTEX_PREFETCH, f1, mode, faces, counts, clip, screen,
+                                   world, normals, intensity_front)
                     facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
                                               cull)
                     if facing != 0:
@@ -248,6 +259,9 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
                                colors)
             k = 0
             for f in range(f0, f1):
+                if mode != FLAT and mode != AUTO:
+                    _prefetch_face(f + VERTEX_PREFETCH, f1, mode, faces, counts, clip, screen,
+                                   world, normals, intensity_front)
                 # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
                 # _setup_face takes it exactly when f is such a face
                 if counts[f] != 0 and _setup_face(
@@ -258,6 +272,23 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
                          points[0, k], points[1, k], points[2, k]),
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
                     k += 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _prefetch_face(f, f_end, mode, faces, counts, clip, screen, world, normals, intensity):
+    """Ask for what setting up face f (if f < f_end and it is drawn) will read of its
+    vertices: clip-space z and w, screen position, world position, and the normal (Phong,
+    auto) or the Gouraud intensity (Gouraud, auto)."""
+    if f < f_end and counts[f] != 0:
+        for v in range(3):
+            p = np.int64(faces[f, v])
+            prefetch(clip, 4 * p)
+            prefetch(screen, 2 * p)
+            prefetch(world, 3 * p)
+            if mode == PHONG or mode == AUTO:
+                prefetch(normals, 3 * p)
+            if mode == GOURAUD or mode == AUTO:
+                prefetch(intensity, 3 * p)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
