@@ -167,7 +167,8 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
             ahead = np.int64(bins[k + PREFETCH_AHEAD])
             _prefetch_record(ahead, tri_xy, tri_face, tri_flags, tri_planes)
             prefetch(tri_rows, 2 * ahead)
-            prefetch(tri_normal, 3 * ahead)
+            if mode == PHONG or mode == AUTO:
+                prefetch(tri_normal, 3 * ahead)
         t = bins[k]
         row0 = max(tri_rows[t, 0], band_lo)
         row1 = min(tri_rows[t, 1], band_hi)
@@ -185,9 +186,11 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         s12 = _inverse_slope(x1, y1, x2, y2)
         long_left = x0 + (y1 - y0) * s02 < x1
         fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
-        fnx = tri_normal[t, 0]
-        fny = tri_normal[t, 1]
-        fnz = tri_normal[t, 2]
+        # the face normal stands in for a Phong pixel's normal that has no direction (setup
+        # writes it for Phong triangles only)
+        fnx = tri_normal[t, 0] if tmode == PHONG else _ZERO
+        fny = tri_normal[t, 1] if tmode == PHONG else _ZERO
+        fnz = tri_normal[t, 2] if tmode == PHONG else _ZERO
         for row in range(row0, row1):
             yc = row + 0.5
             xlong = x0 + (yc - y0) * s02

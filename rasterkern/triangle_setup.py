@@ -218,7 +218,7 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
         tri_flags: (T,) int32 EDGE*/BACK bits.  tri_normal: (T, 3) float32 unit face normal,
-        flipped for back faces.  tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
+        flipped for back faces (written for Phong triangles only).  tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in interleaved blocks (see :data:`FACE_BLOCK`).
@@ -491,9 +491,10 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     """Write screen triangle ``t``; corners c0..c2 are (sx, sy, z_clip, w, wa, wb, wc)."""
     sign = -1.0 if facing < 0 else 1.0
     tri_face[t] = f
-    tri_normal[t, 0] = sign * fnx
-    tri_normal[t, 1] = sign * fny
-    tri_normal[t, 2] = sign * fnz
+    if mode == PHONG:  # (the raster reads it for Phong pixels only)
+        tri_normal[t, 0] = sign * fnx
+        tri_normal[t, 1] = sign * fny
+        tri_normal[t, 2] = sign * fnz
     # sort the corners top to bottom (stable: equal y keep their order)
     o0 = 0
     o1 = 1
