@@ -344,7 +344,10 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
             sign = -1.0 if facing < 0 else 1.0
             fnx, fny, fnz = sign * flat[3], sign * flat[4], sign * flat[5]
         else:
-            fnx, fny, fnz = _face_normal(world, a, b, c)
+            if m == FLAT or m == PHONG:
+                fnx, fny, fnz = _face_normal(world, a, b, c)
+            else:  # (only flat's colour and Phong's stand-in normal use it: a square root and
+                fnx, fny, fnz = 0.0, 0.0, 0.0  # three divisions, ~18 % of setup)
             if m == FLAT:
                 fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
                                          lights, material, view)
@@ -381,7 +384,8 @@ def _face_normal(world, a, b, c):
     nz = ex * gy - ey * gx
     length = math.sqrt(nx * nx + ny * ny + nz * nz)
     if length > 0.0:
-        return nx / length, ny / length, nz / length
+        inv = 1.0 / length
+        return nx * inv, ny * inv, nz * inv
     return 0.0, 0.0, 0.0
 
 
