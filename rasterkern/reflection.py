@@ -242,7 +242,7 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
     ks = material[2]
     matte = ks * material[7] == _ZERO and ks * material[8] == _ZERO and ks * material[9] == _ZERO
     if matte:
-        pass
+        pass  # (V and N·V are not read)
     elif view[3] != _ZERO:
         for x in range(count):
             vx[x] = view[0]

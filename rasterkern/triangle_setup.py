@@ -218,7 +218,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
         tri_flags: (T,) int32 EDGE*/BACK bits.  tri_normal: (T, 3) float32 unit face normal,
-        flipped for back faces (written for Phong triangles only).  tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
+        flipped for back faces (written for Phong triangles only).
+        tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in interleaved blocks (see :data:`FACE_BLOCK`).
@@ -346,8 +347,8 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
         else:
             if m == FLAT or m == PHONG:
                 fnx, fny, fnz = _face_normal(world, a, b, c)
-            else:  # (only flat's colour and Phong's stand-in normal use it: a square root and
-                fnx, fny, fnz = 0.0, 0.0, 0.0  # three divisions, ~18 % of setup)
+            else:  # (only flat's colour and Phong's stand-in normal use it: its square root
+                fnx, fny, fnz = 0.0, 0.0, 0.0  # and divisions were ~18 % of setup)
             if m == FLAT:
                 fr, fg, fb = _face_color(m, facing, world, a, b, c, fnx, fny, fnz, face_color,
                                          lights, material, view)
