@@ -109,7 +109,7 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                 row0 = bnd * band_height
                 clear_rows(row0, min(row0 + band_height, zbuf.shape[0]), color, zbuf, face_id,
                            background, far_key, dirty, clear == CLEAR_ALL)
-            fill_band(mode, write_color, bnd, band_height, band_start, bins,
+            fill_band(mode, write_color, clear != NO_CLEAR, bnd, band_height, band_start, bins,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
                       gbuf[tid], gface[tid], gspan[tid], rowwork[tid])
@@ -119,7 +119,7 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
 # costs nothing measurable, and inlined it took the kernel 9.8 s instead of 6.0 s to compile
 # (bench/NOTES.md).
 @njit(cache=True, error_model="numpy")
-def fill_band(mode, write_color, bnd, band_height, band_start, bins,
+def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
               lights, material, view, camera, background, color, zbuf, face_id, dirty,
               gbuf, gface, gspan, rowwork):
@@ -134,6 +134,8 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
         write_color: if False the surface is an invisible occluder (hidden-line wireframe): it
             writes depth, the ``background`` colour (3,) and face_id -1, so whatever it hides is
             hidden whichever object came first.
+        cleared: this call cleared the frame (the frame's first fill): every pixel still holds
+            the background and face id -1, so an occluder writes depth only.
         band_height: rows per band; band_start: (n_bands + 1,) and bins: (E,) int32 from binning.
         tri_*: the setup records (see :mod:`rasterkern.triangle_setup`).
         face_offset: added to face indices written to ``face_id`` (objects share one buffer).
@@ -220,7 +222,13 @@ def fill_band(mode, write_color, bnd, band_height, band_start, bins,
             # span (a few pixels) costs reference counting that outweighs the span's pixels
             key = tri_planes[t, 0, 0] + tri_planes[t, 0, 1] * ddx + tri_planes[t, 0, 2] * ddy
             dkey = tri_planes[t, 0, 1]
-            if not write_color:
+            if not write_color and cleared:
+                # nothing but the background under it yet: depth is all an occluder changes
+                for x in range(xs, xe):
+                    if key > zbuf[row, x]:
+                        zbuf[row, x] = key
+                    key += dkey
+            elif not write_color:
                 for x in range(xs, xe):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
