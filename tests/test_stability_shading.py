@@ -409,3 +409,21 @@ def test_negative_intensity_in_a_scene_file_names_the_key(tmp_path):
     with pytest.raises(ValueError) as info:
         rk.load_scene(scene)
     assert "lights[0]" in str(info.value) and "negative" in str(info.value)
+
+
+@pytest.mark.parametrize("mode", ["flat", "gouraud", "phong"])
+def test_matte_material_skips_the_specular_term_without_changing_a_bit(mode):
+    """A matte material (ks·S zero) takes a path without V and the specular sums; since that
+    term is exactly zero, the image must be the one a material with a specular term far below
+    float32 resolution gives through the full path (ks = 1e-30: ks·S is not zero there)."""
+    mesh = sphere_mesh(primitives.icosphere(3))
+    cam = rk.Camera(eye=(0.4, 0.3, 3.0), width=96, height=96, fov_y=45.0)
+    lights = [rk.PointLight((1.5, 2.0, 2.5), 0.9), rk.DirectionalLight((-0.3, -0.2, -1.0), 0.4)]
+    images = []
+    for ks in (0.0, 1e-30):
+        material = rk.Material(ka=0.2, kd=0.7, ks=ks, shininess=32.0, color=(0.8, 0.6, 0.4))
+        scene = rk.Scene(objects=[rk.SceneObject(mesh, material, mode)], lights=lights,
+                         ambient=0.3, camera=cam)
+        images.append(rk.render(scene).color)
+    assert images[0].any(axis=2).sum() > 2000
+    np.testing.assert_array_equal(images[0], images[1])
