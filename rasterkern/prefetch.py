@@ -2,8 +2,9 @@
 
 The raster kernels walk their bins in an order memory does not follow: each triangle's records
 (corners, planes, flags) are fetched when the triangle's turn comes, and the loads wait on
-memory. :func:`prefetch` lets a kernel ask for the records of a triangle a few entries ahead
-while it draws the ones before (LLVM's ``llvm.prefetch``: on x86 a ``prefetcht0``).
+memory; setup and its first pass likewise read each face's vertices by index. :func:`prefetch`
+lets a kernel ask for what it will read a few entries or faces ahead while it works on the ones
+before (LLVM's ``llvm.prefetch``: on x86 a ``prefetcht0``).
 """
 
 from __future__ import annotations
