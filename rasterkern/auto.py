@@ -68,8 +68,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from .parallel import KERNEL_OPTIONS, run_parts, share
 from .reflection import _SQUARING_BITS
 from .triangle_setup import FACE_BLOCK, FACE_GROUPS
 
@@ -194,8 +195,8 @@ def _power(x, n, k, use_pow):
     return p if n != 0.0 else 1.0
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def classify_faces(faces, counts, world, normals, lights, material, view, tau, scratch, choice):
+def classify_faces(faces, counts, world, normals, lights, material, view, tau, scratch,
+                   choice) -> None:
     """Pick flat, Gouraud or Phong for every face that reaches the raster (counts[f] > 0).
 
     The arithmetic is float64 on purpose (a bound, not a pixel value; see the module doc).
@@ -214,11 +215,20 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
     are gathered into the columns of its group's scratch, and each quantity of the bound is
     then computed for all of them in one loop (per light for the light's terms).
     """
+    run_parts(_classify_part, faces, counts, world, normals, lights, material, view, tau, scratch,
+              choice)
+
+
+@njit(**KERNEL_OPTIONS)
+def _classify_part(part, parts, faces, counts, world, normals, lights, material, view, tau,
+                   scratch, choice):
+    """:func:`classify_faces` for the face groups ``share`` gives part ``part`` of ``parts``."""
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     whole = np.float64(material[13])
     use_pow = whole < 0.0
-    for grp in prange(FACE_GROUPS):
+    g_lo, g_hi = share(part, parts, FACE_GROUPS)
+    for grp in range(g_lo, g_hi):
         s = scratch[grp]
         for blk in range(grp, n_blocks, FACE_GROUPS):
             f0 = blk * FACE_BLOCK
@@ -610,7 +620,7 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             # (the kernel also projects to the screen; the classifier needs only world space,
             # so the screen positions and outcodes go to scratch, with any guard band)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
-                                      clip_matrix, cam.width, cam.height, (1.0, 1.0), world,
+                                      clip_matrix, cam.width, cam.height, np.ones(2), world,
                                       normals, clip, np.empty((nv, 2)),
                                       np.empty(nv, np.int32))
             classify_faces(mesh.faces, np.ones(nf, np.int32), world, normals, packed_lights,

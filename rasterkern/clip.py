@@ -30,6 +30,14 @@ TOP = 32
 GUARD = 64  # outside the guard band on some side
 
 
+def clip_scratch(copies: int) -> np.ndarray:
+    """Work space for clipping, one copy per thread: (copies, 5, MAX_POLY, 4) float64. In a
+    copy w, w[0] and w[2] are :func:`clip_triangle`'s ``poly`` and ``tmp_poly``, w[1] and w[3]
+    its ``bary`` and ``tmp_bary`` (three columns used), and w[4] holds per polygon vertex its
+    screen x and y and (as 0/1) its ``edge`` and ``tmp_edge`` flags."""
+    return np.empty((copies, 5, MAX_POLY, 4), np.float64)
+
+
 @njit(cache=True, error_model="numpy")
 def outcode(x, y, z, w, guard):
     """Bit set of the clip planes a clip-space vertex (x, y, z, w) lies outside of."""
@@ -76,7 +84,8 @@ def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_e
         guard: the guard band (Gx, Gy), in units of w.
         poly, tmp_poly: (MAX_POLY, 4) float64 scratch/output clip-space vertices.
         bary, tmp_bary: (MAX_POLY, 3) float64 barycentric weights w.r.t. (c0, c1, c2).
-        edge, tmp_edge: (MAX_POLY,) bool: edge k -> k+1 lies on an edge of the original triangle.
+        edge, tmp_edge: (MAX_POLY,) bool, or float 0/1 (views of :func:`clip_scratch`): edge
+            k -> k+1 lies on an edge of the original triangle.
     Returns:
         n, the number of polygon vertices left in ``poly``/``bary``/``edge`` (0 if nothing
         remains; otherwise 3..MAX_POLY).

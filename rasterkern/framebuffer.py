@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .camera import MAX_PIXELS, MAX_SIDE
+from .parallel import KERNEL_OPTIONS, run_parts, share
 from .raster import CLEAR_ALL, CLEAR_WRITTEN, clear_buffers
 
 
@@ -69,12 +70,18 @@ class Framebuffer:
                            np.float32(0.0), self.depth)
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def _resolve_depth(zbuf, face_id, ortho, offset, scale, depth):
+def _resolve_depth(zbuf, face_id, ortho, offset, scale, depth) -> None:
     """Perspective (ortho == 0): depth = 1/key. Orthographic: depth = offset + scale·key."""
+    run_parts(_resolve_part, zbuf, face_id, ortho, offset, scale, depth)
+
+
+@njit(**KERNEL_OPTIONS)
+def _resolve_part(part, parts, zbuf, face_id, ortho, offset, scale, depth):
+    """:func:`_resolve_depth` for the rows ``share`` gives part ``part`` of ``parts``."""
     inf = np.float32(np.inf)
     one = np.float32(1.0)
-    for row in prange(zbuf.shape[0]):
+    lo, hi = share(part, parts, zbuf.shape[0])
+    for row in range(lo, hi):
         for x in range(zbuf.shape[1]):
             if face_id[row, x] < 0:
                 depth[row, x] = inf

@@ -29,8 +29,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import get_thread_id, njit, prange
+from numba import njit
 
+from .parallel import KERNEL_OPTIONS, run_parts, share
 from .prefetch import prefetch
 from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
@@ -49,9 +50,9 @@ _MIN_NORMAL2 = np.float32(1e-12)
 NO_CLEAR = 0
 CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
 CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
-# The parallel loops deal bands to BAND_GROUPS groups round-robin (group g owns bands g, g + G,
-# ...), and the threads split the groups: each thread's bands are spread over the whole image
-# rather than one contiguous block of it (where an object's pixels are rarely evenly spread).
+# The kernels deal bands to BAND_GROUPS groups round-robin (group g owns bands g, g + G, ...),
+# and the threads split the groups: each thread's bands are spread over the whole image rather
+# than one contiguous block of it (where an object's pixels are rarely evenly spread).
 BAND_GROUPS = 32
 
 
@@ -84,11 +85,10 @@ def _inverse_slope(xa, ya, xb, yb):
     return 0.0
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                    lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                   gbuf, gface, gspan, rowwork, clear, far_key):
+                   gbuf, gface, gspan, rowwork, clear, far_key) -> None:
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
     (T, band_height, 6, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
@@ -102,8 +102,21 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
     ``clear`` (NO_CLEAR, CLEAR_WRITTEN or CLEAR_ALL) clears each band's rows first, as
     :func:`clear_buffers` would (to ``background`` and ``far_key``), right before drawing
     into them: the frame's first raster call clears the frame."""
-    for g in prange(BAND_GROUPS):
-        tid = get_thread_id()
+    run_parts(_fill_part, mode, write_color, band_height, n_bands, band_start, bins, tri_face,
+              tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset, lights, material,
+              view, camera, background, color, zbuf, face_id, dirty, gbuf, gface, gspan, rowwork,
+              clear, far_key)
+
+
+@njit(**KERNEL_OPTIONS)
+def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start, bins,
+               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
+               lights, material, view, camera, background, color, zbuf, face_id, dirty,
+               gbuf, gface, gspan, rowwork, clear, far_key):
+    """:func:`fill_triangles` for part ``part`` of ``parts``: the band groups ``share`` gives
+    it, with scratch copy ``part``."""
+    g_lo, g_hi = share(part, parts, BAND_GROUPS)
+    for g in range(g_lo, g_hi):
         for bnd in range(g, n_bands, BAND_GROUPS):
             if clear != NO_CLEAR:
                 row0 = bnd * band_height
@@ -112,12 +125,12 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
             fill_band(mode, write_color, clear != NO_CLEAR, bnd, band_height, band_start, bins,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                      gbuf[tid], gface[tid], gspan[tid], rowwork[tid])
+                      gbuf[part], gface[part], gspan[part], rowwork[part])
 
 
-# A band is a call from fill_triangles' parallel loop, not inlined into it: one call per band
-# costs nothing measurable, and inlined it took the kernel 9.8 s instead of 6.0 s to compile
-# (bench/NOTES.md).
+# A band is a call from the raster kernel's loop, not inlined into it: one call per band costs
+# nothing measurable, and inlined (into the parallel loop the kernel then was) it took 9.8 s
+# instead of 6.0 s to compile (bench/NOTES.md).
 @njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
@@ -423,9 +436,8 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                 crow[x, 2] = b
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
-               tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty):
+               tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty) -> None:
     """Draw the mesh edges of every binned triangle as one-pixel lines in the triangle's colour
     (plane slots 2..4), depth-tested against what ``zbuf`` holds with a relative tolerance so a
     line on its own surface is visible. Lines do not write depth.
@@ -435,9 +447,18 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
     the edge's y at each column centre. An edge shared by two triangles is drawn twice with the
     same pixels and values, so the result does not depend on order.
     """
+    run_parts(_edges_part, band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows,
+              tri_flags, tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty)
+
+
+@njit(**KERNEL_OPTIONS)
+def _edges_part(part, parts, band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows,
+                tri_flags, tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty):
+    """:func:`draw_edges` for the band groups ``share`` gives part ``part`` of ``parts``."""
     height = zbuf.shape[0]
     width = zbuf.shape[1]
-    for g in prange(BAND_GROUPS):
+    g_lo, g_hi = share(part, parts, BAND_GROUPS)
+    for g in range(g_lo, g_hi):
         for bnd in range(g, n_bands, BAND_GROUPS):
             band_lo = bnd * band_height
             band_hi = min(band_lo + band_height, height)
@@ -528,8 +549,7 @@ def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dir
             dirty[row, 1] = col + 1
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything):
+def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything) -> None:
     """Reset the frame buffer: colour to ``background`` (3,), depth keys to ``far_key``
     (anything not nearer than the far plane fails the depth test), face ids to -1.
 
@@ -538,8 +558,15 @@ def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything):
     raster call does this itself, band by band, see :func:`fill_triangles`; this is for a frame
     without one.)
     """
+    run_parts(_clear_part, color, zbuf, face_id, background, far_key, dirty, everything)
+
+
+@njit(**KERNEL_OPTIONS)
+def _clear_part(part, parts, color, zbuf, face_id, background, far_key, dirty, everything):
+    """:func:`clear_buffers` for the row groups ``share`` gives part ``part`` of ``parts``."""
     height = zbuf.shape[0]
-    for g in prange(BAND_GROUPS):
+    g_lo, g_hi = share(part, parts, BAND_GROUPS)
+    for g in range(g_lo, g_hi):
         # rows dealt round-robin: the written rows of a frame are usually one contiguous block
         for row in range(g, height, BAND_GROUPS):
             clear_rows(row, row + 1, color, zbuf, face_id, background, far_key, dirty, everything)

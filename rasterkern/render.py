@@ -266,7 +266,8 @@ class Renderer:
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
         camera_block = pack_camera(cam)
-        guard = (1.0 + 2.0 * GUARD_MARGIN / self.width, 1.0 + 2.0 * GUARD_MARGIN / self.height)
+        guard = np.array([1.0 + 2.0 * GUARD_MARGIN / self.width,
+                          1.0 + 2.0 * GUARD_MARGIN / self.height])
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
         objects_info = []

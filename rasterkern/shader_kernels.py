@@ -213,7 +213,7 @@ class ShaderKernels:
     (Phong, per pixel) and ``shade_vertices`` (Gouraud, per vertex). An exception the shader
     raises inside a kernel comes out as a :class:`ShaderError` naming the shader.
 
-    ``raster_kernel`` and ``vertex_kernel`` are the Numba dispatchers themselves (their
+    ``raster_kernel`` and ``vertex_kernel`` are the Numba dispatchers of their part kernels (their
     ``stats.cache_hits`` / ``stats.cache_misses`` say whether they were loaded from the disk
     cache or compiled in this process). ``inlined`` is False when the shader may raise and is
     therefore called rather than inlined (see :func:`_may_raise`).
@@ -222,22 +222,23 @@ class ShaderKernels:
     def __init__(self, name: str, raster_module, vertex_module) -> None:
         self.name = name
         self.inlined = True
-        self.raster_kernel = raster_module.fill_triangles
-        self.vertex_kernel = vertex_module.shade_vertices
+        self.raster_kernel = raster_module._fill_part
+        self.vertex_kernel = vertex_module._shade_part
 
     def fill_triangles(self, *args):
-        return self._call(self.raster_kernel, args)
+        return self._call(self.raster_kernel, "fill_triangles", args)
 
     def shade_vertices(self, *args):
-        return self._call(self.vertex_kernel, args)
+        return self._call(self.vertex_kernel, "shade_vertices", args)
 
-    def _call(self, kernel, args):
+    def _call(self, kernel, name, args):
         from numba.core.errors import NumbaError
+        from .parallel import run_parts
         try:
-            return kernel(*args)
+            return run_parts(kernel, *args)
         except NumbaError as exc:
             raise ShaderError(f"shader {self.name!r} does not compile into rasterkern's "
-                              f"{kernel.__name__} kernel: {_numba_reason(exc)}") from None
+                              f"{name} kernel: {_numba_reason(exc)}") from None
         except Exception as exc:
             # Numba reports an exception raised inside a parallel loop as a SystemError whose
             # cause is the shader's own exception
@@ -378,7 +379,7 @@ def _generate(shader, key: str) -> ShaderKernels:
     # kernels on disk (then this shader compiled before), check the shader now, so a bad one
     # fails with a message instead of inside a kernel compile.
     cached = Path(kernels.raster_kernel.stats.cache_path)
-    if not any(cached.glob(f"{stem}_raster.fill_triangles-*.nbi")):
+    if not any(cached.glob(f"{stem}_raster._fill_part-*.nbi")):
         try:
             _probe(shader)
         except ShaderError:

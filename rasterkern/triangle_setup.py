@@ -26,10 +26,13 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .clip import FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_triangle, outcode
+from .clip import (FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
+                   outcode)
+from .parallel import KERNEL_OPTIONS, run_parts, share
 from .prefetch import prefetch
 from .reflection import row_scratch, shade, shade_rows, view_vector
 
@@ -109,8 +112,7 @@ def _facing(area2, cull):
     return 0 if cull else -1
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def count_triangles(faces, clip, screen, codes, width, height, guard, cull, counts):
+def count_triangles(faces, clip, screen, codes, width, height, guard, cull, counts) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
@@ -120,8 +122,18 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, coun
     Output:
         counts: (F,) int32.
     """
+    run_parts(_count_part, faces, clip, screen, codes, width, height, guard, cull,
+              clip_scratch(numba.get_num_threads()), counts)
+
+
+@njit(**KERNEL_OPTIONS)
+def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, cull, clip_work,
+                counts):
+    """:func:`count_triangles` for part ``part`` of ``parts`` (a range of faces); clip_work:
+    :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
     nf = faces.shape[0]
-    for f in prange(nf):
+    lo, hi = share(part, parts, nf)
+    for f in range(lo, hi):
         if f + VERTEX_PREFETCH < nf:
             for v in range(3):
                 p = np.int64(faces[f + VERTEX_PREFETCH, v])
@@ -137,7 +149,8 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, coun
             counts[f] = 0
             continue
         if ((oa | ob | oc) & (NEAR | GUARD)) != 0:
-            counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard, cull)
+            counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard, cull,
+                                       clip_work[part])
             continue
         x0 = screen[a, 0]
         y0 = screen[a, 1]
@@ -170,14 +183,12 @@ def face_offsets(counts, offsets):
 
 
 @njit(cache=True, error_model="numpy")
-def _clipped_count(ca, cb, cc, width, height, guard, cull):
-    poly = np.empty((MAX_POLY, 4))
-    bary = np.empty((MAX_POLY, 3))
-    edge = np.empty(MAX_POLY, dtype=np.bool_)
-    tp = np.empty((MAX_POLY, 4))
-    tb = np.empty((MAX_POLY, 3))
-    te = np.empty(MAX_POLY, dtype=np.bool_)
-    n = clip_triangle(ca, cb, cc, guard, poly, bary, edge, tp, tb, te)
+def _clipped_count(ca, cb, cc, width, height, guard, cull, work):
+    """The triangles of the clipped fan of (ca, cb, cc) that are drawn; work: one copy of
+    :func:`rasterkern.clip.clip_scratch`."""
+    poly = work[0]
+    n = clip_triangle(ca, cb, cc, guard, poly, work[1], work[4, :, 2], work[2], work[3],
+                      work[4, :, 3])
     if n < 3:
         return 0
     # the clipped polygon is planar and convex: its facing is that of its vertex fan as a whole
@@ -192,12 +203,11 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull):
     return n - 2
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, codes, world, normals,
                     intensity_front,
                     intensity_back, face_color, width, height, guard, cull, ortho, perspective_interp,
                     lights, material, view, scratch,
-                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes) -> None:
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
     Args:
@@ -224,9 +234,24 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in interleaved blocks (see :data:`FACE_BLOCK`).
     """
+    run_parts(_setup_part, mode, face_choice, faces, counts, offsets, clip, screen, codes, world,
+              normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
+              ortho, perspective_interp, lights, material, view, scratch,
+              clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+
+
+@njit(**KERNEL_OPTIONS)
+def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, screen, codes, world,
+                normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
+                ortho, perspective_interp, lights, material, view, scratch, clip_work,
+                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+    """:func:`setup_triangles` for part ``part`` of ``parts``: the groups of face blocks dealt
+    to it, contiguously (group g holds blocks g, g + FACE_GROUPS, ...)."""
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
-    for g in prange(FACE_GROUPS):
+    g_lo, g_hi = share(part, parts, FACE_GROUPS)
+    clip_copy = clip_work[part]
+    for g in range(g_lo, g_hi):
         points, work, colors = row_scratch(scratch[g])
         for blk in range(g, n_blocks, FACE_GROUPS):
             f0 = blk * FACE_BLOCK
@@ -269,6 +294,7 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
                         f, mode, face_choice, faces, offsets, clip, screen, codes, world,
                         normals, intensity_front, intensity_back, face_color, width, height,
                         guard, cull, ortho, perspective_interp, lights, material, view,
+                        clip_copy,
                         (colors[0, k], colors[1, k], colors[2, k],
                          points[0, k], points[1, k], points[2, k]),
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
@@ -315,12 +341,13 @@ def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
 @njit(cache=True, error_model="numpy", inline="always")
 def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world, normals,
                 intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
-                perspective_interp, lights, material, view, flat,
+                perspective_interp, lights, material, view, clip_work, flat,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
     (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
     pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
-    :func:`_row_flat_facing`); returns whether it was used. (Calls with over 30 arguments
+    :func:`_row_flat_facing`); returns whether it was used. ``clip_work``: one copy of
+    :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30 arguments
     compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a = faces[f, 0]
@@ -366,7 +393,7 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
     fnx, fny, fnz = _face_normal(world, a, b, c)
     _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
                    intensity_front, intensity_back, face_color, width, height, guard,
-                   cull, ortho, perspective_interp, lights, material, view,
+                   cull, ortho, perspective_interp, lights, material, view, clip_work,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
     return False
 
@@ -415,19 +442,17 @@ def _flat_point(world, a, b, c, fnx, fny, fnz, facing):
 @njit(cache=True, error_model="numpy")
 def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, intensity_front,
                    intensity_back, face_color, width, height, guard, cull, ortho,
-                   perspective_interp, lights, material, view,
+                   perspective_interp, lights, material, view, work,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Clip one face and write the triangles of its fan (rare: faces crossing the near plane
-    or the guard band)."""
-    poly = np.empty((MAX_POLY, 4))
-    bary = np.empty((MAX_POLY, 3))
-    edge = np.empty(MAX_POLY, dtype=np.bool_)
-    tp = np.empty((MAX_POLY, 4))
-    tb = np.empty((MAX_POLY, 3))
-    te = np.empty(MAX_POLY, dtype=np.bool_)
-    n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, tp, tb, te)
-    sx = np.empty(MAX_POLY)
-    sy = np.empty(MAX_POLY)
+    or the guard band). work: one copy of :func:`rasterkern.clip.clip_scratch`."""
+    poly = work[0]
+    bary = work[1]
+    edge = work[4, :, 2]
+    n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, work[2], work[3],
+                      work[4, :, 3])
+    sx = work[4, :, 0]
+    sy = work[4, :, 1]
     for i in range(n):
         sx[i], sy[i] = _to_screen(poly[i], width, height)
     if not perspective_interp and clip[a, 3] > 0.0 and clip[b, 3] > 0.0 and clip[c, 3] > 0.0 \
@@ -649,8 +674,7 @@ def _edge_bit(p, q):
 
 
 # ---------------------------------------------------------------------------------------- binning
-@njit(cache=True, parallel=True, error_model="numpy")
-def bin_count(tri_rows, band_height, n_bands, n_chunks, chunk_counts):
+def bin_count(tri_rows, band_height, n_bands, n_chunks, chunk_counts) -> None:
     """Count, per chunk of triangles and per band of rows, the triangles touching the band.
 
     Args:
@@ -659,8 +683,15 @@ def bin_count(tri_rows, band_height, n_bands, n_chunks, chunk_counts):
     Output:
         chunk_counts: (n_chunks, n_bands) int64, zeroed here.
     """
+    run_parts(_bin_count_part, tri_rows, band_height, n_bands, n_chunks, chunk_counts)
+
+
+@njit(**KERNEL_OPTIONS)
+def _bin_count_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_counts):
+    """:func:`bin_count` for the chunks ``share`` gives part ``part`` of ``parts``."""
     total = tri_rows.shape[0]
-    for ch in prange(n_chunks):
+    c_lo, c_hi = share(part, parts, n_chunks)
+    for ch in range(c_lo, c_hi):
         lo = total * ch // n_chunks
         hi = total * (ch + 1) // n_chunks
         for bnd in range(n_bands):
@@ -689,12 +720,18 @@ def bin_offsets(chunk_counts, band_start, chunk_offsets):
     return run
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def bin_fill(tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins):
+def bin_fill(tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins) -> None:
     """Write each triangle index into the bins of the bands it touches. Within a band the
     indices come out in increasing order — submission order — for any thread count."""
+    run_parts(_bin_fill_part, tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins)
+
+
+@njit(**KERNEL_OPTIONS)
+def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins):
+    """:func:`bin_fill` for the chunks ``share`` gives part ``part`` of ``parts``."""
     total = tri_rows.shape[0]
-    for ch in prange(n_chunks):
+    c_lo, c_hi = share(part, parts, n_chunks)
+    for ch in range(c_lo, c_hi):
         lo = total * ch // n_chunks
         hi = total * (ch + 1) // n_chunks
         for t in range(lo, hi):

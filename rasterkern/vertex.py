@@ -7,9 +7,10 @@ triangle corner): the intensities the raster kernels interpolate.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .clip import outcode
+from .parallel import KERNEL_OPTIONS, run_parts, share
 from .reflection import row_scratch, shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 # True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
@@ -31,9 +32,8 @@ def _affine_row(m, r, x, y, z):
     return m[r, 0] * x + m[r, 1] * y + m[r, 2] * z + m[r, 3]
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
-                       world_out, normal_out, clip_out, screen_out, code_out):
+                       world_out, normal_out, clip_out, screen_out, code_out) -> None:
     """Transform every vertex, and project it to the screen once for all the faces that share
     it (one kernel launch for both: a launch costs ~0.1 ms of waking the threads).
 
@@ -53,7 +53,16 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
             vertices outside the near plane or the guard band (their faces are clipped first).
         code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
     """
-    for i in prange(positions.shape[0]):
+    run_parts(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
+                 height, guard, world_out, normal_out, clip_out, screen_out, code_out)
+
+
+@njit(**KERNEL_OPTIONS)
+def _transform_part(part, parts, positions, normals, model, normal_matrix, clip_matrix, width,
+                    height, guard, world_out, normal_out, clip_out, screen_out, code_out):
+    """:func:`transform_vertices` for part ``part`` of ``parts`` (a range of vertices)."""
+    lo, hi = share(part, parts, positions.shape[0])
+    for i in range(lo, hi):
         x = positions[i, 0]
         y = positions[i, 1]
         z = positions[i, 2]
@@ -95,8 +104,8 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         normal_out[i, 2] = mz
 
 
-@njit(cache=True, parallel=True, error_model="numpy")
-def shade_vertices(world, normals, sign, lights, material, view, camera, scratch, intensity_out):
+def shade_vertices(world, normals, sign, lights, material, view, camera, scratch,
+                   intensity_out) -> None:
     """Gouraud's per-vertex intensities: ``vertex_shader`` at every vertex (the built-in
     reflection model here, evaluated a block of vertices at a time; a module compiled for a
     user's shader imports that one instead and calls it per vertex).
@@ -111,10 +120,19 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
+    run_parts(_shade_part, world, normals, sign, lights, material, view, camera, scratch,
+                 intensity_out)
+
+
+@njit(**KERNEL_OPTIONS)
+def _shade_part(part, parts, world, normals, sign, lights, material, view, camera, scratch,
+                intensity_out):
+    """:func:`shade_vertices` for part ``part`` of ``parts``: the block groups dealt to it
+    (row shading), or a range of vertices (per-vertex shader)."""
     nv = world.shape[0]
     if ROW_SHADING:
         n_blocks = (nv + VERTEX_BLOCK - 1) // VERTEX_BLOCK
-        for grp in prange(VERTEX_GROUPS):
+        for grp in range(part, VERTEX_GROUPS, parts):
             g, work, out = row_scratch(scratch[grp])
             for blk in range(grp, n_blocks, VERTEX_GROUPS):
                 lo = blk * VERTEX_BLOCK
@@ -132,7 +150,8 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
                     intensity_out[lo + k, 1] = out[1, k]
                     intensity_out[lo + k, 2] = out[2, k]
     else:
-        for i in prange(nv):
+        lo, hi = share(part, parts, nv)
+        for i in range(lo, hi):
             px = world[i, 0]
             py = world[i, 1]
             pz = world[i, 2]

@@ -9,11 +9,25 @@ import time
 
 def warm(verbose: bool = False) -> float:
     """Render a tiny scene in every mode, both interpolations, both cameras and with culling on
-    and off, which compiles (or loads from cache) every kernel specialisation. Returns seconds."""
+    and off, which compiles (or loads from cache) every kernel specialisation, and with every
+    stage on all threads (a tiny frame would run them on one), which compiles the loops that
+    hand the kernels to the threads (:mod:`rasterkern.parallel`). Returns seconds."""
+    import importlib
+
     import numpy as np
     import rasterkern as rk
     from .primitives import icosphere
 
+    render_module = importlib.import_module("rasterkern.render")
+    serial_below = dict(render_module.SERIAL_BELOW)
+    render_module.SERIAL_BELOW.update({stage: 0 for stage in serial_below})
+    try:
+        return _warm_all(rk, np, icosphere, verbose)
+    finally:
+        render_module.SERIAL_BELOW.update(serial_below)
+
+
+def _warm_all(rk, np, icosphere, verbose: bool) -> float:
     t0 = time.perf_counter()
     tess = icosphere(1)
     mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
@@ -27,6 +41,7 @@ def warm(verbose: bool = False) -> float:
                     frame = rk.render(mesh, cam, lights=lights, shading=shading,
                                       interpolation=interpolation, cull_backfaces=cull)
                     assert np.isfinite(frame.color).all()
+                    frame.depth  # (the depth resolve's kernel)
             if verbose:
                 print(f"  {type(cam).__name__} {shading}: {time.perf_counter() - t0:.1f} s")
     return time.perf_counter() - t0

@@ -671,7 +671,7 @@ def _reuse_sequence(tmp_path):
     out = run("-m", "rasterkern", "render", "scene.toml", "-o", "cli.png", "--shader", "rim_shader:rim")
     assert "wrote cli.png (64x48)" in out
     pycache = cache / "shaders" / "__pycache__"
-    for kernel in ("raster.fill_triangles", "vertex.shade_vertices"):
+    for kernel in ("raster._fill_part", "vertex._shade_part"):
         assert list(pycache.glob(f"rk_rim_*_{kernel}-*.nbi")), f"no cache index for rim's {kernel}"
         assert list(pycache.glob(f"rk_rim_*_{kernel}-*.nbc")), f"no cached code for rim's {kernel}"
     # 2. another process: rim's kernels load from disk; local_tint (in __main__) compiles

@@ -1,0 +1,69 @@
+"""rasterkern.parallel: every part runs once, with its own index, on any number of threads; an
+exception a part raises reaches the caller; the shares of a range cover it exactly."""
+
+import numba
+import numpy as np
+import pytest
+from numba import njit
+
+from rasterkern.parallel import KERNEL_OPTIONS, run_parts, share
+
+
+@njit(**KERNEL_OPTIONS)
+def _record_part(part, parts, calls, seen_parts, owner):
+    calls[part] += 1
+    seen_parts[part] = parts
+    lo, hi = share(part, parts, owner.shape[0])
+    for i in range(lo, hi):
+        owner[i] = part
+
+
+@njit(**KERNEL_OPTIONS)
+def _fail_in_last_part(part, parts, out):
+    if part == parts - 1:
+        raise ValueError("the last part fails")
+    out[part] = 1.0
+
+
+def _threads():
+    return sorted({1, min(2, numba.config.NUMBA_NUM_THREADS), numba.config.NUMBA_NUM_THREADS})
+
+
+@pytest.mark.parametrize("threads", _threads())
+def test_every_part_runs_once_and_the_shares_cover_the_range(threads):
+    previous = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        calls = np.zeros(threads, np.int64)
+        seen = np.zeros(threads, np.int64)
+        owner = np.full(1001, -1, np.int64)
+        run_parts(_record_part, calls, seen, owner)
+    finally:
+        numba.set_num_threads(previous)
+    assert calls.tolist() == [1] * threads
+    assert seen.tolist() == [threads] * threads
+    # contiguous, in part order, nothing left out
+    assert owner.min() == 0 and owner.max() == threads - 1
+    assert np.all(np.diff(owner) >= 0)
+
+
+@pytest.mark.parametrize("threads", _threads())
+def test_an_exception_in_a_part_reaches_the_caller(threads):
+    previous = numba.get_num_threads()
+    numba.set_num_threads(threads)
+    try:
+        with pytest.raises(ValueError, match="the last part fails"):
+            run_parts(_fail_in_last_part, np.zeros(threads))
+    finally:
+        numba.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 7, 64, 1000])
+@pytest.mark.parametrize("parts", [1, 2, 3, 8])
+def test_shares_partition_the_range(n, parts):
+    covered = []
+    for p in range(parts):
+        lo, hi = share(p, parts, n)
+        assert 0 <= lo <= hi <= n
+        covered.extend(range(lo, hi))
+    assert covered == list(range(n))
