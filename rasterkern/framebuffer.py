@@ -81,7 +81,7 @@ def _resolve_part(part, parts, zbuf, face_id, ortho, offset, scale, depth):
     inf = np.float32(np.inf)
     one = np.float32(1.0)
     lo, hi = share(part, parts, zbuf.shape[0])
-    for row in range(lo, hi):
+    for row in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         for x in range(zbuf.shape[1]):
             if face_id[row, x] < 0:
                 depth[row, x] = inf

@@ -63,7 +63,12 @@ def _launch(address, parts, status, args):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def share(part, parts, n):
-    """Part ``part`` of ``parts``' contiguous share [lo, hi) of range(n)."""
+    """Part ``part`` of ``parts``' contiguous share [lo, hi) of range(n).
+
+    A loop whose index goes straight into the arrays runs over ``range(np.uint64(lo),
+    np.uint64(hi))``: Numba checks a signed index for a negative value at every access (a
+    parallel loop's index is unsigned already), which made the vertex and first-pass loops
+    15-25 % slower (bench/NOTES.md)."""
     return part * n // parts, (part + 1) * n // parts
 
 

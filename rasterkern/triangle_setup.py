@@ -131,12 +131,13 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
                 counts):
     """:func:`count_triangles` for part ``part`` of ``parts`` (a range of faces); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
-    nf = faces.shape[0]
-    lo, hi = share(part, parts, nf)
-    for f in range(lo, hi):
-        if f + VERTEX_PREFETCH < nf:
+    nf = np.uint64(faces.shape[0])
+    lo, hi = share(part, parts, faces.shape[0])
+    for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
+        ahead = f + np.uint64(VERTEX_PREFETCH)
+        if ahead < nf:
             for v in range(3):
-                p = np.int64(faces[f + VERTEX_PREFETCH, v])
+                p = np.int64(faces[ahead, v])
                 prefetch(codes, p)
                 prefetch(screen, 2 * p)
         a = faces[f, 0]

@@ -27,9 +27,17 @@ _ONE = np.float32(1.0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _affine_row(m, r, x, y, z):
-    """Row r of the 4x4 matrix m applied to the point (x, y, z, 1)."""
-    return m[r, 0] * x + m[r, 1] * y + m[r, 2] * z + m[r, 3]
+def _row(m, r):
+    """Row r of the 4x4 matrix m, as a tuple (held in registers by the vertex loop: read from
+    the array, the stores to the outputs, which might alias it, would make each vertex load it
+    again)."""
+    return m[r, 0], m[r, 1], m[r, 2], m[r, 3]
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _affine_row(row, x, y, z):
+    """A matrix row (:func:`_row`) applied to the point (x, y, z, 1)."""
+    return row[0] * x + row[1] * y + row[2] * z + row[3]
 
 
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
@@ -62,25 +70,32 @@ def _transform_part(part, parts, positions, normals, model, normal_matrix, clip_
                     height, guard, world_out, normal_out, clip_out, screen_out, code_out):
     """:func:`transform_vertices` for part ``part`` of ``parts`` (a range of vertices)."""
     lo, hi = share(part, parts, positions.shape[0])
-    for i in range(lo, hi):
+    m0, m1, m2 = _row(model, 0), _row(model, 1), _row(model, 2)
+    p0, p1, p2, p3 = _row(clip_matrix, 0), _row(clip_matrix, 1), _row(clip_matrix, 2), \
+        _row(clip_matrix, 3)
+    n0 = (normal_matrix[0, 0], normal_matrix[0, 1], normal_matrix[0, 2])
+    n1 = (normal_matrix[1, 0], normal_matrix[1, 1], normal_matrix[1, 2])
+    n2 = (normal_matrix[2, 0], normal_matrix[2, 1], normal_matrix[2, 2])
+    band = (guard[0], guard[1])
+    for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         x = positions[i, 0]
         y = positions[i, 1]
         z = positions[i, 2]
-        wx = _affine_row(model, 0, x, y, z)
-        wy = _affine_row(model, 1, x, y, z)
-        wz = _affine_row(model, 2, x, y, z)
+        wx = _affine_row(m0, x, y, z)
+        wy = _affine_row(m1, x, y, z)
+        wz = _affine_row(m2, x, y, z)
         world_out[i, 0] = wx
         world_out[i, 1] = wy
         world_out[i, 2] = wz
-        cx = _affine_row(clip_matrix, 0, wx, wy, wz)
-        cy = _affine_row(clip_matrix, 1, wx, wy, wz)
-        cz = _affine_row(clip_matrix, 2, wx, wy, wz)
-        cw = _affine_row(clip_matrix, 3, wx, wy, wz)
+        cx = _affine_row(p0, wx, wy, wz)
+        cy = _affine_row(p1, wx, wy, wz)
+        cz = _affine_row(p2, wx, wy, wz)
+        cw = _affine_row(p3, wx, wy, wz)
         clip_out[i, 0] = cx
         clip_out[i, 1] = cy
         clip_out[i, 2] = cz
         clip_out[i, 3] = cw
-        code_out[i] = outcode(cx, cy, cz, cw, guard)
+        code_out[i] = outcode(cx, cy, cz, cw, band)
         if cw > 0.0:
             inv = 1.0 / cw
             screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
@@ -91,9 +106,9 @@ def _transform_part(part, parts, positions, normals, model, normal_matrix, clip_
         nx = normals[i, 0]
         ny = normals[i, 1]
         nz = normals[i, 2]
-        mx = normal_matrix[0, 0] * nx + normal_matrix[0, 1] * ny + normal_matrix[0, 2] * nz
-        my = normal_matrix[1, 0] * nx + normal_matrix[1, 1] * ny + normal_matrix[1, 2] * nz
-        mz = normal_matrix[2, 0] * nx + normal_matrix[2, 1] * ny + normal_matrix[2, 2] * nz
+        mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
+        my = n1[0] * nx + n1[1] * ny + n1[2] * nz
+        mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
         length = np.sqrt(mx * mx + my * my + mz * mz)
         if length > 0.0:
             mx /= length
@@ -151,7 +166,7 @@ def _shade_part(part, parts, world, normals, sign, lights, material, view, camer
                     intensity_out[lo + k, 2] = out[2, k]
     else:
         lo, hi = share(part, parts, nv)
-        for i in range(lo, hi):
+        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
             px = world[i, 0]
             py = world[i, 1]
             pz = world[i, 2]
