@@ -587,10 +587,10 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     # to compile now that this function is compiled once, not copied into setup's parallel
     # loop (bench/NOTES.md). Slot 0, the depth key; slot 1, q (see the module doc).
     if ortho:
-        ok = _plane(pl, 0, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
+        ok = _plane(pl, _SLOT_KEY, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
     else:
-        ok = _plane(pl, 0, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
-    ok = _plane(pl, 1, q0, q1, q2, geom) and ok
+        ok = _plane(pl, _SLOT_KEY, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
+    ok = _plane(pl, _SLOT_Q, q0, q1, q2, geom) and ok
     # slots 2..: the attribute times q
     if mode == FLAT or mode == WIREFRAME:
         pl[2, 0] = fr
@@ -616,6 +616,11 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     if not ok:
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
+
+
+# The depth-key and q slots, as int64 (a literal 0 or 1 would compile _plane once per literal).
+_SLOT_KEY = np.int64(0)
+_SLOT_Q = np.int64(1)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
