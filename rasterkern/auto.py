@@ -254,9 +254,10 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
                 _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
 
 
-# The block's work is a call, not inlined into the parallel loop: a call per 64 faces costs
-# nothing, and Numba's parallel-loop passes over the whole inlined bound took most of the
-# kernel's compile time (bench/NOTES.md). One compiled copy per way of raising to the power n.
+# The block's work is a call, not inlined into the kernel's loop: a call per 64 faces costs
+# nothing, and inlined (into the parallel loop the kernel then was) Numba's parallel-loop passes
+# over the whole bound took most of the kernel's compile time (bench/NOTES.md). One compiled
+# copy per way of raising to the power n.
 @njit(cache=True, error_model="numpy")
 def _classify_block_pow(s, k, lights, material, view, tau, choice):
     _classify_block(s, k, lights, material, view, tau, True, choice)

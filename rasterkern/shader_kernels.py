@@ -240,8 +240,9 @@ class ShaderKernels:
             raise ShaderError(f"shader {self.name!r} does not compile into rasterkern's "
                               f"{name} kernel: {_numba_reason(exc)}") from None
         except Exception as exc:
-            # Numba reports an exception raised inside a parallel loop as a SystemError whose
-            # cause is the shader's own exception
+            # run_parts raises the shader's own exception (it runs the failed part again through
+            # Numba's dispatcher); a SystemError whose cause is the shader's exception is what
+            # Numba raises from a parallel loop
             cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ else exc
             if isinstance(cause, TypeError) and cause is exc:
                 raise  # a call with wrong argument types: not the shader's doing

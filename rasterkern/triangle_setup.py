@@ -63,8 +63,9 @@ _SLIVER_ASPECT = 2.0**18
 # raster's float32 arithmetic could overflow (the validated scene ranges never come close).
 _MAX_PLANE = 1e30
 # Per-face passes hand faces to threads in blocks of FACE_BLOCK, dealt round-robin to
-# FACE_GROUPS groups (the parallel loop's iterations): whatever contiguous share of the groups a
-# thread gets, its faces are spread over the whole mesh. A plain contiguous split of the faces
+# FACE_GROUPS groups (a kernel's parts take contiguous shares of the groups, see
+# rasterkern.parallel): whatever share of the groups a thread gets, its faces are spread over
+# the whole mesh. A plain contiguous split of the faces
 # left one of two threads ~84% of the bunny's work (its front faces cluster in face order).
 FACE_BLOCK = 64
 FACE_GROUPS = 64
