@@ -229,6 +229,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dirty[row, 0] = xs
             if xe > dirty[row, 1]:
                 dirty[row, 1] = xe
+            # (the pixel loops count with an unsigned x, 0 <= xs < xe here: a signed index is
+            # checked for a negative value at every access, see rasterkern.parallel.share)
             ddx = np.float32(xs + 0.5 - x0)
             ddy = np.float32(yc - y0)
             # the buffers are indexed [row, x], not through views of the row: a view made per
@@ -237,12 +239,12 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
             dkey = tri_planes[t, 0, 1]
             if not write_color and cleared:
                 # nothing but the background under it yet: depth is all an occluder changes
-                for x in range(xs, xe):
+                for x in range(np.uint64(xs), np.uint64(xe)):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
                     key += dkey
             elif not write_color:
-                for x in range(xs, xe):
+                for x in range(np.uint64(xs), np.uint64(xe)):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
                         face_id[row, x] = fid
@@ -254,7 +256,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 r = tri_planes[t, 2, 0]
                 g = tri_planes[t, 3, 0]
                 b = tri_planes[t, 4, 0]
-                for x in range(xs, xe):
+                for x in range(np.uint64(xs), np.uint64(xe)):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
                         face_id[row, x] = fid
@@ -271,7 +273,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dir_ = tri_planes[t, 2, 1]
                 dig = tri_planes[t, 3, 1]
                 dib = tri_planes[t, 4, 1]
-                for x in range(xs, xe):
+                for x in range(np.uint64(xs), np.uint64(xe)):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
                         face_id[row, x] = fid
@@ -305,7 +307,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dpx = tri_planes[t, 5, 1]
                 dpy = tri_planes[t, 6, 1]
                 dpz = tri_planes[t, 7, 1]
-                for x in range(xs, xe):
+                for x in range(np.uint64(xs), np.uint64(xe)):
                     if key > zbuf[row, x]:
                         zbuf[row, x] = key
                         face_id[row, x] = fid
@@ -377,7 +379,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                 # lo .. lo + k - 1 (gface there keeps each one's column: those entries were
                 # read already), so that only those are shaded
                 k = 0
-                for x in range(lo, hi):
+                for x in range(np.uint64(lo), np.uint64(hi)):
                     fid = gf[x]
                     if fid >= 0:
                         gf[x] = -1
@@ -408,7 +410,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
             else:
                 # every column of the row was shaded; only the pixels still showing their
                 # G-buffer face take the result
-                for x in range(lo, hi):
+                for x in range(np.uint64(lo), np.uint64(hi)):
                     fid = gf[x]
                     if fid >= 0:
                         gf[x] = -1
@@ -417,7 +419,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                             crow[x, 1] = out[1, x]
                             crow[x, 2] = out[2, x]
         else:
-            for x in range(lo, hi):
+            for x in range(np.uint64(lo), np.uint64(hi)):
                 fid = gf[x]
                 if fid < 0:
                     continue
@@ -579,7 +581,7 @@ def clear_rows(row0, row1, color, zbuf, face_id, background, far_key, dirty, eve
     for row in range(row0, row1):
         lo = 0 if everything else max(dirty[row, 0], 0)
         hi = width if everything else min(dirty[row, 1], width)
-        for x in range(lo, hi):
+        for x in range(np.uint64(lo), np.uint64(hi)):
             zbuf[row, x] = far_key
             face_id[row, x] = -1
             color[row, x, 0] = background[0]
