@@ -233,18 +233,21 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
         for blk in range(grp, n_blocks, FACE_GROUPS):
             f0 = blk * FACE_BLOCK
             f1 = min(nf, f0 + FACE_BLOCK)
-            k = 0
-            for f in range(f0, f1):
+            # the gather counts with unsigned indices (vertex indices are validated
+            # non-negative): a signed index is tested for a negative value at every access,
+            # which made the gather 40 % slower (bench/NOTES.md)
+            k = np.uint64(0)
+            for f in range(np.uint64(f0), np.uint64(f1)):
                 choice[f] = 0
                 if counts[f] == 0:
                     continue
                 for v in range(3):
-                    p = faces[f, v]
+                    p = np.uint64(faces[f, v])
                     for ax in range(3):
-                        s[(_S_POS + 3 * v + ax) * _B + k] = world[p, ax]
-                        s[(_S_NRM + 3 * v + ax) * _B + k] = normals[p, ax]
-                s[_S_FACE * _B + k] = f
-                k += 1
+                        s[np.uint64((_S_POS + 3 * v + ax) * _B) + k] = world[p, ax]
+                        s[np.uint64((_S_NRM + 3 * v + ax) * _B) + k] = normals[p, ax]
+                s[np.uint64(_S_FACE * _B) + k] = f
+                k += np.uint64(1)
             if k == 0:
                 continue
             # (np.int64: a k typed from its literal start would compile the block twice)
