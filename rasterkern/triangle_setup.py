@@ -141,9 +141,7 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
                 p = np.int64(faces[ahead, v])
                 prefetch(codes, p)
                 prefetch(screen, 2 * p)
-        a = faces[f, 0]
-        b = faces[f, 1]
-        c = faces[f, 2]
+        a, b, c = _vertices(faces, f)
         oa = codes[a]
         ob = codes[b]
         oc = codes[c]
@@ -256,20 +254,18 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
     for g in range(g_lo, g_hi):
         points, work, colors = row_scratch(scratch[g])
         for blk in range(g, n_blocks, FACE_GROUPS):
-            f0 = blk * FACE_BLOCK
-            f1 = min(nf, f0 + FACE_BLOCK)
+            f0 = np.uint64(blk * FACE_BLOCK)
+            f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
             k = 0
             if mode == FLAT or mode == AUTO:
                 # the block's unclipped flat faces: the model at their centroids, all at once
                 for f in range(f0, f1):
-                    _prefetch_face(f + VERTEX_PREFETCH, f1, mode, faces, counts, clip, screen,
+                    _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
                                    world, normals, intensity_front)
                     facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
                                               cull)
                     if facing != 0:
-                        a = faces[f, 0]
-                        b = faces[f, 1]
-                        c = faces[f, 2]
+                        a, b, c = _vertices(faces, f)
                         fnx, fny, fnz = _face_normal(world, a, b, c)
                         nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz,
                                                              facing)
@@ -288,7 +284,7 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
             k = 0
             for f in range(f0, f1):
                 if mode != FLAT and mode != AUTO:
-                    _prefetch_face(f + VERTEX_PREFETCH, f1, mode, faces, counts, clip, screen,
+                    _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
                                    world, normals, intensity_front)
                 # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
                 # _setup_face takes it exactly when f is such a face
@@ -301,6 +297,16 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
                          points[0, k], points[1, k], points[2, k]),
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
                     k += 1
+
+
+_AHEAD = np.uint64(VERTEX_PREFETCH)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _vertices(faces, f):
+    """Face f's vertex indices, unsigned (validated non-negative): a signed index is tested for
+    a negative value at every access (see rasterkern.parallel.share)."""
+    return np.uint64(faces[f, 0]), np.uint64(faces[f, 1]), np.uint64(faces[f, 2])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -330,9 +336,7 @@ def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
     m = mode if mode != AUTO else np.int64(face_choice[f])
     if m != FLAT:
         return 0
-    a = faces[f, 0]
-    b = faces[f, 1]
-    c = faces[f, 2]
+    a, b, c = _vertices(faces, f)
     if ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0:
         return 0
     area2 = ((screen[b, 0] - screen[a, 0]) * (screen[c, 1] - screen[a, 1])
@@ -352,9 +356,7 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
     :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30 arguments
     compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
-    a = faces[f, 0]
-    b = faces[f, 1]
-    c = faces[f, 2]
+    a, b, c = _vertices(faces, f)
     m = mode if mode != AUTO else np.int64(face_choice[f])
     clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
     if not clipped:
