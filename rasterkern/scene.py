@@ -129,6 +129,11 @@ class Material:
 
 
 # ------------------------------------------------------------------------------------------- mesh
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.flags.writeable = False
+    return a
+
+
 class Mesh:
     """A triangle mesh with per-vertex normals.
 
@@ -142,7 +147,9 @@ class Mesh:
             normal. Faces keep their order.
 
     Raises ValueError naming the problem for non-finite values, bad shapes, indices out of range
-    and empty meshes.
+    and empty meshes. ``vertices``, ``faces`` and ``normals`` are the Mesh's own read-only
+    copies (float64, int32, float64): what was validated is what the kernels read; to change a
+    mesh, make a new one.
     """
 
     def __init__(self, vertices, faces, normals=None, crease_angle: float | None = None) -> None:
@@ -188,9 +195,11 @@ class Mesh:
         else:
             from .normals import vertex_normals
             n = vertex_normals(v, f)
-        self.vertices = np.ascontiguousarray(v, dtype=np.float64)
-        self.faces = np.ascontiguousarray(f, dtype=np.int32)
-        self.normals = _unit_or_zero(n)
+        # own, read-only copies: the kernels trust what was validated here (an index written
+        # in later would reach them unchecked), and the caller's arrays stay writable
+        self.vertices = _frozen(np.array(v, dtype=np.float64, order="C"))
+        self.faces = _frozen(np.array(f, dtype=np.int32, order="C"))
+        self.normals = _frozen(_unit_or_zero(n))
 
     @classmethod
     def from_trimesh(cls, mesh, crease_angle: float | None = None) -> "Mesh":

@@ -364,3 +364,18 @@ def test_two_python_threads_render_at_once_like_sequentially():
             k = i % n if tid == 0 else n - 1 - i % n
             _assert_same(frame, expected[k], f"thread {tid} frame {i} (job {k})")
 
+
+
+def test_a_mesh_holds_read_only_copies_of_what_it_validated():
+    """The kernels trust a Mesh's indices and values: they cannot be written after validation,
+    and the caller's own arrays are neither shared nor frozen."""
+    v = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    f = np.array([[0, 1, 2]], dtype=np.int32)
+    mesh = rk.Mesh(v, f)
+    for name in ("vertices", "faces", "normals"):
+        arr = getattr(mesh, name)
+        assert not arr.flags.writeable, name
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0, 0] = -1
+    assert v.flags.writeable and f.flags.writeable
+    assert not np.shares_memory(mesh.vertices, v) and not np.shares_memory(mesh.faces, f)
