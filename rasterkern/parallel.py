@@ -101,6 +101,8 @@ def run_parts(kernel, *args) -> None:
         return
     status = np.zeros(parts, np.int32)
     _launch(_address(kernel, args), np.int64(parts), status, args)
+    if not status.any():
+        return
     for p in np.flatnonzero(status):
         kernel(int(p), parts, *args)  # again, through the dispatcher, to raise its exception
         raise RuntimeError(f"{kernel.__name__} part {p} failed")  # pragma: no cover
