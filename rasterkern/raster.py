@@ -517,7 +517,8 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             col = int(math.floor(x))
             if col < 0 or col >= width:
                 continue
-            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
+            _plot(np.uint64(row), np.uint64(col), x0, y0, planes, fid, r, g, b, tol, color, zbuf,
+                  face_id, dirty)
     else:
         if xa > xb:
             xa, ya, xb, yb = xb, yb, xa, ya
@@ -531,7 +532,8 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             row = int(math.floor(y))
             if row < band_lo or row >= band_hi:
                 continue
-            _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty)
+            _plot(np.uint64(row), np.uint64(col), x0, y0, planes, fid, r, g, b, tol, color, zbuf,
+                  face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
@@ -545,10 +547,11 @@ def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dir
         color[row, col, 1] = g
         color[row, col, 2] = b
         face_id[row, col] = fid
-        if col < dirty[row, 0]:
-            dirty[row, 0] = col
-        if col + 1 > dirty[row, 1]:
-            dirty[row, 1] = col + 1
+        c = np.int64(col)
+        if c < dirty[row, 0]:
+            dirty[row, 0] = c
+        if c + 1 > dirty[row, 1]:
+            dirty[row, 1] = c + 1
 
 
 def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything) -> None:
