@@ -89,8 +89,9 @@ _PARAMS = ("n", "p", "v", "lights", "material", "camera")
 
 def _probe(shader) -> None:
     """Check the shader against the interface before any kernel is compiled around it: it takes
-    six positional arguments, compiles in nopython mode for the kernels' argument types, and
-    returns a tuple of three real numbers. Raises ShaderError naming the shader and the reason."""
+    six positional arguments, compiles in nopython mode for the kernels' argument types,
+    returns a tuple of three real numbers and allocates nothing. Raises ShaderError naming the
+    shader and the reason."""
     from numba import typeof, types
     from numba.core.errors import NumbaError
 
@@ -125,6 +126,20 @@ def _probe(shader) -> None:
     if not ok:
         raise ShaderError(f"shader {name!r} returns {_describe_type(ret)}; a shader returns three "
                           "real numbers r, g, b (a tuple)")
+    # the kernels run without Numba's reference counting (rasterkern.parallel): a shader that
+    # allocates (an array, a list, ...) cannot be compiled into them
+    from numba import njit
+
+    @njit(_nrt=False)
+    def without_reference_counting(n, p, v, lights, material, camera):
+        return shader(n, p, v, lights, material, camera)
+
+    try:
+        without_reference_counting.compile(argtypes)
+    except NumbaError:
+        raise ShaderError(
+            f"shader {name!r} allocates memory (an array, a list or a string): the kernels run "
+            "without Numba's reference counting; keep to scalars and tuples") from None
 
 
 def _describe_type(t) -> str:

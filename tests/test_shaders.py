@@ -489,6 +489,13 @@ def array_shader(n, p, v, lights, material, camera):
     return np.array([n[0], n[1], n[2]], dtype=np.float32)
 
 
+@rk.shader
+def allocating_shader(n, p, v, lights, material, camera):
+    scratch = np.empty(3, dtype=np.float32)   # an array inside the shader
+    scratch[0] = n[0]
+    return scratch[0], n[1], n[2]
+
+
 def plain_python_shader(n, p, v, lights, material, camera):
     return n
 
@@ -501,6 +508,8 @@ def plain_python_shader(n, p, v, lights, material, camera):
     (four_value_shader, r"shader 'four_value_shader' returns a tuple of 4 .*; a shader returns three "
                         r"real numbers r, g, b"),
     (array_shader, r"shader 'array_shader' returns an array"),
+    (allocating_shader, r"shader 'allocating_shader' allocates memory \(an array, a list or a "
+                        r"string\): the kernels run without Numba's reference counting"),
 ])
 @pytest.mark.parametrize("mode", ["phong", "gouraud"])
 def test_bad_shader_fails_at_the_first_call_naming_it(shader, message, mode):
