@@ -353,8 +353,9 @@ def _cell_filled(cell) -> bool:
     return True
 
 
-# For a shader that may raise: a raise inlined into a parallel loop makes Numba run the loop on
-# one thread, so the kernels call such a shader through this wrapper, which is not inlined.
+# For a shader that may raise: a raise inlined into a parallel loop made Numba run the loop on
+# one thread (when the kernels were parallel loops), so the kernels call such a shader through
+# this wrapper, which is not inlined.
 _CALL_WRAPPER = """
 from numba import njit as _njit
 
