@@ -705,13 +705,15 @@ def _bin_count_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk
         hi = total * (ch + 1) // n_chunks
         for bnd in range(n_bands):
             chunk_counts[ch, bnd] = 0
-        for t in range(lo, hi):
+        counts = chunk_counts[ch]
+        # (unsigned indices: setup writes rows in [0, H], see rasterkern.parallel.share)
+        for t in range(np.uint64(lo), np.uint64(hi)):
             r0 = tri_rows[t, 0]
             r1 = tri_rows[t, 1]
             if r1 <= r0:
                 continue
-            for bnd in range(r0 // band_height, (r1 - 1) // band_height + 1):
-                chunk_counts[ch, bnd] += 1
+            for bnd in range(np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)):
+                counts[bnd] += 1
 
 
 @njit(cache=True, error_model="numpy")
@@ -743,11 +745,12 @@ def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_
     for ch in range(c_lo, c_hi):
         lo = total * ch // n_chunks
         hi = total * (ch + 1) // n_chunks
-        for t in range(lo, hi):
+        offsets = chunk_offsets[ch]
+        for t in range(np.uint64(lo), np.uint64(hi)):  # (unsigned, as in bin_count)
             r0 = tri_rows[t, 0]
             r1 = tri_rows[t, 1]
             if r1 <= r0:
                 continue
-            for bnd in range(r0 // band_height, (r1 - 1) // band_height + 1):
-                bins[chunk_offsets[ch, bnd]] = t
-                chunk_offsets[ch, bnd] += 1
+            for bnd in range(np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)):
+                bins[np.uint64(offsets[bnd])] = t
+                offsets[bnd] += 1
