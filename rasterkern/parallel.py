@@ -1,9 +1,10 @@
 """Running a kernel on Numba's threads, with the kernel compiled once and outside the parallel loop.
 
 A kernel here is a plain ``@njit(nogil=True, _nrt=False)`` function whose first two arguments
-are ``part`` and ``parts``: part p of n does its share of the work (the bands, blocks of faces
-or range of vertices :func:`share` and :func:`dealt` give it) and uses copy p of any per-thread
-scratch, so which thread runs a part never changes what it writes. :func:`run` calls parts
+are ``part`` and ``parts``: part p of n does its share of the work (the band or face groups,
+chunks or range of vertices :func:`share` gives it, or groups dealt round-robin) and uses copy p
+of any per-thread scratch, so which thread runs a part never changes what it writes.
+:func:`run_parts` calls parts
 0 .. n − 1, n = ``numba.get_num_threads()``, from a small parallel loop that calls the kernel
 through its address.
 

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 from numba import njit
 
-from .clip import (FAR, GUARD, LEFT, MAX_POLY, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
+from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
                    outcode)
 from .parallel import KERNEL_OPTIONS, run_parts, share
 from .prefetch import prefetch
@@ -71,6 +71,7 @@ FACE_BLOCK = 64
 FACE_GROUPS = 64
 # How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
 VERTEX_PREFETCH = 8
+_AHEAD = np.uint64(VERTEX_PREFETCH)  # (for the unsigned face counters)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -237,7 +238,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
     run_parts(_setup_part, mode, face_choice, faces, counts, offsets, clip, screen, codes, world,
               normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
               ortho, perspective_interp, lights, material, view, scratch,
-              clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+              clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags,
+              tri_normal, tri_planes)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -299,9 +301,6 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
                     k += 1
 
 
-_AHEAD = np.uint64(VERTEX_PREFETCH)
-
-
 @njit(cache=True, error_model="numpy", inline="always")
 def _vertices(faces, f):
     """Face f's vertex indices, unsigned (validated non-negative): a signed index is tested for
@@ -353,8 +352,8 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
     (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
     pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
     :func:`_row_flat_facing`); returns whether it was used. ``clip_work``: one copy of
-    :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30 arguments
-    compile to a form Numba cannot inline: keep below.)"""
+    :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30
+    arguments compile to a form Numba cannot inline: keep below.)"""
     base = offsets[f]
     a, b, c = _vertices(faces, f)
     m = mode if mode != AUTO else np.int64(face_choice[f])
@@ -701,11 +700,10 @@ def _bin_count_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk
     total = tri_rows.shape[0]
     c_lo, c_hi = share(part, parts, n_chunks)
     for ch in range(c_lo, c_hi):
-        lo = total * ch // n_chunks
-        hi = total * (ch + 1) // n_chunks
-        for bnd in range(n_bands):
-            chunk_counts[ch, bnd] = 0
+        lo, hi = share(ch, n_chunks, total)
         counts = chunk_counts[ch]
+        for bnd in range(n_bands):
+            counts[bnd] = 0
         # (unsigned indices: setup writes rows in [0, H], see rasterkern.parallel.share)
         for t in range(np.uint64(lo), np.uint64(hi)):
             r0 = tri_rows[t, 0]
@@ -743,8 +741,7 @@ def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_
     total = tri_rows.shape[0]
     c_lo, c_hi = share(part, parts, n_chunks)
     for ch in range(c_lo, c_hi):
-        lo = total * ch // n_chunks
-        hi = total * (ch + 1) // n_chunks
+        lo, hi = share(ch, n_chunks, total)
         offsets = chunk_offsets[ch]
         for t in range(np.uint64(lo), np.uint64(hi)):  # (unsigned, as in bin_count)
             r0 = tri_rows[t, 0]

@@ -62,7 +62,7 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
     """
     run_parts(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
-                 height, guard, world_out, normal_out, clip_out, screen_out, code_out)
+              height, guard, world_out, normal_out, clip_out, screen_out, code_out)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -136,7 +136,7 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
     run_parts(_shade_part, world, normals, sign, lights, material, view, camera, scratch,
-                 intensity_out)
+              intensity_out)
 
 
 @njit(**KERNEL_OPTIONS)
