@@ -67,3 +67,40 @@ def test_shares_partition_the_range(n, parts):
         assert 0 <= lo <= hi <= n
         covered.extend(range(lo, hi))
     assert covered == list(range(n))
+
+
+_LAYER_SCRIPT = '''
+import numba, numpy as np
+from rasterkern.parallel import KERNEL_OPTIONS, run_parts, share
+
+@numba.njit(**KERNEL_OPTIONS)
+def record(part, parts, calls, owner):
+    calls[part] += 1
+    lo, hi = share(part, parts, owner.shape[0])
+    for i in range(lo, hi):
+        owner[i] = part
+
+numba.set_num_threads(3)
+calls = np.zeros(3, np.int64)
+owner = np.full(100, -1, np.int64)
+run_parts(record, calls, owner)
+assert numba.threading_layer() == "workqueue", numba.threading_layer()
+print(calls.tolist(), owner.min(), owner.max(), bool(np.all(np.diff(owner) >= 0)))
+'''
+
+
+def test_every_part_runs_once_on_the_workqueue_layer(tmp_path):
+    """The launch goes through the threading layer's own entry point: on workqueue (which
+    splits the work its own way, omp being the default here) every part still runs once,
+    with its own index."""
+    import os
+    import subprocess
+    import sys
+    script = tmp_path / "layer_check.py"
+    script.write_text(_LAYER_SCRIPT)
+    env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue", NUMBA_NUM_THREADS="3",
+               NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["[1,", "1,", "1]", "0", "2", "True"]
