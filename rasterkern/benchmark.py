@@ -564,10 +564,11 @@ def _cache_files(folder) -> dict:
     return {str(p): p.stat().st_mtime_ns for p in Path(folder).rglob("*") if p.is_file()}
 
 
-def measure_jit(interpolation: str = "perspective") -> dict:
+def measure_jit(interpolation: str = "perspective", cold_cli: bool = True) -> dict:
     """Compile time in fresh processes: cold with an empty ``NUMBA_CACHE_DIR`` (every kernel
     compiled), then warm with the same directory (every kernel loaded from the cache). Each
-    child imports rasterkern and renders a small frame in phong, gouraud, flat, wireframe."""
+    child imports rasterkern and renders a small frame in phong, gouraud, flat, wireframe. With
+    ``cold_cli``, also :func:`measure_cold_cli`."""
     out = {}
     with tempfile.TemporaryDirectory(prefix="rasterkern-jit-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -595,6 +596,25 @@ def measure_jit(interpolation: str = "perspective") -> dict:
             out["warm"] = child()
     out["cache"] = "fresh NUMBA_CACHE_DIR (temporary directory), cold then warm"
     out["scene"] = "icosphere level 2, 48x32, phong then gouraud, flat, wireframe"
+    if cold_cli:
+        out["cold_cli"] = measure_cold_cli()
+    return out
+
+
+def measure_cold_cli() -> dict:
+    """Wall time of ``rasterkern render -o out.png`` (the built-in scene) with an empty
+    ``NUMBA_CACHE_DIR``: as it runs (the raster kernels compiled by a second process meanwhile,
+    :mod:`rasterkern.warmup`), and with everything compiled in the one process."""
+    from .warmup import NO_BACKGROUND_ENV
+    out = {"command": "rasterkern render -o out.png", "scene": "built-in default scene"}
+    for key, extra in (("two_processes_s", {}), ("one_process_s", {NO_BACKGROUND_ENV: "1"})):
+        with tempfile.TemporaryDirectory(prefix="rasterkern-cold-") as tmp:
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tmp) / "cache"), **extra)
+            if not extra:
+                env.pop(NO_BACKGROUND_ENV, None)
+            wall, _ = _run_child([sys.executable, "-m", "rasterkern", "render", "-o", "out.png"],
+                                 env, cwd=tmp)
+        out[key] = wall
     return out
 
 
@@ -868,7 +888,8 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     if config.jit:
         log("compile time: cold (fresh NUMBA_CACHE_DIR), then warm ...")
         try:
-            results["jit"] = measure_jit(config.interpolation)
+            # (--quick leaves out the two cold command-line runs, ~30 s)
+            results["jit"] = measure_jit(config.interpolation, cold_cli=not config.quick)
             j = results["jit"]
             log(f"  cold {j['cold']['total_s']:.1f} s, warm {j['warm']['total_s']:.2f} s")
             if "second" in j:
@@ -1179,6 +1200,11 @@ def format_report(results: dict) -> str:
             first = ", ".join(f"{k} {v:.2f}" for k, v in r["first_frame_s"].items())
             add(f"  {key}: {r['total_s']:.2f} s to the last first frame (import {r['import_s']:.2f} s; "
                 f"first frames s: {first}); process wall {r['process_wall_s']:.2f} s")
+        c = j.get("cold_cli")
+        if c:
+            add(f"  cold `{c['command']}` ({c['scene']}): {c['two_processes_s']:.2f} s wall "
+                f"(raster kernels compiled by a second process), {c['one_process_s']:.2f} s in "
+                f"one process")
     e = results["end_to_end"]
     if "skipped" in e:
         add(f"End-to-end render: skipped ({e['skipped']})")
@@ -1303,6 +1329,11 @@ def format_markdown(results: dict) -> str:
         if "second" in j:
             add(f"The second process with that cache compiled again ({j['second']['total_s']:.1f} s); "
                 f"the third was the warm one.")
+        c = j.get("cold_cli")
+        if c:
+            add(f"The built-in scene's `{c['command']}` with an empty cache: "
+                f"**{c['two_processes_s']:.1f} s** (the raster kernels compiled in a second "
+                f"process meanwhile), {c['one_process_s']:.1f} s compiling in one.")
     if "median_ms" in e:
         add(f"End to end, warm: `{e['command']}` ({e['scene']}) takes **{e['median_ms'] / 1e3:.2f} s** "
             f"wall time, process start to file written.")

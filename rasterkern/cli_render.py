@@ -118,6 +118,11 @@ def _render_and_save(args) -> int:
     if args.size:
         scene.camera = scene.camera.with_size(*args.size)
     shader = load_shader(args.shader) if args.shader else None
+    if shader is None:
+        # with an empty kernel cache, the raster kernels compile in a second process meanwhile
+        from .warmup import start_background_compile
+        start_background_compile(wireframe=args.shading == "wireframe" or any(
+            obj.shading == "wireframe" for obj in scene.objects))
     t1 = time.perf_counter()
     extra = {} if args.tau is None else {"tau": args.tau}
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,

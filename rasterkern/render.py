@@ -14,7 +14,7 @@ from typing import Sequence
 import numba
 import numpy as np
 
-from . import auto, raster, triangle_setup as ts, vertex
+from . import auto, raster, triangle_setup as ts, vertex, warmup
 from .camera import Camera, OrthographicCamera
 from .framebuffer import Framebuffer
 from .output import save_image
@@ -390,6 +390,9 @@ class Renderer:
                 clear_now()
             pending_clear = raster.NO_CLEAR
             threads_for("raster", pixels)
+            # (a no-op unless a command-line run started compiling the raster kernels in the
+            # background, rasterkern.warmup)
+            warmup.wait_for_background_compile()
             if fills:
                 # a wireframe's faces write depth only (write_color False: invisible occluders)
                 kernels.fill_triangles(mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands,

@@ -1,10 +1,26 @@
 """``rasterkern warmup``: compile every kernel once so that later processes load them from
 Numba's on-disk cache instead of compiling (the first render in a fresh install otherwise pays
-the compile time)."""
+the compile time).
+
+Numba compiles on one core. With an empty cache, the command-line renders and ``warmup`` use a
+second one: :func:`start_background_compile` starts a process that compiles the raster stage's
+kernels (about a third of the compile) into the cache while this process compiles the vertex
+stage and setup, and :func:`wait_for_background_compile`, called before the first raster call,
+waits for it, after which the raster kernels load from the cache.
+"""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import time
+
+# How long the raster stage waits for the background compile before compiling on its own.
+BACKGROUND_WAIT_S = 300.0
+# Set to 1 to compile everything in this process (no background process).
+NO_BACKGROUND_ENV = "RASTERKERN_NO_BACKGROUND_COMPILE"
+_background = None  # the running background compile (a Popen), if any
 
 
 def warm(verbose: bool = False) -> float:
@@ -52,6 +68,111 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    start_background_compile(wireframe=True)
     seconds = warm(verbose=args.verbose)
     print(f"kernels ready in {seconds:.1f} s (cached for later runs)")
     return 0
+
+
+# --------------------------------------------------------------------------- the raster stage
+def compile_raster_kernels(wireframe: bool = False) -> None:
+    """Compile (or load from the cache) the built-in raster kernels, with arguments of exactly
+    the types :class:`rasterkern.Renderer` passes them, but no triangles: the fill (every
+    algorithm, one compiled version) and, if ``wireframe``, the line drawing; on one thread
+    and, when there are more, on all of them (which compiles the launch too)."""
+    import numba
+    import numpy as np
+    from . import raster
+    from . import triangle_setup as ts
+    from .camera import Camera
+    from .reflection import pack_lights, pack_material, pack_view
+    from .framebuffer import Framebuffer
+    from .render import BAND_HEIGHT, WIRE_DEPTH_TOLERANCE, Renderer, _BuiltinKernels
+    from .scene import Material, PointLight
+    from .shaders import pack_camera
+
+    width = height = 16
+    renderer = Renderer(width, height)
+    fb = Framebuffer(width, height)
+    cam = Camera(width=width, height=height)
+    n_bands = (height + BAND_HEIGHT - 1) // BAND_HEIGHT
+    band_start = np.zeros(n_bands + 1, np.int64)
+    bins = np.zeros(0, np.int32)
+    tri_face = np.zeros(0, np.int32)
+    tri_xy = np.zeros((0, 6), np.float64)
+    tri_rows = np.zeros((0, 2), np.int32)
+    tri_flags = np.zeros(0, np.int32)
+    tri_normal = np.zeros((0, 3), np.float32)
+    tri_planes = np.zeros((0, ts.PLANE_SLOTS[ts.PHONG], 3), np.float32)
+    lights = pack_lights([PointLight((1.0, 1.0, 1.0), 1.0)])
+    material = pack_material(Material(), 0.1)
+    view = pack_view(cam)
+    camera_block = pack_camera(cam)
+    background = np.zeros(3, np.float32)
+    far_key = np.float32(1.0 / cam.far)
+    gbuf, gface, gspan, rowwork = renderer._deferred_scratch(True)
+    previous = numba.get_num_threads()
+    try:
+        for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+            numba.set_num_threads(threads)
+            _BuiltinKernels.fill_triangles(
+                ts.PHONG, ts.PHONG != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
+                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
+                material, view, camera_block, background, fb.color, fb.zbuf, fb.face_id,
+                fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key)
+            if wireframe:
+                raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
+                                  tri_rows, tri_flags, tri_planes, 0,
+                                  np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf,
+                                  fb.face_id, fb.dirty)
+    finally:
+        numba.set_num_threads(previous)
+
+
+def _raster_cached() -> bool:
+    """Whether Numba's cache holds the raster kernel already (its index file exists; True
+    when that cannot be told, so that nothing is started on a guess)."""
+    try:
+        from .raster import _fill_part
+        return os.path.exists(_fill_part._cache._cache_file._index_path)
+    except Exception:  # a Numba without these internals
+        return True
+
+
+def start_background_compile(wireframe: bool = False) -> bool:
+    """If the raster kernels are not in the cache yet, start a process that compiles them
+    there (see the module doc); returns whether one was started. Nothing is started when
+    ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single core, or when one is running."""
+    global _background
+    if (_background is not None or os.environ.get(NO_BACKGROUND_ENV) == "1"
+            or (os.cpu_count() or 1) < 2 or _raster_cached()):
+        return False
+    cmd = [sys.executable, "-m", "rasterkern.warmup", "--raster"]
+    if wireframe:
+        cmd.append("--wireframe")
+    try:
+        _background = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                       stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    return True
+
+
+def wait_for_background_compile() -> None:
+    """Wait (at most BACKGROUND_WAIT_S) for the background compile, if one is running; the
+    raster stage then loads its kernels from the cache (or, had it failed, compiles them)."""
+    global _background
+    proc = _background
+    if proc is None:
+        return
+    _background = None
+    try:
+        proc.wait(timeout=BACKGROUND_WAIT_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+if __name__ == "__main__":  # python -m rasterkern.warmup --raster [--wireframe]
+    if "--raster" in sys.argv[1:]:
+        compile_raster_kernels(wireframe="--wireframe" in sys.argv[1:])

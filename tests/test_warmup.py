@@ -1,0 +1,80 @@
+"""rasterkern.warmup: the raster kernels compiled ahead (in the background process a cold
+command-line run starts) are the very versions a render uses, and a cold run with the
+background compile renders the same image."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from rasterkern import warmup
+
+_SAME_VERSIONS = r'''
+import importlib
+import numba
+import rasterkern as rk
+from rasterkern import parallel, raster, warmup
+render = importlib.import_module("rasterkern.render")  # (rk.render is the function)
+from rasterkern.primitives import icosphere
+
+# the kernels run_parts calls (their callees are linked into them, and a version loaded
+# from the cache brings them along)
+watched = [raster._fill_part, raster._edges_part]
+warmup.compile_raster_kernels(wireframe=True)
+before = [len(d.overloads) for d in watched]
+launches = sum(1 for key in parallel._ADDRESSES if key[0] in watched)
+assert min(before) >= 1, before
+render.SERIAL_BELOW.update({stage: 0 for stage in render.SERIAL_BELOW})
+tess = icosphere(2)
+mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
+for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
+    for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
+        frame = rk.render(mesh, rk.Camera(width=40, height=30), shading=shading, threads=threads)
+        assert frame.mask.any()
+after = [len(d.overloads) for d in watched]
+assert after == before, (before, after)
+assert sum(1 for key in parallel._ADDRESSES if key[0] in watched) == launches
+print("same versions")
+'''
+
+
+def test_the_precompiled_raster_kernels_are_the_ones_a_render_uses(tmp_path):
+    script = tmp_path / "same_versions.py"
+    script.write_text(_SAME_VERSIONS)
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "same versions" in proc.stdout
+
+
+def test_no_background_compile_when_cached_or_turned_off(monkeypatch):
+    monkeypatch.setattr(warmup, "_raster_cached", lambda: True)
+    assert warmup.start_background_compile() is False
+    monkeypatch.setattr(warmup, "_raster_cached", lambda: False)
+    monkeypatch.setenv(warmup.NO_BACKGROUND_ENV, "1")
+    assert warmup.start_background_compile() is False
+    assert warmup._background is None
+    warmup.wait_for_background_compile()  # nothing to wait for
+
+
+def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same(tmp_path):
+    """Empty cache: the run starts the background compile, which fills the cache with the raster
+    kernels; the image is the one a run with everything compiled in one process draws."""
+    exe = [sys.executable, "-m", "rasterkern", "render", "--size", "64x48"]
+    cold = tmp_path / "cold"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cold))
+    env.pop(warmup.NO_BACKGROUND_ENV, None)
+    proc = subprocess.run(exe + ["-o", str(tmp_path / "a.png")], env=env, capture_output=True,
+                          text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert any(p.name.startswith("raster._fill_part") and p.suffix == ".nbi"
+               for p in cold.rglob("*")), "the raster kernel is not in the cache"
+    one = dict(os.environ, **{warmup.NO_BACKGROUND_ENV: "1"})  # the usual (warm) cache
+    proc = subprocess.run(exe + ["-o", str(tmp_path / "b.png")], env=one, capture_output=True,
+                          text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    import imageio.v3 as iio
+    assert np.array_equal(iio.imread(tmp_path / "a.png"), iio.imread(tmp_path / "b.png"))
