@@ -39,8 +39,8 @@ from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
 # (rasterkern.shader_kernels), which call pixel_shader once per pixel.
 ROW_SHADING = True  # SHADER-ROWS
-from .triangle_setup import (AUTO, BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, MODE_SHIFT, PHONG,
-                             _ceil_int)
+from .triangle_setup import (AUTO, BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, MODE_SHIFT,
+                             NORMALS_AGREE, PHONG, _ceil_int)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -91,7 +91,7 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    gbuf, gface, gspan, rowwork, clear, far_key) -> None:
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
-    (T, band_height, 6, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
+    (T, band_height, 7, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
     calls), ``gspan`` (T, band_height, 2) int32 and ``rowwork`` (T, 13, W') float32 (W' >= W)
     are the deferred Phong shading's scratch, one per thread (T at least the number of
     threads), reused from band to band and frame to frame: a band leaves them as it found them,
@@ -157,7 +157,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         face_id: (H, W) int32 — updated in place, rows of this band only.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
             here so the next clear can stop there.
-        gbuf: (band_height, 6, W) float32, gface: (band_height, W) int32, gspan: (band_height, 2)
+        gbuf: (band_height, 7, W) float32, gface: (band_height, W) int32, gspan: (band_height, 2)
             int32 — the band's G-buffer for Phong (see below); gface is all -1 on entry and exit.
             rowwork: (13, W) float32 scratch for the row shading.
 
@@ -286,7 +286,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                     ir += dir_
                     ig += dig
                     ib += dib
-            else:  # PHONG: step N·q and P·q, store N and P of the pixels that pass
+            else:  # PHONG: step N·q, P·q and q, store them for the pixels that pass
                 deferred = True
                 grow = row - band_lo
                 if xs < gspan[grow, 0]:
@@ -307,37 +307,62 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dpx = tri_planes[t, 5, 1]
                 dpy = tri_planes[t, 6, 1]
                 dpz = tri_planes[t, 7, 1]
-                for x in range(np.uint64(xs), np.uint64(xe)):
-                    if key > zbuf[row, x]:
-                        zbuf[row, x] = key
-                        face_id[row, x] = fid
-                        gface[grow, x] = fid
-                        # the stepped normal is N·q: divide by q first, so the length
-                        # test applies to N itself at any depth (and N·q cannot overflow
-                        # when squared)
-                        iq = _ONE / q
-                        mx = nx * iq
-                        my = ny * iq
-                        mz = nz * iq
-                        if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
-                            gbuf[grow, 0, x] = mx
-                            gbuf[grow, 1, x] = my
-                            gbuf[grow, 2, x] = mz
-                        else:
-                            gbuf[grow, 0, x] = fnx
-                            gbuf[grow, 1, x] = fny
-                            gbuf[grow, 2, x] = fnz
-                        gbuf[grow, 3, x] = px * iq
-                        gbuf[grow, 4, x] = py * iq
-                        gbuf[grow, 5, x] = pz * iq
-                    key += dkey
-                    q += dq
-                    nx += dnx
-                    ny += dny
-                    nz += dnz
-                    px += dpx
-                    py += dpy
-                    pz += dpz
+                if tri_flags[t] & NORMALS_AGREE:
+                    # no interpolated normal here can lack a direction: store N·q, P·q and q
+                    # as stepped, and leave the division by q to the row pass (vectorised)
+                    for x in range(np.uint64(xs), np.uint64(xe)):
+                        if key > zbuf[row, x]:
+                            zbuf[row, x] = key
+                            face_id[row, x] = fid
+                            gface[grow, x] = fid
+                            gbuf[grow, 0, x] = nx
+                            gbuf[grow, 1, x] = ny
+                            gbuf[grow, 2, x] = nz
+                            gbuf[grow, 3, x] = px
+                            gbuf[grow, 4, x] = py
+                            gbuf[grow, 5, x] = pz
+                            gbuf[grow, 6, x] = q
+                        key += dkey
+                        q += dq
+                        nx += dnx
+                        ny += dny
+                        nz += dnz
+                        px += dpx
+                        py += dpy
+                        pz += dpz
+                else:
+                    for x in range(np.uint64(xs), np.uint64(xe)):
+                        if key > zbuf[row, x]:
+                            zbuf[row, x] = key
+                            face_id[row, x] = fid
+                            gface[grow, x] = fid
+                            # divide by q here, so the length test applies to N itself at any
+                            # depth (and N·q cannot overflow when squared); q is then stored as 1,
+                            # which the row pass divides by exactly
+                            iq = _ONE / q
+                            mx = nx * iq
+                            my = ny * iq
+                            mz = nz * iq
+                            if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
+                                gbuf[grow, 0, x] = mx
+                                gbuf[grow, 1, x] = my
+                                gbuf[grow, 2, x] = mz
+                            else:
+                                gbuf[grow, 0, x] = fnx
+                                gbuf[grow, 1, x] = fny
+                                gbuf[grow, 2, x] = fnz
+                            gbuf[grow, 3, x] = px * iq
+                            gbuf[grow, 4, x] = py * iq
+                            gbuf[grow, 5, x] = pz * iq
+                            gbuf[grow, 6, x] = _ONE
+                        key += dkey
+                        q += dq
+                        nx += dnx
+                        ny += dny
+                        nz += dnz
+                        px += dpx
+                        py += dpy
+                        pz += dpz
     if deferred:
         # under auto a row's Phong pixels lie between Gouraud and flat ones: gather them first
         _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera, color,
@@ -385,7 +410,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                         gf[x] = -1
                         if fid == frow[x]:
                             d = lo + k
-                            for c in range(6):
+                            for c in range(7):
                                 gb[c, d] = gb[c, x]
                             gf[d] = x
                             k += 1
@@ -395,8 +420,20 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
             gx = gb[0, lo:end]  # views from lo, indexed from 0: vectorisable (see shade_rows)
             gy = gb[1, lo:end]
             gz = gb[2, lo:end]
+            wx = gb[3, lo:end]
+            wy = gb[4, lo:end]
+            wz = gb[5, lo:end]
+            gq = gb[6, lo:end]
+            # (two loops: few enough views in each that LLVM's overlap checks stay cheap and
+            # it vectorises them; the first leaves 1/q in place of q for the second)
             for x in range(end - lo):
-                gx[x], gy[x], gz[x] = _renormalised(gx[x], gy[x], gz[x])
+                iq = _ONE / gq[x]
+                gq[x] = iq
+                gx[x], gy[x], gz[x] = _renormalised(gx[x] * iq, gy[x] * iq, gz[x] * iq)
+            for x in range(end - lo):
+                wx[x] = wx[x] * gq[x]
+                wy[x] = wy[x] * gq[x]
+                wz[x] = wz[x] * gq[x]
             out = rowwork[10:13]
             shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
@@ -426,10 +463,11 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                 gf[x] = -1
                 if fid != frow[x]:
                     continue
-                ux, uy, uz = _renormalised(gb[0, x], gb[1, x], gb[2, x])
-                wx = gb[3, x]
-                wy = gb[4, x]
-                wz = gb[5, x]
+                iq = _ONE / gb[6, x]
+                ux, uy, uz = _renormalised(gb[0, x] * iq, gb[1, x] * iq, gb[2, x] * iq)
+                wx = gb[3, x] * iq
+                wy = gb[4, x] * iq
+                wz = gb[5, x] * iq
                 vx, vy, vz = view_vector(wx, wy, wz, view)
                 r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
                                        lights, material, camera)

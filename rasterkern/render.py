@@ -156,13 +156,13 @@ class Renderer:
         ``threads=`` can ask for)."""
         copies = numba.config.NUMBA_NUM_THREADS
         if not phong:
-            return (np.empty((copies, 0, 6, 0), np.float32), np.empty((copies, 0, 0), np.int32),
+            return (np.empty((copies, 0, 7, 0), np.float32), np.empty((copies, 0, 0), np.int32),
                     np.empty((copies, 0, 2), np.int32), np.empty((copies, 13, 0), np.float32))
         if self._gbuffer is None:
             # rows padded by GBUFFER_PAD columns: with a row length that is a multiple of 4 KB
-            # (W = 1024, 2048, ...) the six rows a pixel's stores go to share cache sets
+            # (W = 1024, 2048, ...) the seven rows a pixel's stores go to share cache sets
             padded = self.width + GBUFFER_PAD
-            self._gbuffer = (np.zeros((copies, BAND_HEIGHT, 6, padded), np.float32),
+            self._gbuffer = (np.zeros((copies, BAND_HEIGHT, 7, padded), np.float32),
                              np.full((copies, BAND_HEIGHT, padded), -1, np.int32),
                              np.zeros((copies, BAND_HEIGHT, 2), np.int32),
                              np.zeros((copies, 13, padded), np.float32))

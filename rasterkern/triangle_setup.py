@@ -51,6 +51,13 @@ EDGE12 = 2
 EDGE20 = 4
 BACK = 8     # the triangle is back-facing (its normals were flipped)
 MODE_SHIFT = 4  # bits 4..6: the triangle's own shading algorithm (FLAT, GOURAUD or PHONG)
+# Phong: the three vertex normals are none of them near zero (|n|² >= _MIN_AGREE_NORMAL2) and no
+# two more than 90° apart (n_i·n_j >= 0). Every normal interpolated between them — a convex
+# combination Σ b_i n_i, perspective-correct or not, clipped or not — then has
+# |N|² = Σ b_i b_j (n_i·n_j) >= Σ b_i² |n_i|² >= _MIN_AGREE_NORMAL2 / 3, far above the raster's
+# no-direction threshold (1e-12), so the raster skips its per-pixel length test there.
+NORMALS_AGREE = 128
+_MIN_AGREE_NORMAL2 = 1e-4
 
 # A sliver is a triangle whose longest edge L and doubled area 2A have L² > _SLIVER_ASPECT·2A,
 # i.e. thinner than L/2**18. Its plane gradients are ~(value change across it)/thickness, and
@@ -612,12 +619,34 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
         for ch in range(3):
             ok = _attribute_plane(pl, 2 + ch, c0, c1, c2, normals[a, ch], normals[b, ch],
                                   normals[c, ch], q0 * sq, q1 * sq, q2 * sq, geom) and ok
+        if _normals_agree(normals, a, b, c):
+            tri_flags[t] |= NORMALS_AGREE
         for ch in range(3):
             ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
                                   world[c, ch], q0, q1, q2, geom) and ok
     if not ok:
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _normals_agree(normals, a, b, c):
+    """True when vertex normals a, b, c qualify for :data:`NORMALS_AGREE` (False for any NaN)."""
+    ax = np.float64(normals[a, 0])
+    ay = np.float64(normals[a, 1])
+    az = np.float64(normals[a, 2])
+    bx = np.float64(normals[b, 0])
+    by = np.float64(normals[b, 1])
+    bz = np.float64(normals[b, 2])
+    cx = np.float64(normals[c, 0])
+    cy = np.float64(normals[c, 1])
+    cz = np.float64(normals[c, 2])
+    return (ax * ax + ay * ay + az * az >= _MIN_AGREE_NORMAL2
+            and bx * bx + by * by + bz * bz >= _MIN_AGREE_NORMAL2
+            and cx * cx + cy * cy + cz * cz >= _MIN_AGREE_NORMAL2
+            and ax * bx + ay * by + az * bz >= 0.0
+            and bx * cx + by * cy + bz * cz >= 0.0
+            and ax * cx + ay * cy + az * cz >= 0.0)
 
 
 # The depth-key and q slots, as int64 (a literal 0 or 1 would compile _plane once per literal).

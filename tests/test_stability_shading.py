@@ -195,6 +195,39 @@ def test_vanishing_interpolated_normal_falls_back_to_the_face_normal(side):
         np.testing.assert_allclose(frame.color[rows, col], exp_c, atol=2e-5)
 
 
+def test_vertex_normals_that_agree_keep_a_direction_everywhere_between_them():
+    """Setup marks a Phong triangle NORMALS_AGREE (the raster then skips its per-pixel length
+    test and fallback) only when no normal interpolated between its vertex normals can be short:
+    none near zero and no two more than 90° apart. Check the rule on its edges, and the bound
+    it rests on (|N|² >= min |n_i|² / 3 over every convex combination) on random triples."""
+    from rasterkern.triangle_setup import _MIN_AGREE_NORMAL2, _normals_agree
+    agree = _normals_agree.py_func
+
+    def tri(*rows):
+        return np.array(rows, dtype=np.float32)
+
+    ang = np.radians(89.0)
+    assert agree(tri([1, 0, 0], [np.cos(ang), np.sin(ang), 0], [0, 0, 1]), 0, 1, 2)
+    ang = np.radians(91.0)
+    assert not agree(tri([1, 0, 0], [np.cos(ang), np.sin(ang), 0], [0, 0, 1]), 0, 1, 2)
+    assert not agree(tri([1, 0, 0], [0, 0, 0], [0, 0, 1]), 0, 1, 2)           # no direction
+    assert not agree(tri([1, 0, 0], [np.nan, 0, 0], [0, 0, 1]), 0, 1, 2)
+    assert not agree(tri([-1, 0, 0], [-1, 0, 0], [1, 0, 0]), 0, 1, 2)         # the case above
+    rng = np.random.default_rng(7)
+    bary = rng.dirichlet([0.3, 0.3, 0.3], size=4000)                          # near the edges too
+    found = 0
+    for _ in range(400):
+        n = rng.normal(size=(3, 3)) * rng.uniform(0.005, 2.0, size=(3, 1))
+        n[1:] += 2.0 * n[0] * rng.uniform(0.0, 1.0)                          # some agree
+        n = n.astype(np.float32)
+        if not agree(n, 0, 1, 2):
+            continue
+        found += 1
+        length2 = ((bary @ n.astype(np.float64)) ** 2).sum(axis=1)
+        assert length2.min() >= _MIN_AGREE_NORMAL2 / 3.0
+    assert found > 50
+
+
 # --------------------------------------------------------------------- 6. shininess extremes
 def sphere_fine():
     return sphere_mesh(primitives.icosphere(4))
