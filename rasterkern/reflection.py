@@ -217,10 +217,12 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
     row, and the kernels compile much faster).
 
     Args:
-        g: (6, W) float32 rows: unit normal N (x, y, z) then world position P (x, y, z).
+        g: (6, W) float32 rows (or more; the rest not read): unit normal N (x, y, z) then
+            world position P (x, y, z).
         lights, material, view: packed inputs.  work: (10, W) float32 scratch.
     Output:
-        out: (3, W) float32 rows r, g, b, columns lo:hi written.
+        out: (3, W) float32 rows r, g, b, columns lo:hi written (they hold each light's L
+        while the sums are formed).
     """
     # the loops index views that start at lo from 0: an index Numba can see is never negative
     # compiles without the wrap-around test, which keeps the loops vectorisable
@@ -269,19 +271,35 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
         sr[x] = _ZERO
         sg[x] = _ZERO
         sb[x] = _ZERO
-    for i in range(lights.shape[0]):
-        if matte:
-            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, MATTE,
-                       dr, dg, db, sr, sg, sb)
-        elif m >= _ZERO:
-            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, SELECTS,
-                       dr, dg, db, sr, sg, sb)
-        else:
-            _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, POW,
-                       dr, dg, db, sr, sg, sb)
+    # each light's L at every point goes to the output rows first (they are written last):
+    # one small loop per kind of light, so that the light loops below read L the same way
+    # for both and hold no normalisation of their own
     r_out = out[0, lo:hi]
     g_out = out[1, lo:hi]
     b_out = out[2, lo:hi]
+    for i in range(lights.shape[0]):
+        if lights[i, 0] == _ZERO:
+            for x in range(count):
+                # (no direction to the light: L = 0, and light_terms finds N·L = 0 unlit)
+                ex, ey, ez, _ = unit_vector(lights[i, 1] - px[x], lights[i, 2] - py[x],
+                                            lights[i, 3] - pz[x])
+                r_out[x] = ex
+                g_out[x] = ey
+                b_out[x] = ez
+        else:
+            for x in range(count):
+                r_out[x] = lights[i, 1]
+                g_out[x] = lights[i, 2]
+                b_out[x] = lights[i, 3]
+        if matte:
+            _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m, MATTE,
+                       dr, dg, db, sr, sg, sb)
+        elif m >= _ZERO:
+            _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m,
+                       SELECTS, dr, dg, db, sr, sg, sb)
+        else:
+            _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m, POW,
+                       dr, dg, db, sr, sg, sb)
     for x in range(count):
         r, gg, b = combine(material, dr[x], dg[x], db[x], sr[x], sg[x], sb[x])
         r_out[x] = r
@@ -290,24 +308,17 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _add_light(i, lights, nx, ny, nz, px, py, pz, vx, vy, vz, nv, n, m, power,
+def _add_light(i, lights, nx, ny, nz, lx, ly, lz, vx, vy, vz, nv, n, m, power,
                dr, dg, db, sr, sg, sb):
     """Light i's share of :func:`shade_rows`' sums, over whole rows: d += Ii·(N·L),
-    s += Ii·(R·V)^n. One loop for both kinds of light (a select picks L), which halves the
-    code to compile."""
+    s += Ii·(R·V)^n, with L (unit, or zero where the light has no direction) given per point
+    in the rows lx, ly, lz."""
     ir = lights[i, 4]
     ig = lights[i, 5]
     ib = lights[i, 6]
-    point = lights[i, 0] == _ZERO
     for x in range(nx.shape[0]):
-        qx, qy, qz, qlit = unit_vector(lights[i, 1] - px[x], lights[i, 2] - py[x],
-                                       lights[i, 3] - pz[x])
-        lx = qx if point else lights[i, 1]
-        ly = qy if point else lights[i, 2]
-        lz = qz if point else lights[i, 3]
-        lit = qlit or not point
         d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
-                           lx, ly, lz, lit, n, m, power)
+                           lx[x], ly[x], lz[x], True, n, m, power)
         dr[x] += ir * d
         dg[x] += ig * d
         db[x] += ib * d
