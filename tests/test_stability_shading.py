@@ -228,6 +228,26 @@ def test_vertex_normals_that_agree_keep_a_direction_everywhere_between_them():
     assert found > 50
 
 
+def test_one_object_with_agreeing_and_disagreeing_normals_matches_the_reference():
+    """Both of Phong's span loops in one object: a sphere whose vertex normals are flipped at
+    every fourth vertex, so that some faces have normals more than 90° apart (the checked loop,
+    with its per-pixel length test) and the rest agree (the raster defers the division by q).
+    Against the float64 reference rasterizer, which has a single path."""
+    from rasterkern.triangle_setup import _normals_agree
+    t = primitives.icosphere(2)
+    normals = np.array(t.normals, dtype=np.float64)
+    normals[::4] *= -1.0
+    n32 = normals.astype(np.float32)
+    agree = np.array([_normals_agree.py_func(n32, a, b, c) for a, b, c in t.faces])
+    assert 0.2 < agree.mean() < 0.8, agree.mean()
+    sphere = rk.Mesh(t.vertices, t.faces, normals=normals)
+    mat = rk.Material(ka=0.1, kd=0.6, ks=0.5, shininess=24.0)
+    cam = rk.Camera(eye=(0.6, 0.5, 2.6), target=(0, 0, 0), width=64, height=64, near=0.5, far=10)
+    lights = [rk.PointLight((2.0, 2.0, 3.0), 0.8), rk.DirectionalLight((0.4, -0.5, -1.0), 0.4)]
+    check_against_reference([rk.SceneObject(sphere, mat, "phong")], cam, lights, (0.3, 0.3, 0.3),
+                            cull_backfaces=False, what="agreeing and disagreeing normals")
+
+
 # --------------------------------------------------------------------- 6. shininess extremes
 def sphere_fine():
     return sphere_mesh(primitives.icosphere(4))
