@@ -206,6 +206,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         fnx = tri_normal[t, 0] if tmode == PHONG else _ZERO
         fny = tri_normal[t, 1] if tmode == PHONG else _ZERO
         fnz = tri_normal[t, 2] if tmode == PHONG else _ZERO
+        # no normal interpolated across it can lack a direction (see setup's NORMALS_AGREE)
+        agree = (tri_flags[t] & NORMALS_AGREE) != 0
         for row in range(row0, row1):
             yc = row + 0.5
             xlong = x0 + (yc - y0) * s02
@@ -307,7 +309,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dpx = tri_planes[t, 5, 1]
                 dpy = tri_planes[t, 6, 1]
                 dpz = tri_planes[t, 7, 1]
-                if tri_flags[t] & NORMALS_AGREE:
+                if agree:
                     # no interpolated normal here can lack a direction: store N·q, P·q and q
                     # as stepped, and leave the division by q to the row pass (vectorised)
                     for x in range(np.uint64(xs), np.uint64(xe)):
