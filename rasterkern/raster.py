@@ -39,8 +39,8 @@ from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
 # (rasterkern.shader_kernels), which call pixel_shader once per pixel.
 ROW_SHADING = True  # SHADER-ROWS
-from .triangle_setup import (AUTO, BACK, EDGE01, EDGE12, EDGE20, FLAT, GOURAUD, MODE_SHIFT,
-                             NORMALS_AGREE, PHONG, _ceil_int)
+from .triangle_setup import (AUTO, FLAT, GOURAUD, MODE_SHIFT, NORMALS_AGREE, PHONG, WIREFRAME,
+                             _ceil_int, edge_corners)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -88,7 +88,7 @@ def _inverse_slope(xa, ya, xb, yb):
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                    lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                   gbuf, gface, gspan, rowwork, clear, far_key) -> None:
+                   gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance) -> None:
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
     (T, band_height, 7, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
@@ -101,18 +101,24 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
 
     ``clear`` (NO_CLEAR, CLEAR_WRITTEN or CLEAR_ALL) clears each band's rows first, as
     :func:`clear_buffers` would (to ``background`` and ``far_key``), right before drawing
-    into them: the frame's first raster call clears the frame."""
+    into them: the frame's first raster call clears the frame.
+
+    WIREFRAME (hidden lines): once a band's faces have written their depth, the band's mesh
+    edges are drawn, as :func:`draw_edges` draws them with ``edge_tolerance`` (float32), while
+    the band's rows are still in cache (the bunny's 1080p frame took 0.93-0.96x the time of a
+    second pass over the frame for the lines). A band's lines depend on that band's depth only,
+    so the image is the one the two passes draw."""
     run_parts(_fill_part, mode, write_color, band_height, n_bands, band_start, bins, tri_face,
               tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset, lights, material,
               view, camera, background, color, zbuf, face_id, dirty, gbuf, gface, gspan, rowwork,
-              clear, far_key)
+              clear, far_key, edge_tolerance)
 
 
 @njit(**KERNEL_OPTIONS)
 def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start, bins,
                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                lights, material, view, camera, background, color, zbuf, face_id, dirty,
-               gbuf, gface, gspan, rowwork, clear, far_key):
+               gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
     """:func:`fill_triangles` for part ``part`` of ``parts``: the band groups ``share`` gives
     it, with scratch copy ``part``."""
     g_lo, g_hi = share(part, parts, BAND_GROUPS)
@@ -126,6 +132,12 @@ def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start,
                       tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                       lights, material, view, camera, background, color, zbuf, face_id, dirty,
                       gbuf[part], gface[part], gspan[part], rowwork[part])
+            # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never
+            # draws a wireframe, rasterkern.render draws those with the built-in ones, and with
+            # the constant False there Numba leaves the lines out of its compile)
+            if ROW_SHADING and mode == WIREFRAME:
+                edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
+                           tri_planes, face_offset, edge_tolerance, color, zbuf, face_id, dirty)
 
 
 # A band is a call from the raster kernel's loop, not inlined into it: one call per band costs
@@ -497,35 +509,42 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
 def _edges_part(part, parts, band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows,
                 tri_flags, tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty):
     """:func:`draw_edges` for the band groups ``share`` gives part ``part`` of ``parts``."""
-    height = zbuf.shape[0]
-    width = zbuf.shape[1]
     g_lo, g_hi = share(part, parts, BAND_GROUPS)
     for g in range(g_lo, g_hi):
         for bnd in range(g, n_bands, BAND_GROUPS):
-            band_lo = bnd * band_height
-            band_hi = min(band_lo + band_height, height)
-            k_end = band_start[bnd + 1]
-            for k in range(band_start[bnd], k_end):
-                if k + PREFETCH_AHEAD < k_end:
-                    _prefetch_record(np.int64(bins[k + PREFETCH_AHEAD]), tri_xy, tri_face,
-                                     tri_flags, tri_planes)
-                t = bins[k]
-                flags = tri_flags[t]
-                planes = tri_planes[t]
-                fid = np.int32(tri_face[t] + face_offset)
-                for e in range(3):
-                    bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
-                    if (flags & bit) == 0:
-                        continue
-                    ia = e
-                    ib = e + 1 if e < 2 else 0
-                    xa = tri_xy[t, 2 * ia]
-                    ya = tri_xy[t, 2 * ia + 1]
-                    xb = tri_xy[t, 2 * ib]
-                    yb = tri_xy[t, 2 * ib + 1]
-                    _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
-                               band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id,
-                               dirty)
+            edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
+                       tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty)
+
+
+@njit(cache=True, error_model="numpy")
+def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, tri_planes,
+               face_offset, depth_tolerance, color, zbuf, face_id, dirty):
+    """Draw the mesh edges of the triangles binned to band ``bnd``, within its rows (see
+    :func:`draw_edges`)."""
+    height = zbuf.shape[0]
+    width = zbuf.shape[1]
+    band_lo = bnd * band_height
+    band_hi = min(band_lo + band_height, height)
+    k_end = band_start[bnd + 1]
+    for k in range(band_start[bnd], k_end):
+        if k + PREFETCH_AHEAD < k_end:
+            _prefetch_record(np.int64(bins[k + PREFETCH_AHEAD]), tri_xy, tri_face,
+                             tri_flags, tri_planes)
+        t = bins[k]
+        flags = tri_flags[t]
+        planes = tri_planes[t]
+        fid = np.int32(tri_face[t] + face_offset)
+        for e in range(3):
+            bit, ia, ib = edge_corners(e)
+            if (flags & bit) == 0:
+                continue
+            xa = tri_xy[t, 2 * ia]
+            ya = tri_xy[t, 2 * ia + 1]
+            xb = tri_xy[t, 2 * ib]
+            yb = tri_xy[t, 2 * ib + 1]
+            _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
+                       band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id,
+                       dirty)
 
 
 # Two ways to inline a helper. Numba's inline="always" copies the helper's IR into every caller

@@ -395,13 +395,15 @@ class Renderer:
             warmup.wait_for_background_compile()
             if fills:
                 # a wireframe's faces write depth only (write_color False: invisible occluders)
+                # and each band's edges are drawn after them
                 kernels.fill_triangles(mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands,
                                        band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
                                        tri_normal, tri_planes, face_offset, packed_lights,
                                        material, view, camera_block, background, fb.color,
                                        fb.zbuf, fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                       rowwork, clear, far_key)
-            if n_tri and mode == ts.WIREFRAME:
+                                       rowwork, clear, far_key,
+                                       np.float32(WIRE_DEPTH_TOLERANCE))
+            if n_tri and mode == ts.WIREFRAME and not fills:  # (else drawn by the fill)
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                   tri_rows, tri_flags, tri_planes, face_offset,
                                   np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf, fb.face_id,

@@ -506,16 +506,21 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def edge_corners(e):
+    """Edge e of a triangle (0, 1, 2): its flag bit (EDGE01, EDGE12, EDGE20) and the corners
+    it joins (e and e + 1 mod 3)."""
+    return (EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)), e, (e + 1 if e < 2 else 0)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _sorted_edge_bits(edges, o0, o1, o2):
     """Re-express EDGE01/12/20 bits of corners in input order for the corners sorted by y;
     o0, o1, o2 are the input positions of the sorted corners."""
     out = 0
     for e in range(3):
-        bit = EDGE01 if e == 0 else (EDGE12 if e == 1 else EDGE20)
+        bit, p, q = edge_corners(e)
         if (edges & bit) == 0:
             continue
-        p = e
-        q = e + 1 if e < 2 else 0
         sp = 0 if o0 == p else (1 if o1 == p else 2)
         sq = 0 if o0 == q else (1 if o1 == q else 2)
         out |= _edge_bit(sp, sq)

@@ -119,7 +119,8 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
                 ts.PHONG, ts.PHONG != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
                 material, view, camera_block, background, fb.color, fb.zbuf, fb.face_id,
-                fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key)
+                fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key,
+                np.float32(WIRE_DEPTH_TOLERANCE))
             if wireframe:
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                   tri_rows, tri_flags, tri_planes, 0,
