@@ -203,8 +203,10 @@ class Mesh:
 
     @classmethod
     def from_trimesh(cls, mesh, crease_angle: float | None = None) -> "Mesh":
-        """A :class:`Mesh` from a ``trimesh.Trimesh``: its vertices, faces and vertex normals
-        (trimesh's own, as loaded from the file or computed by angle-weighted averaging)."""
+        """A :class:`Mesh` from a ``trimesh.Trimesh``: its vertices, faces and vertex normals —
+        the ones the mesh holds (loaded from the file or assigned), else computed here by
+        angle-weighted averaging (trimesh's method, :func:`rasterkern.normals.vertex_normals`;
+        trimesh's own computation wants scipy, and without it takes a loop over the vertices)."""
         if crease_angle is not None:
             return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), crease_angle=crease_angle)
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
@@ -212,7 +214,7 @@ class Mesh:
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
         if not np.all(np.isfinite(vertices)):
             return cls(vertices, np.asarray(mesh.faces))  # raises with the offending vertex
-        return cls(vertices, np.asarray(mesh.faces), normals=np.asarray(mesh.vertex_normals))
+        return cls(vertices, np.asarray(mesh.faces), normals=_held_vertex_normals(mesh))
 
     @property
     def face_normals(self) -> np.ndarray:
@@ -233,6 +235,17 @@ class Mesh:
 
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+
+def _held_vertex_normals(mesh):
+    """The vertex normals a ``trimesh.Trimesh`` holds for its current vertices (from its file or
+    assigned), or None if it would have to compute them."""
+    cache = getattr(mesh, "_cache", None)
+    try:
+        held = cache is not None and "vertex_normals" in cache
+    except Exception:  # a trimesh whose cache works otherwise: ask it
+        held = True
+    return np.asarray(mesh.vertex_normals) if held else None
 
 
 def _as_array(value, dtype, name: str) -> np.ndarray:

@@ -4,6 +4,7 @@ trimesh inputs; Renderer reuse; two Python threads rendering at once."""
 
 from __future__ import annotations
 
+import io
 import threading
 import warnings
 
@@ -193,6 +194,30 @@ def test_trimesh_and_pair_inputs_match_rk_mesh():
     for other in (from_trimesh, from_pair, from_list):
         np.testing.assert_array_equal(other.color, from_mesh.color)
         np.testing.assert_array_equal(other.face_id, from_mesh.face_id)
+
+
+def test_from_trimesh_uses_held_normals_and_computes_missing_ones_itself(monkeypatch):
+    """A trimesh holding no vertex normals gets rasterkern's own (trimesh's computation wants
+    scipy, which rasterkern does not need); normals it holds, from a file or assigned, are
+    taken as they are."""
+    import trimesh
+    from rasterkern.normals import vertex_normals
+    tm = trimesh.creation.icosphere(subdivisions=1)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("trimesh was asked to compute the vertex normals")
+
+    monkeypatch.setattr(trimesh.geometry, "weighted_vertex_normals", refuse)
+    mesh = rk.Mesh.from_trimesh(tm)
+    np.testing.assert_allclose(mesh.normals, vertex_normals(tm.vertices, tm.faces), rtol=0,
+                               atol=1e-15)
+    held = -np.asarray(mesh.normals)  # not what averaging gives: seen only if taken as held
+    assigned = trimesh.Trimesh(tm.vertices, tm.faces, vertex_normals=held, process=False)
+    np.testing.assert_allclose(rk.Mesh.from_trimesh(assigned).normals, held, rtol=0, atol=1e-15)
+    loaded = trimesh.load(io.BytesIO(b"v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 1 0\nvn 0 1 0\n"
+                                     b"vn 0 1 0\nf 1//1 2//2 3//3\n"), file_type="obj",
+                          process=False)
+    np.testing.assert_array_equal(rk.Mesh.from_trimesh(loaded).normals, np.tile([0.0, 1.0, 0.0], (3, 1)))
 
 
 def _tscene():
