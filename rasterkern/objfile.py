@@ -10,44 +10,53 @@ polygons, negative indices, points and lines, vertex colours — is left to trim
 
 from __future__ import annotations
 
+import re
+import warnings
 from pathlib import Path
 
 import numpy as np
 
-# Lines that carry nothing a positions-and-triangles mesh needs (names, groups, smoothing
-# groups, materials) and may be skipped.
-_IGNORED = (b"#", b"o ", b"g ", b"s ", b"usemtl", b"mtllib")
+# For a file with indented lines (see _classify_lines for the others): a line whose first word
+# is none of those a positions-and-triangles file has, "v", "f", and those that carry nothing
+# such a mesh needs (comments, names, groups, smoothing groups, materials); blank lines are fine.
+# And the "v" and "f" lines' numbers.
+_OTHER_LINE = re.compile(rb"^[ \t\r\f\v]*(?!v |f |#|o |g |s |usemtl|mtllib)\S", re.M)
+_VERTEX_LINE = re.compile(rb"^[ \t\r\f\v]*v (.*)$", re.M)
+_FACE_LINE = re.compile(rb"^[ \t\r\f\v]*f (.*)$", re.M)
 
 
 def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
     """``(vertices (V, 3) float64, faces (F, 3) int64)`` of a positions-and-triangles OBJ file,
-    indices 0-based, vertices that no face uses left out; None when the file holds anything else (see the module docstring) or a
-    face refers to a vertex the file does not have (trimesh then reads it, or says what is
-    wrong)."""
+    indices 0-based, vertices that no face uses left out; None when the file holds anything
+    else (see the module docstring) or a face refers to a vertex the file does not have
+    (trimesh then reads it, or says what is wrong).
+
+    The lines are sorted by their first two bytes with numpy and their numbers parsed by
+    numpy, all in C (a Python loop over the bunny's lines took half of its 0.12 s); a file
+    with indented lines is sorted by regular expressions instead."""
     data = Path(path).read_bytes()
-    v_lines = []
-    f_lines = []
-    for line in data.splitlines():
-        line = line.strip()
-        if line.startswith(b"v "):
-            v_lines.append(line[2:])
-        elif line.startswith(b"f "):
-            f_lines.append(line[2:])
-        elif line and not line.startswith(_IGNORED):
+    lines = _classify_lines(data)
+    if lines is None:  # (indented lines)
+        if _OTHER_LINE.search(data):
             return None
-    if not v_lines or not f_lines:
+        v_lines = _VERTEX_LINE.findall(data)
+        f_lines = _FACE_LINE.findall(data)
+        if not v_lines or not f_lines:
+            return None
+        v_text, n_v, f_text, n_f = b" ".join(v_lines), len(v_lines), b" ".join(f_lines), len(f_lines)
+    elif lines is False:
         return None
-    v_tokens = b" ".join(v_lines).split()
-    f_tokens = b" ".join(f_lines).split()
-    if len(v_tokens) != 3 * len(v_lines) or len(f_tokens) != 3 * len(f_lines):
-        return None  # vertex colours / w, or polygons
-    try:
-        vertices = np.array(v_tokens, dtype=np.float64).reshape(-1, 3)
-        faces = np.array(f_tokens, dtype=np.int64).reshape(-1, 3) - 1
-    except ValueError:  # "1/2", "-1", or not a number at all
-        return None
+    else:
+        v_text, n_v, f_text, n_f = lines
+    # three numbers a line (vertex colours or w, and polygons, give another count)
+    vertices = _numbers(v_text, np.float64, 3 * n_v)
+    faces = _numbers(f_text, np.int64, 3 * n_f)
+    if vertices is None or faces is None:
+        return None  # vertex colours / w, polygons, "1/2", or not a number at all
+    vertices = vertices.reshape(-1, 3)
+    faces = faces.reshape(-1, 3) - 1
     if faces.min() < 0 or faces.max() >= len(vertices):
-        return None
+        return None  # a negative (relative) index, 0, or past the end
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
     if not used.all():
@@ -57,3 +66,57 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
         vertices = vertices[used]
         faces = remap[faces]
     return vertices, faces
+
+
+_SPACE = 32
+_WHITESPACE = np.frombuffer(b" \t\r\f\v", np.uint8)
+_NAMING = np.frombuffer(b"ogs", np.uint8)  # the first bytes of "o ", "g " and "s " lines
+
+
+def _classify_lines(data: bytes):
+    """(the "v" lines' numbers, how many "v" lines, the "f" lines' numbers, how many "f"
+    lines): texts of the file with each line's keyword and every other line blanked out;
+    False if a line is of another kind or there are no "v" or no "f" lines; None if a line
+    starts with whitespace (not sorted here)."""
+    buf = np.frombuffer(data, np.uint8)
+    n = len(buf)
+    if n == 0:
+        return False
+    starts = np.concatenate(([0], np.flatnonzero(buf == ord("\n")) + 1))
+    starts = starts[starts < n]
+    ends = np.concatenate((starts[1:], [n]))
+    first = buf[starts]
+    second = np.where(starts + 1 < n, buf[np.minimum(starts + 1, n - 1)], ord("\n"))
+    if np.isin(first, _WHITESPACE).any():
+        return None
+    space = second == _SPACE
+    is_v = (first == ord("v")) & space
+    is_f = (first == ord("f")) & space
+    blank = (first == ord("\n")) | ((first == ord("\r")) & (second == ord("\n")))
+    skipped = blank | (first == ord("#")) | (np.isin(first, _NAMING) & space)
+    other = ~(is_v | is_f | skipped)
+    for i in np.flatnonzero(other):  # (few: material lines)
+        if not data[starts[i]:ends[i]].startswith((b"usemtl", b"mtllib")):
+            return False
+    if not is_v.any() or not is_f.any():
+        return False
+    lengths = ends - starts
+    out = []
+    for keep in (is_v, is_f):
+        text = np.where(np.repeat(keep, lengths), buf, np.uint8(_SPACE))
+        text[starts[keep]] = _SPACE  # the keyword
+        out.append(text.tobytes())
+    return out[0], int(is_v.sum()), out[1], int(is_f.sum())
+
+
+def _numbers(text: bytes, dtype, count: int):
+    """The ``count`` whitespace-separated numbers of ``text`` as ``dtype``, or None if it holds
+    anything else or another count."""
+    with warnings.catch_warnings():
+        # (numpy warns, and stops, at the first word that is not a number)
+        warnings.simplefilter("error")
+        try:
+            values = np.fromstring(text, dtype=dtype, sep=" ")
+        except (ValueError, DeprecationWarning):
+            return None
+    return values if len(values) == count else None

@@ -73,3 +73,44 @@ def test_comments_groups_and_unused_vertices(tmp_path):
     np.testing.assert_array_equal(f, [[0, 1, 2], [0, 2, 3]])
     ref = _trimesh(path)
     np.testing.assert_array_equal(v[f], np.asarray(ref.vertices)[np.asarray(ref.faces)])
+
+
+def test_line_endings_indentation_and_material_lines_read_alike(tmp_path):
+    """The same mesh with LF or CRLF line endings, without a final newline, with indented and
+    whitespace-only lines (read by the regular-expression path) and with material lines: the
+    same arrays; those trimesh reads where trimesh reads the file (it takes no indented
+    lines)."""
+    body = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 0 0 1.5e-1", "f 1 2 3", "f 1 3 4"]
+    variants = {
+        "lf": "\n".join(body) + "\n",
+        "crlf": "\r\n".join(body) + "\r\n",
+        "no_final_newline": "\n".join(body),
+        "indented": "\n".join("  " + line for line in body) + "\n",
+        "blank_with_spaces": "\n".join(body[:4]) + "\n   \n\t\n" + "\n".join(body[4:]) + "\n",
+        "materials": "mtllib m.mtl\n" + "\n".join(body[:4]) + "\nusemtl red\n" + "\n".join(body[4:]),
+    }
+    want_v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 0.15]])
+    want_f = np.array([[0, 1, 2], [0, 2, 3]])
+    for name, text in variants.items():
+        path = tmp_path / f"{name}.obj"
+        path.write_bytes(text.encode())
+        got = read_simple_obj(path)
+        assert got is not None, name
+        np.testing.assert_array_equal(got[0], want_v, err_msg=name)
+        np.testing.assert_array_equal(got[1], want_f, err_msg=name)
+        if name not in ("indented", "blank_with_spaces"):
+            ref = _trimesh(path)
+            np.testing.assert_array_equal(got[0][got[1]],
+                                          np.asarray(ref.vertices)[np.asarray(ref.faces)],
+                                          err_msg=name)
+
+
+def test_lines_of_other_kinds_are_left_to_trimesh(tmp_path):
+    base = "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n"
+    for name, extra in {"unknown_u": "u 1\n", "tab_after_v": "v\t0 0 1\n", "bare_g": "g\n",
+                        "vt_indented": "  vt 0 0\n", "point": "p 1\n",
+                        "old_mac_endings": None}.items():
+        text = base.replace("\n", "\r") if extra is None else base + extra
+        path = tmp_path / f"{name}.obj"
+        path.write_bytes(text.encode())
+        assert read_simple_obj(path) is None, name
