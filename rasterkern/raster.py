@@ -40,7 +40,7 @@ from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # (rasterkern.shader_kernels), which call pixel_shader once per pixel.
 ROW_SHADING = True  # SHADER-ROWS
 from .triangle_setup import (AUTO, FLAT, GOURAUD, MODE_SHIFT, NORMALS_AGREE, PHONG, WIREFRAME,
-                             _ceil_int, edge_corners)
+                             _ceil_int, edge_corners, edge_slopes, row_span)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -73,16 +73,6 @@ def _prefetch_record(t, tri_xy, tri_face, tri_flags, tri_planes):
     prefetch(tri_flags, t)
     prefetch(tri_planes, n * t)
     prefetch(tri_planes, n * t + n - 1)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _inverse_slope(xa, ya, xb, yb):
-    """dx/dy of the edge from its upper end (xa, ya) to (xb, yb); 0 for a horizontal edge
-    (which no scanline centre ever uses). Computed from the endpoints alone, so the two
-    triangles sharing an edge get the very same value."""
-    if yb > ya:
-        return (xb - xa) / (yb - ya)
-    return 0.0
 
 
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
@@ -208,10 +198,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         y1 = tri_xy[t, 3]
         x2 = tri_xy[t, 4]
         y2 = tri_xy[t, 5]
-        s02 = _inverse_slope(x0, y0, x2, y2)
-        s01 = _inverse_slope(x0, y0, x1, y1)
-        s12 = _inverse_slope(x1, y1, x2, y2)
-        long_left = x0 + (y1 - y0) * s02 < x1
+        s02, s01, s12, long_left = edge_slopes(x0, y0, x1, y1, x2, y2)
         fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
         # the face normal stands in for a Phong pixel's normal that has no direction (setup
         # writes it for Phong triangles only)
@@ -221,24 +208,10 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         # no normal interpolated across it can lack a direction (see setup's NORMALS_AGREE)
         agree = (tri_flags[t] & NORMALS_AGREE) != 0
         for row in range(row0, row1):
-            yc = row + 0.5
-            xlong = x0 + (yc - y0) * s02
-            if yc < y1:
-                xshort = x0 + (yc - y0) * s01
-            else:
-                xshort = x1 + (yc - y1) * s12
-            if long_left:
-                xs = _ceil_int(xlong - 0.5)
-                xe = _ceil_int(xshort - 0.5)
-            else:
-                xs = _ceil_int(xshort - 0.5)
-                xe = _ceil_int(xlong - 0.5)
-            if xs < 0:
-                xs = 0
-            if xe > width:
-                xe = width
+            xs, xe = row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width)
             if xs >= xe:
                 continue
+            yc = row + 0.5
             if xs < dirty[row, 0]:
                 dirty[row, 0] = xs
             if xe > dirty[row, 1]:

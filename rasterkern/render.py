@@ -319,8 +319,9 @@ class Renderer:
             t = time.perf_counter()
             counts = ws.get("counts", (nf,), np.int32)
             threads_for("count", nf)
+            # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
-                               obj_cull, counts)
+                               obj_cull, mode != ts.WIREFRAME, counts)
             offsets = ws.get("offsets", (nf,), np.int64)
             n_tri = ts.face_offsets(counts, offsets)
             choice_info = None

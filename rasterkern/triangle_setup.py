@@ -3,7 +3,8 @@ step through — both passes parallel over the faces.
 
 Pass 1 (:func:`count_triangles`) decides, per face, how many screen triangles it becomes: 0 if it
 is outside the view volume, back-facing (with culling on), of zero area or too small to cover a
-pixel centre; 1 if it needs no clipping; the size of its clipped fan otherwise. A prefix sum of
+pixel centre (a triangle whose bounding box holds at most 2 × 2 pixel centres: none of them
+inside it, :func:`may_cover`); 1 if it needs no clipping; the size of its clipped fan otherwise. A prefix sum of
 these counts gives each face its slots, so the output keeps submission order (which the depth
 test's tie rule relies on) whatever the number of threads.
 
@@ -96,18 +97,108 @@ def _to_screen(c, width, height):
     return (c[0] * inv + 1.0) * 0.5 * width, (1.0 - c[1] * inv) * 0.5 * height
 
 
+# How far outside a screen triangle (pixels) a pixel centre may lie and still be drawn: the
+# raster's float64 edge walk (row_span) finds each row's x_left, x_right with a few roundings
+# of values below 2**20 (every unclipped corner lies within the guard band), so off by under
+# 1e-9 pixels. Pass 1 tests pixel centres against triangles with this much slack (may_cover).
+COVER_SLACK = 1e-6
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _covers_a_centre(x0, y0, x1, y1, x2, y2, width, height):
-    """False when the screen bounding box holds no pixel centre (so no pixel can be covered)."""
+def _centre_box(x0, y0, x1, y1, x2, y2, width, height):
+    """The pixel centres, within the image, that the screen bounding box holds: rows
+    [r0, r1) exactly as the raster walks them, columns [c0, c1) with COVER_SLACK to spare on
+    either side. Empty (c0 >= c1 or r0 >= r1): no pixel can be drawn."""
     xmin = min(x0, min(x1, x2))
     xmax = max(x0, max(x1, x2))
     ymin = min(y0, min(y1, y2))
     ymax = max(y0, max(y1, y2))
-    c0 = max(_ceil_int(xmin - 0.5), 0)
-    c1 = min(_ceil_int(xmax - 0.5), width)
+    c0 = max(_ceil_int(xmin - 0.5 - COVER_SLACK), 0)
+    c1 = min(_ceil_int(xmax - 0.5 + COVER_SLACK), width)
     r0 = max(_ceil_int(ymin - 0.5), 0)
     r1 = min(_ceil_int(ymax - 0.5), height)
-    return c0 < c1 and r0 < r1
+    return c0, c1, r0, r1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def inverse_slope(xa, ya, xb, yb):
+    """dx/dy of the edge from its upper end (xa, ya) to (xb, yb); 0 for a horizontal edge
+    (which no scanline centre ever uses). Computed from the endpoints alone, so the two
+    triangles sharing an edge get the very same value."""
+    if yb > ya:
+        return (xb - xa) / (yb - ya)
+    return 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def edge_slopes(x0, y0, x1, y1, x2, y2):
+    """The scanline walk's edges of a triangle whose corners are sorted top to bottom
+    (y0 <= y1 <= y2, pixels): inverse slopes of the long edge 0-2 and the short edges 0-1
+    and 1-2, and whether the long edge is the left one."""
+    s02 = inverse_slope(x0, y0, x2, y2)
+    s01 = inverse_slope(x0, y0, x1, y1)
+    s12 = inverse_slope(x1, y1, x2, y2)
+    return s02, s01, s12, x0 + (y1 - y0) * s02 < x1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width):
+    """The pixels [xs, xe) of scanline ``row`` (its centre at y = row + 0.5) inside the
+    triangle of :func:`edge_slopes`: those whose centre x + 0.5 lies in [x_left, x_right)
+    (the top-left rule along x), clipped to [0, width); empty when xs >= xe. The raster's
+    fill calls it for every row of every triangle."""
+    yc = row + 0.5
+    xlong = x0 + (yc - y0) * s02
+    if yc < y1:
+        xshort = x0 + (yc - y0) * s01
+    else:
+        xshort = x1 + (yc - y1) * s12
+    if long_left:
+        xs = _ceil_int(xlong - 0.5)
+        xe = _ceil_int(xshort - 0.5)
+    else:
+        xs = _ceil_int(xshort - 0.5)
+        xe = _ceil_int(xlong - 0.5)
+    return max(xs, 0), min(xe, width)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _edge_near(xi, yi, xj, yj, sign, px, py, w, h):
+    """For the edge (xi, yi) → (xj, yj) of a triangle of area sign ``sign``: which of the
+    four points (px, py), (px + w, py), (px, py + h), (px + w, py + h) lie on its inner side
+    or less than COVER_SLACK outside its line. The edge function
+    sign·((xj − xi)(y − yi) − (x − xi)(yj − yi)) is the distance from the line times the
+    edge's length, which |dx| + |dy| bounds from above. Selects only (no branch)."""
+    dx = sign * (xj - xi)
+    dy = sign * (yj - yi)
+    e = dx * (py - yi) - (px - xi) * dy
+    limit = -COVER_SLACK * (abs(dx) + abs(dy))
+    return (e >= limit, e - w * dy >= limit, e + h * dx >= limit,
+            e + h * dx - w * dy >= limit)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1):
+    """False when the raster draws no pixel of the screen triangle whose box of pixel centres
+    (:func:`_centre_box`, non-empty) is at most 2 × 2: none of those centres lies inside it or
+    within COVER_SLACK of it.
+
+    Why that is safe: the raster draws pixel (c, r) exactly when r is one of the box's rows
+    and c + 0.5 lies in [x_left, x_right) of that row as its edge walk computes them, which
+    are the true intersections to within 1e-9 pixels (COVER_SLACK); so a drawn pixel's centre
+    is within 1e-9 of the triangle, and its column within the box. The edge functions here
+    are off by under 1e-14 pixels times the edge's length (a box under 3 pixels across). A triangle this rejects is one
+    the raster would have walked without drawing — the same image, the same face ids; one it
+    keeps may still draw nothing, as before."""
+    sign = 1.0 if area2 > 0.0 else -1.0
+    px = c0 + 0.5
+    py = r0 + 0.5
+    w = np.float64(c1 - c0 - 1)  # 0 or 1: the box's other column, row
+    h = np.float64(r1 - r0 - 1)
+    a0, a1, a2, a3 = _edge_near(x0, y0, x1, y1, sign, px, py, w, h)
+    b0, b1, b2, b3 = _edge_near(x1, y1, x2, y2, sign, px, py, w, h)
+    d0, d1, d2, d3 = _edge_near(x2, y2, x0, y0, sign, px, py, w, h)
+    return (a0 & b0 & d0) | (a1 & b1 & d1) | (a2 & b2 & d2) | (a3 & b3 & d3)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -121,23 +212,26 @@ def _facing(area2, cull):
     return 0 if cull else -1
 
 
-def count_triangles(faces, clip, screen, codes, width, height, guard, cull, counts) -> None:
+def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop_uncovering,
+                    counts) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
         faces: (F, 3) int32.  clip: (V, 4) float64 clip-space vertices.
         screen: (V, 2) float64 and codes: (V,) int32 from :func:`rasterkern.vertex.transform_vertices`.
         width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
+        drop_uncovering: also drop small unclipped faces that hold no pixel centre
+            (:func:`may_cover`); False for a wireframe, whose lines such faces still draw.
     Output:
         counts: (F,) int32.
     """
     run_parts(_count_part, faces, clip, screen, codes, width, height, guard, cull,
-              clip_scratch(numba.get_num_threads()), counts)
+              drop_uncovering, clip_scratch(numba.get_num_threads()), counts)
 
 
 @njit(**KERNEL_OPTIONS)
-def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, cull, clip_work,
-                counts):
+def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, cull,
+                drop_uncovering, clip_work, counts):
     """:func:`count_triangles` for part ``part`` of ``parts`` (a range of faces); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
     nf = np.uint64(faces.shape[0])
@@ -167,10 +261,15 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
         x2 = screen[c, 0]
         y2 = screen[c, 1]
         area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-        if _facing(area2, cull) == 0 or not _covers_a_centre(x0, y0, x1, y1, x2, y2, width, height):
+        if _facing(area2, cull) == 0:
             counts[f] = 0
-        else:
-            counts[f] = 1
+            continue
+        c0, c1, r0, r1 = _centre_box(x0, y0, x1, y1, x2, y2, width, height)
+        keep = c0 < c1 and r0 < r1
+        if drop_uncovering:
+            small = (c1 - c0 <= 2) and (r1 - r0 <= 2)
+            keep = keep and (not small or may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1))
+        counts[f] = np.int32(1) if keep else np.int32(0)
 
 
 @njit(cache=True, error_model="numpy")
