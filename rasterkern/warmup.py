@@ -4,9 +4,10 @@ the compile time).
 
 Numba compiles on one core. With an empty cache, the command-line renders and ``warmup`` use a
 second one: :func:`start_background_compile` starts a process that compiles the raster stage's
-kernels (about a third of the compile) into the cache while this process compiles the vertex
-stage and setup, and :func:`wait_for_background_compile`, called before the first raster call,
-waits for it, after which the raster kernels load from the cache.
+kernels (about a third of the compile, the row shading first) into the cache while this
+process compiles the vertex stage and setup, and :func:`wait_for_background_compile`,
+called before the first raster call, waits for it, after which the raster kernels load from the
+cache.
 """
 
 from __future__ import annotations
@@ -79,17 +80,30 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
     """Compile (or load from the cache) the built-in raster kernels, with arguments of exactly
     the types :class:`rasterkern.Renderer` passes them, but no triangles: the fill (every
     algorithm, one compiled version) and, if ``wireframe``, the line drawing; on one thread
-    and, when there are more, on all of them (which compiles the launch too)."""
+    and, when there are more, on all of them (which compiles the launch too).
+
+    First, the row shading with the argument types setup passes it: the process that started
+    this one reaches setup some 4 s in and then loads it from the cache instead of compiling it
+    itself (~2.5 s; the fill needs it too)."""
     import numba
     import numpy as np
     from . import raster
     from . import triangle_setup as ts
     from .camera import Camera
-    from .reflection import pack_lights, pack_material, pack_view
+    from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view, shade_rows
     from .framebuffer import Framebuffer
     from .render import BAND_HEIGHT, WIRE_DEPTH_TOLERANCE, Renderer, _BuiltinKernels
     from .scene import Material, PointLight
     from .shaders import pack_camera
+
+    lights = pack_lights([PointLight((1.0, 1.0, 1.0), 1.0)])
+    material = pack_material(Material(), 0.1)
+    # the row shading as setup calls it: views of one (ROW_SCRATCH_ROWS, n) block
+    # (reflection.row_scratch) and int64 bounds
+    block = np.zeros((ROW_SCRATCH_ROWS, 4), np.float32)
+    block[0] = 1.0
+    shade_rows(block[0:6], np.int64(0), np.int64(1), lights, material,
+               pack_view(Camera(width=16, height=16)), block[6:16], block[16:19])
 
     width = height = 16
     renderer = Renderer(width, height)
@@ -104,8 +118,6 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
     tri_flags = np.zeros(0, np.int32)
     tri_normal = np.zeros((0, 3), np.float32)
     tri_planes = np.zeros((0, ts.PLANE_SLOTS[ts.PHONG], 3), np.float32)
-    lights = pack_lights([PointLight((1.0, 1.0, 1.0), 1.0)])
-    material = pack_material(Material(), 0.1)
     view = pack_view(cam)
     camera_block = pack_camera(cam)
     background = np.zeros(3, np.float32)

@@ -15,13 +15,13 @@ _SAME_VERSIONS = r'''
 import importlib
 import numba
 import rasterkern as rk
-from rasterkern import parallel, raster, warmup
+from rasterkern import parallel, raster, reflection, warmup
 render = importlib.import_module("rasterkern.render")  # (rk.render is the function)
 from rasterkern.primitives import icosphere
 
 # the kernels run_parts calls (their callees are linked into them, and a version loaded
-# from the cache brings them along)
-watched = [raster._fill_part, raster._edges_part]
+# from the cache brings them along), and the row shading, compiled first for setup's call
+watched = [raster._fill_part, raster._edges_part, reflection.shade_rows]
 warmup.compile_raster_kernels(wireframe=True)
 before = [len(d.overloads) for d in watched]
 launches = sum(1 for key in parallel._ADDRESSES if key[0] in watched)
