@@ -72,7 +72,7 @@ from numba import njit
 
 from .parallel import KERNEL_OPTIONS, run_parts, share
 from .reflection import _SQUARING_BITS
-from .triangle_setup import FACE_BLOCK, FACE_GROUPS
+from .triangle_setup import FACE_GROUPS
 
 DEFAULT_TAU = 0.5 / 255.0
 
@@ -123,16 +123,20 @@ _S_FACE = 56      # the face index
 CLASSIFY_ROWS = 57
 
 
+# The classifier's faces per block (dealt round-robin to FACE_GROUPS groups, the parts taking
+# contiguous shares of the groups): a block's float64 scratch, CLASSIFY_ROWS x 64 values
+# (29 KiB), stays in L1; at setup's 256 faces (117 KiB) the classifier ran 1.2-1.3x slower.
+CLASSIFY_BLOCK = 64
 # Row r of a group's scratch is s[r * _B : (r + 1) * _B]: a constant row length lets LLVM see
 # that the rows a loop writes never overlap those it reads (with a row stride known only at
 # run time it would not vectorise the loops).
-_B = FACE_BLOCK
+_B = CLASSIFY_BLOCK
 
 
 def classify_scratch() -> np.ndarray:
-    """The work space :func:`classify_faces` takes: (FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK)
+    """The work space :func:`classify_faces` takes: (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK)
     float64 (its contents on entry do not matter)."""
-    return np.empty((FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK), np.float64)
+    return np.empty((FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK), np.float64)
 
 
 # The classifier's helpers are inlined by LLVM, not by Numba (see the note above
@@ -206,7 +210,7 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
         world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit world normals.
         lights, material, view: packed reflection-model inputs (see reflection.py).
         tau: the tolerance, in intensity units (full intensity = 1).
-        scratch: (FACE_GROUPS, CLASSIFY_ROWS * FACE_BLOCK) float64 work space
+        scratch: (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK) float64 work space
             (:func:`classify_scratch`).
     Outputs:
         choice: (F,) int8 CHOSE_FLAT / CHOSE_GOURAUD / CHOSE_PHONG (0 for faces not drawn).
@@ -224,15 +228,15 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
                    scratch, choice):
     """:func:`classify_faces` for the face groups ``share`` gives part ``part`` of ``parts``."""
     nf = faces.shape[0]
-    n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
+    n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
     whole = np.float64(material[13])
     use_pow = whole < 0.0
     g_lo, g_hi = share(part, parts, FACE_GROUPS)
     for grp in range(g_lo, g_hi):
         s = scratch[grp]
         for blk in range(grp, n_blocks, FACE_GROUPS):
-            f0 = blk * FACE_BLOCK
-            f1 = min(nf, f0 + FACE_BLOCK)
+            f0 = blk * CLASSIFY_BLOCK
+            f1 = min(nf, f0 + CLASSIFY_BLOCK)
             # the gather counts with unsigned indices (vertex indices are validated
             # non-negative): a signed index is tested for a negative value at every access,
             # which made the gather 40 % slower (bench/NOTES.md)

@@ -331,7 +331,7 @@ class Renderer:
                 auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
                                     view, np.float64(tau),
                                     ws.get("classify_scratch", (ts.FACE_GROUPS,
-                                                                auto.CLASSIFY_ROWS * ts.FACE_BLOCK),
+                                                                auto.CLASSIFY_ROWS * auto.CLASSIFY_BLOCK),
                                            np.float64),
                                     face_choice)
                 chosen = np.bincount(face_choice, minlength=4)

@@ -70,12 +70,13 @@ _SLIVER_ASPECT = 2.0**18
 # A triangle with a plane value or gradient beyond this is dropped rather than rasterised: the
 # raster's float32 arithmetic could overflow (the validated scene ranges never come close).
 _MAX_PLANE = 1e30
-# Per-face passes hand faces to threads in blocks of FACE_BLOCK, dealt round-robin to
-# FACE_GROUPS groups (a kernel's parts take contiguous shares of the groups, see
-# rasterkern.parallel): whatever share of the groups a thread gets, its faces are spread over
-# the whole mesh. A plain contiguous split of the faces
-# left one of two threads ~84% of the bunny's work (its front faces cluster in face order).
-FACE_BLOCK = 64
+# Setup hands faces to threads in blocks of FACE_BLOCK, dealt round-robin to the parts (at most
+# FACE_GROUPS of them, one scratch copy each), so each thread's faces are spread over the whole
+# mesh: a plain contiguous split of the faces left one of two threads ~84% of the bunny's work
+# (its front faces cluster in face order). 256 faces a block, not 64: flat's setup 0.81-0.83x on
+# the bunny (its model evaluated for a block's faces at once) and every mode's faster on the
+# 1.3M sphere (bench/NOTES.md). (The auto classifier deals its own blocks, CLASSIFY_BLOCK.)
+FACE_BLOCK = 256
 FACE_GROUPS = 64
 # How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
 VERTEX_PREFETCH = 8
@@ -353,15 +354,17 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
                 normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
                 ortho, perspective_interp, lights, material, view, scratch, clip_work,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-    """:func:`setup_triangles` for part ``part`` of ``parts``: the groups of face blocks dealt
-    to it, contiguously (group g holds blocks g, g + FACE_GROUPS, ...)."""
+    """:func:`setup_triangles` for part ``part`` of ``parts``: the face blocks dealt to it
+    round-robin (part p of P takes blocks p, p + P, ..., with scratch copy p; at most
+    FACE_GROUPS parts take blocks, one scratch copy each). Each face writes its own slots, so
+    which part sets it up changes nothing."""
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
-    g_lo, g_hi = share(part, parts, FACE_GROUPS)
+    dealt = min(parts, FACE_GROUPS)
     clip_copy = clip_work[part]
-    for g in range(g_lo, g_hi):
+    for g in range(part, min(part + 1, dealt)):  # (once, or not at all for a part >= dealt)
         points, work, colors = row_scratch(scratch[g])
-        for blk in range(g, n_blocks, FACE_GROUPS):
+        for blk in range(g, n_blocks, dealt):
             f0 = np.uint64(blk * FACE_BLOCK)
             f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
             k = 0
