@@ -70,7 +70,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .parallel import KERNEL_OPTIONS, run_parts, share
+from .parallel import KERNEL_OPTIONS, run_parts
 from .reflection import _SQUARING_BITS
 from .triangle_setup import FACE_GROUPS
 
@@ -123,9 +123,9 @@ _S_FACE = 56      # the face index
 CLASSIFY_ROWS = 57
 
 
-# The classifier's faces per block (dealt round-robin to FACE_GROUPS groups, the parts taking
-# contiguous shares of the groups): a block's float64 scratch, CLASSIFY_ROWS x 64 values
-# (29 KiB), stays in L1; at setup's 256 faces (117 KiB) the classifier ran 1.2-1.3x slower.
+# The classifier's faces per block (dealt round-robin to the parts, as setup deals its own): a
+# block's float64 scratch, CLASSIFY_ROWS x 64 values (29 KiB), stays in L1; at setup's 256 faces
+# (117 KiB) the classifier ran 1.2-1.3x slower.
 CLASSIFY_BLOCK = 64
 # Row r of a group's scratch is s[r * _B : (r + 1) * _B]: a constant row length lets LLVM see
 # that the rows a loop writes never overlap those it reads (with a row stride known only at
@@ -226,15 +226,17 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
 @njit(**KERNEL_OPTIONS)
 def _classify_part(part, parts, faces, counts, world, normals, lights, material, view, tau,
                    scratch, choice):
-    """:func:`classify_faces` for the face groups ``share`` gives part ``part`` of ``parts``."""
+    """:func:`classify_faces` for part ``part`` of ``parts``: the face blocks dealt to it
+    round-robin (part p of P takes blocks p, p + P, ..., with scratch copy p; at most
+    FACE_GROUPS parts take blocks)."""
     nf = faces.shape[0]
     n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
     whole = np.float64(material[13])
     use_pow = whole < 0.0
-    g_lo, g_hi = share(part, parts, FACE_GROUPS)
-    for grp in range(g_lo, g_hi):
+    dealt = min(parts, FACE_GROUPS)
+    for grp in range(part, min(part + 1, dealt)):  # (once, or not at all for a part >= dealt)
         s = scratch[grp]
-        for blk in range(grp, n_blocks, FACE_GROUPS):
+        for blk in range(grp, n_blocks, dealt):
             f0 = blk * CLASSIFY_BLOCK
             f1 = min(nf, f0 + CLASSIFY_BLOCK)
             # the gather counts with unsigned indices (vertex indices are validated
