@@ -131,12 +131,14 @@ CLASSIFY_BLOCK = 64
 # that the rows a loop writes never overlap those it reads (with a row stride known only at
 # run time it would not vectorise the loops).
 _B = CLASSIFY_BLOCK
+# The shape of the classifier's float64 work space: one block's scratch per part.
+CLASSIFY_SCRATCH_SHAPE = (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK)
 
 
 def classify_scratch() -> np.ndarray:
-    """The work space :func:`classify_faces` takes: (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK)
-    float64 (its contents on entry do not matter)."""
-    return np.empty((FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK), np.float64)
+    """The work space :func:`classify_faces` takes: CLASSIFY_SCRATCH_SHAPE float64 (its
+    contents on entry do not matter)."""
+    return np.empty(CLASSIFY_SCRATCH_SHAPE, np.float64)
 
 
 # The classifier's helpers are inlined by LLVM, not by Numba (see the note above
@@ -210,8 +212,8 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
         world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit world normals.
         lights, material, view: packed reflection-model inputs (see reflection.py).
         tau: the tolerance, in intensity units (full intensity = 1).
-        scratch: (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK) float64 work space
-            (:func:`classify_scratch`).
+        scratch: CLASSIFY_SCRATCH_SHAPE, (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK),
+            float64 work space (:func:`classify_scratch`).
     Outputs:
         choice: (F,) int8 CHOSE_FLAT / CHOSE_GOURAUD / CHOSE_PHONG (0 for faces not drawn).
 
@@ -234,33 +236,34 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
     whole = np.float64(material[13])
     use_pow = whole < 0.0
     dealt = min(parts, FACE_GROUPS)
-    for grp in range(part, min(part + 1, dealt)):  # (once, or not at all for a part >= dealt)
-        s = scratch[grp]
-        for blk in range(grp, n_blocks, dealt):
-            f0 = blk * CLASSIFY_BLOCK
-            f1 = min(nf, f0 + CLASSIFY_BLOCK)
-            # the gather counts with unsigned indices (vertex indices are validated
-            # non-negative): a signed index is tested for a negative value at every access,
-            # which made the gather 40 % slower (bench/NOTES.md)
-            k = np.uint64(0)
-            for f in range(np.uint64(f0), np.uint64(f1)):
-                choice[f] = 0
-                if counts[f] == 0:
-                    continue
-                for v in range(3):
-                    p = np.uint64(faces[f, v])
-                    for ax in range(3):
-                        s[np.uint64((_S_POS + 3 * v + ax) * _B) + k] = world[p, ax]
-                        s[np.uint64((_S_NRM + 3 * v + ax) * _B) + k] = normals[p, ax]
-                s[np.uint64(_S_FACE * _B) + k] = f
-                k += np.uint64(1)
-            if k == 0:
+    if part >= dealt:  # (more parts than scratch copies: this one takes no blocks)
+        return
+    s = scratch[part]
+    for blk in range(part, n_blocks, dealt):
+        f0 = blk * CLASSIFY_BLOCK
+        f1 = min(nf, f0 + CLASSIFY_BLOCK)
+        # the gather counts with unsigned indices (vertex indices are validated
+        # non-negative): a signed index is tested for a negative value at every access,
+        # which made the gather 40 % slower (bench/NOTES.md)
+        k = np.uint64(0)
+        for f in range(np.uint64(f0), np.uint64(f1)):
+            choice[f] = 0
+            if counts[f] == 0:
                 continue
-            # (np.int64: a k typed from its literal start would compile the block twice)
-            if use_pow:
-                _classify_block_pow(s, np.int64(k), lights, material, view, tau, choice)
-            else:
-                _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
+            for v in range(3):
+                p = np.uint64(faces[f, v])
+                for ax in range(3):
+                    s[np.uint64((_S_POS + 3 * v + ax) * _B) + k] = world[p, ax]
+                    s[np.uint64((_S_NRM + 3 * v + ax) * _B) + k] = normals[p, ax]
+            s[np.uint64(_S_FACE * _B) + k] = f
+            k += np.uint64(1)
+        if k == 0:
+            continue
+        # (np.int64: a k typed from its literal start would compile the block twice)
+        if use_pow:
+            _classify_block_pow(s, np.int64(k), lights, material, view, tau, choice)
+        else:
+            _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
 
 
 # The block's work is a call, not inlined into the kernel's loop: a call per 64 faces costs

@@ -330,8 +330,7 @@ class Renderer:
                 face_choice = ws.get("face_choice", (nf,), np.int8)
                 auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
                                     view, np.float64(tau),
-                                    ws.get("classify_scratch", (ts.FACE_GROUPS,
-                                                                auto.CLASSIFY_ROWS * auto.CLASSIFY_BLOCK),
+                                    ws.get("classify_scratch", auto.CLASSIFY_SCRATCH_SHAPE,
                                            np.float64),
                                     face_choice)
                 chosen = np.bincount(face_choice, minlength=4)

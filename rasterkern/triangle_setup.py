@@ -3,10 +3,10 @@ step through — both passes parallel over the faces.
 
 Pass 1 (:func:`count_triangles`) decides, per face, how many screen triangles it becomes: 0 if it
 is outside the view volume, back-facing (with culling on), of zero area or too small to cover a
-pixel centre (a triangle whose bounding box holds at most 2 × 2 pixel centres: none of them
-inside it, :func:`may_cover`); 1 if it needs no clipping; the size of its clipped fan otherwise. A prefix sum of
-these counts gives each face its slots, so the output keeps submission order (which the depth
-test's tie rule relies on) whatever the number of threads.
+pixel centre (for a triangle whose bounding box holds at most 2 × 2 pixel centres: none of them
+inside it, :func:`may_cover`); 1 if it needs no clipping; the size of its clipped fan otherwise.
+A prefix sum of these counts gives each face its slots, so the output keeps submission order
+(which the depth test's tie rule relies on) whatever the number of threads.
 
 Pass 2 (:func:`setup_triangles`) fills the slots. For each screen triangle it stores its corners
 sorted top to bottom, the rows it covers, which of its edges are edges of the mesh (for the
@@ -188,9 +188,9 @@ def may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1):
     and c + 0.5 lies in [x_left, x_right) of that row as its edge walk computes them, which
     are the true intersections to within 1e-9 pixels (COVER_SLACK); so a drawn pixel's centre
     is within 1e-9 of the triangle, and its column within the box. The edge functions here
-    are off by under 1e-14 pixels times the edge's length (a box under 3 pixels across). A triangle this rejects is one
-    the raster would have walked without drawing — the same image, the same face ids; one it
-    keeps may still draw nothing, as before."""
+    are off by under 1e-14 pixels times the edge's length (a box under 3 pixels across). A
+    triangle this rejects is one the raster would have walked without drawing — the same
+    image, the same face ids; one it keeps may still draw nothing, as before."""
     sign = 1.0 if area2 > 0.0 else -1.0
     px = c0 + 0.5
     py = r0 + 0.5
@@ -361,53 +361,54 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     dealt = min(parts, FACE_GROUPS)
+    if part >= dealt:  # (more parts than scratch copies: this one takes no blocks)
+        return
     clip_copy = clip_work[part]
-    for g in range(part, min(part + 1, dealt)):  # (once, or not at all for a part >= dealt)
-        points, work, colors = row_scratch(scratch[g])
-        for blk in range(g, n_blocks, dealt):
-            f0 = np.uint64(blk * FACE_BLOCK)
-            f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
-            k = 0
-            if mode == FLAT or mode == AUTO:
-                # the block's unclipped flat faces: the model at their centroids, all at once
-                for f in range(f0, f1):
-                    _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
-                                   world, normals, intensity_front)
-                    facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
-                                              cull)
-                    if facing != 0:
-                        a, b, c = _vertices(faces, f)
-                        fnx, fny, fnz = _face_normal(world, a, b, c)
-                        nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz,
-                                                             facing)
-                        points[0, k] = nx
-                        points[1, k] = ny
-                        points[2, k] = nz
-                        points[3, k] = px
-                        points[4, k] = py
-                        points[5, k] = pz
-                        k += 1
-                if k > 0:
-                    # int64 arguments, not the literal 0 or a k typed from one: Numba
-                    # compiles a separate shade_rows for each literal (bench/NOTES.md)
-                    shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work,
-                               colors)
-            k = 0
+    points, work, colors = row_scratch(scratch[part])
+    for blk in range(part, n_blocks, dealt):
+        f0 = np.uint64(blk * FACE_BLOCK)
+        f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
+        k = 0
+        if mode == FLAT or mode == AUTO:
+            # the block's unclipped flat faces: the model at their centroids, all at once
             for f in range(f0, f1):
-                if mode != FLAT and mode != AUTO:
-                    _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
-                                   world, normals, intensity_front)
-                # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
-                # _setup_face takes it exactly when f is such a face
-                if counts[f] != 0 and _setup_face(
-                        f, mode, face_choice, faces, offsets, clip, screen, codes, world,
-                        normals, intensity_front, intensity_back, face_color, width, height,
-                        guard, cull, ortho, perspective_interp, lights, material, view,
-                        clip_copy,
-                        (colors[0, k], colors[1, k], colors[2, k],
-                         points[0, k], points[1, k], points[2, k]),
-                        tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
+                               world, normals, intensity_front)
+                facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
+                                          cull)
+                if facing != 0:
+                    a, b, c = _vertices(faces, f)
+                    fnx, fny, fnz = _face_normal(world, a, b, c)
+                    nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz,
+                                                         facing)
+                    points[0, k] = nx
+                    points[1, k] = ny
+                    points[2, k] = nz
+                    points[3, k] = px
+                    points[4, k] = py
+                    points[5, k] = pz
                     k += 1
+            if k > 0:
+                # int64 arguments, not the literal 0 or a k typed from one: Numba
+                # compiles a separate shade_rows for each literal (bench/NOTES.md)
+                shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work,
+                           colors)
+        k = 0
+        for f in range(f0, f1):
+            if mode != FLAT and mode != AUTO:
+                _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
+                               world, normals, intensity_front)
+            # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
+            # _setup_face takes it exactly when f is such a face
+            if counts[f] != 0 and _setup_face(
+                    f, mode, face_choice, faces, offsets, clip, screen, codes, world,
+                    normals, intensity_front, intensity_back, face_color, width, height,
+                    guard, cull, ortho, perspective_interp, lights, material, view,
+                    clip_copy,
+                    (colors[0, k], colors[1, k], colors[2, k],
+                     points[0, k], points[1, k], points[2, k]),
+                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                k += 1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
