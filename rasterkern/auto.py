@@ -235,6 +235,9 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
     n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
     whole = np.float64(material[13])
     use_pow = whole < 0.0
+    ks = np.float64(material[2])  # a specular term: ks times a specular colour
+    glossy = (ks * np.float64(material[7]) != 0.0 or ks * np.float64(material[8]) != 0.0
+              or ks * np.float64(material[9]) != 0.0)
     dealt = min(parts, FACE_GROUPS)
     if part >= dealt:  # (more parts than scratch copies: this one takes no blocks)
         return
@@ -260,7 +263,9 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
         if k == 0:
             continue
         # (np.int64: a k typed from its literal start would compile the block twice)
-        if use_pow:
+        if not glossy:
+            _classify_block_matte(s, np.int64(k), lights, material, view, tau, choice)
+        elif use_pow:
             _classify_block_pow(s, np.int64(k), lights, material, view, tau, choice)
         else:
             _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
@@ -269,21 +274,29 @@ def _classify_part(part, parts, faces, counts, world, normals, lights, material,
 # The block's work is a call, not inlined into the kernel's loop: a call per 64 faces costs
 # nothing, and inlined (into the parallel loop the kernel then was) Numba's parallel-loop passes
 # over the whole bound took most of the kernel's compile time (bench/NOTES.md). One compiled
-# copy per way of raising to the power n.
+# copy per way of raising to the power n, and one without the specular terms: with ``glossy``
+# a value known only at run time the vectorised loops computed them for a matte material too,
+# as selects (the matte bunny's classifier 0.81x with them compiled out).
 @njit(cache=True, error_model="numpy")
 def _classify_block_pow(s, k, lights, material, view, tau, choice):
-    _classify_block(s, k, lights, material, view, tau, True, choice)
+    _classify_block(s, k, lights, material, view, tau, True, True, choice)
 
 
 @njit(cache=True, error_model="numpy")
 def _classify_block_whole(s, k, lights, material, view, tau, choice):
-    _classify_block(s, k, lights, material, view, tau, False, choice)
+    _classify_block(s, k, lights, material, view, tau, True, False, choice)
+
+
+@njit(cache=True, error_model="numpy")
+def _classify_block_matte(s, k, lights, material, view, tau, choice):
+    _classify_block(s, k, lights, material, view, tau, False, False, choice)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
+def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
     """The choice for the k faces gathered in the columns of ``s`` (see classify_faces);
-    ``use_pow``: n is not a whole number up to 128 (a constant in each caller)."""
+    ``glossy``: the material has a specular term, ``use_pow``: n is not a whole number up to
+    128 (constants in each caller)."""
     kd = np.float64(material[1])
     ks = np.float64(material[2])
     n_exp = np.float64(material[3])
@@ -296,7 +309,6 @@ def _classify_block(s, k, lights, material, view, tau, use_pow, choice):
     kss_b = ks * np.float64(material[9])
     ambient = max(abs(np.float64(material[10])), max(abs(np.float64(material[11])),
                                                      abs(np.float64(material[12]))))
-    glossy = kss_r != 0.0 or kss_g != 0.0 or kss_b != 0.0
     ortho = view[3] != 0.0
     ovx, ovy, ovz, _, _ = _unit(np.float64(view[0]), np.float64(view[1]), np.float64(view[2]))
     ex = np.float64(view[0])
