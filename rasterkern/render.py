@@ -374,10 +374,11 @@ class Renderer:
             chunk_offsets = ws.get("chunk_offsets", (BIN_CHUNKS, n_bands), np.int64)
             band_start = ws.get("band_start", (n_bands + 1,), np.int64)
             threads_for("binning", n_tri)
-            ts.bin_count(tri_rows, BAND_HEIGHT, n_bands, BIN_CHUNKS, chunk_counts)
+            margin = ts.WIRE_BIN_MARGIN if mode == ts.WIREFRAME else 0
+            ts.bin_count(tri_rows, BAND_HEIGHT, n_bands, margin, BIN_CHUNKS, chunk_counts)
             n_entries = ts.bin_offsets(chunk_counts, band_start, chunk_offsets)
             bins = ws.get("bins", (n_entries,), np.int32)
-            ts.bin_fill(tri_rows, BAND_HEIGHT, n_bands, BIN_CHUNKS, chunk_offsets, bins)
+            ts.bin_fill(tri_rows, BAND_HEIGHT, n_bands, margin, BIN_CHUNKS, chunk_offsets, bins)
             timings["binning"] += time.perf_counter() - t
             # -- raster
             t = time.perf_counter()

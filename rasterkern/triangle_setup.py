@@ -819,20 +819,41 @@ def _edge_bit(p, q):
 
 
 # ---------------------------------------------------------------------------------------- binning
-def bin_count(tri_rows, band_height, n_bands, n_chunks, chunk_counts) -> None:
+# A wireframe triangle is binned to the bands of one more row above and below its rows: a
+# shallow edge plots, at each column centre, the pixel whose row holds the edge's y, which can
+# be the row above the first row centre the triangle spans or the row below its last
+# (floor(y_min) >= first row - 1, floor(y_max) <= last row + 1). Binned by its rows only, such
+# pixels were lost wherever that row began another band, so the lines depended on the band height.
+WIRE_BIN_MARGIN = 1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _binned_bands(t, tri_rows, band_height, n_bands, margin):
+    """The bands [lo, hi) triangle t is binned to: those its rows, widened by ``margin`` rows
+    each way, touch (empty when lo >= hi)."""
+    r0 = max(np.int64(tri_rows[t, 0]) - margin, 0)
+    r1 = min(np.int64(tri_rows[t, 1]) + margin, n_bands * band_height)
+    if r1 <= r0:
+        return np.uint64(0), np.uint64(0)
+    return np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)
+
+
+def bin_count(tri_rows, band_height, n_bands, margin, n_chunks, chunk_counts) -> None:
     """Count, per chunk of triangles and per band of rows, the triangles touching the band.
 
     Args:
         tri_rows: (T, 2) int32 row ranges.  band_height: rows per band.
+        margin: rows added above and below each range (WIRE_BIN_MARGIN for a wireframe, else 0).
         n_chunks: the triangles are split into this many contiguous chunks.
     Output:
         chunk_counts: (n_chunks, n_bands) int64, zeroed here.
     """
-    run_parts(_bin_count_part, tri_rows, band_height, n_bands, n_chunks, chunk_counts)
+    run_parts(_bin_count_part, tri_rows, band_height, n_bands, margin, n_chunks, chunk_counts)
 
 
 @njit(**KERNEL_OPTIONS)
-def _bin_count_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_counts):
+def _bin_count_part(part, parts, tri_rows, band_height, n_bands, margin, n_chunks,
+                    chunk_counts):
     """:func:`bin_count` for the chunks ``share`` gives part ``part`` of ``parts``."""
     total = tri_rows.shape[0]
     c_lo, c_hi = share(part, parts, n_chunks)
@@ -843,11 +864,8 @@ def _bin_count_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk
             counts[bnd] = 0
         # (unsigned indices: setup writes rows in [0, H], see rasterkern.parallel.share)
         for t in range(np.uint64(lo), np.uint64(hi)):
-            r0 = tri_rows[t, 0]
-            r1 = tri_rows[t, 1]
-            if r1 <= r0:
-                continue
-            for bnd in range(np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)):
+            b0, b1 = _binned_bands(t, tri_rows, band_height, n_bands, margin)
+            for bnd in range(b0, b1):
                 counts[bnd] += 1
 
 
@@ -866,14 +884,17 @@ def bin_offsets(chunk_counts, band_start, chunk_offsets):
     return run
 
 
-def bin_fill(tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins) -> None:
-    """Write each triangle index into the bins of the bands it touches. Within a band the
-    indices come out in increasing order — submission order — for any thread count."""
-    run_parts(_bin_fill_part, tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins)
+def bin_fill(tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets, bins) -> None:
+    """Write each triangle index into the bins of the bands it touches (as :func:`bin_count`
+    counts them). Within a band the indices come out in increasing order — submission order —
+    for any thread count."""
+    run_parts(_bin_fill_part, tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets,
+              bins)
 
 
 @njit(**KERNEL_OPTIONS)
-def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_offsets, bins):
+def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets,
+                   bins):
     """:func:`bin_fill` for the chunks ``share`` gives part ``part`` of ``parts``."""
     total = tri_rows.shape[0]
     c_lo, c_hi = share(part, parts, n_chunks)
@@ -881,10 +902,7 @@ def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, n_chunks, chunk_
         lo, hi = share(ch, n_chunks, total)
         offsets = chunk_offsets[ch]
         for t in range(np.uint64(lo), np.uint64(hi)):  # (unsigned, as in bin_count)
-            r0 = tri_rows[t, 0]
-            r1 = tri_rows[t, 1]
-            if r1 <= r0:
-                continue
-            for bnd in range(np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)):
+            b0, b1 = _binned_bands(t, tri_rows, band_height, n_bands, margin)
+            for bnd in range(b0, b1):
                 bins[np.uint64(offsets[bnd])] = t
                 offsets[bnd] += 1

@@ -316,6 +316,67 @@ def test_wireframe_all_draws_every_edge_and_nothing_else(ortho):
     _assert_edges_drawn(frame, cam, v, _edge_faces(mesh.faces)[0], "all edges")
 
 
+def _line_pixels(xa, ya, xb, yb):
+    """The pixels the documented line rule plots for screen segment (xa, ya)-(xb, yb), each with
+    the distance of its sample from the nearest pixel boundary (tiny: rounding may decide)."""
+    out = []
+    if abs(yb - ya) >= abs(xb - xa):
+        if ya > yb:
+            xa, ya, xb, yb = xb, yb, xa, ya
+        for row in range(int(np.ceil(ya - 0.5)), int(np.ceil(yb - 0.5))):
+            x = xa + (row + 0.5 - ya) * (xb - xa) / (yb - ya)
+            out.append((row, int(np.floor(x)), abs(x - round(x))))
+    else:
+        if xa > xb:
+            xa, ya, xb, yb = xb, yb, xa, ya
+        for col in range(int(np.ceil(xa - 0.5)), int(np.ceil(xb - 0.5))):
+            y = ya + (col + 0.5 - xa) * (yb - ya) / (xb - xa)
+            out.append((int(np.floor(y)), col, abs(y - round(y))))
+    return out
+
+
+@pytest.mark.parametrize("style", ["all", "hidden"])
+def test_wireframe_lines_do_not_depend_on_the_bands(style):
+    """A shallow edge plots, at each column centre, the row holding its y, which can be a row
+    past the first or last row centre its triangle spans. Triangles whose top or bottom lies
+    within half a pixel of row 8k (where a band of any height that is a multiple of 8 begins):
+    every pixel of every edge is drawn."""
+    W, H = 200, 136
+    # orthographic, view plane z = 0: screen (sx, sy) is world (sx - W/2, H/2 - sy, 0)
+    cam = rk.OrthographicCamera(eye=(0.0, 0.0, 5.0), view_height=float(H), width=W, height=H)
+    rng = np.random.default_rng(11)
+    tris = []
+    for k in range(1, H // 8):
+        for j, x in enumerate(range(4, W - 40, 48)):
+            f = rng.uniform(0.1, 0.4)
+            down = (k + j) % 2 == 0          # the edge runs past the last row or the first
+            if down:   # y_max in [8k, 8k + 0.5): its last row centre is 8k - 0.5
+                tris.append([(x, 8 * k - 3.2 + f), (x + 6, 8 * k - 1.4), (x + 31, 8 * k + f)])
+            else:      # y_min in [8k - 0.5, 8k): its first row centre is 8k + 0.5
+                tris.append([(x, 8 * k + 3.2 - f), (x + 31, 8 * k - f), (x + 6, 8 * k + 1.4)])
+    s = np.array(tris, float)                            # (n, 3, 2) screen
+    world = np.concatenate([s[..., :1] - W / 2, H / 2 - s[..., 1:], np.zeros(s.shape[:2] + (1,))],
+                           axis=2)
+    faces = np.arange(3 * len(tris)).reshape(-1, 3)
+    v = world.reshape(-1, 3)
+    # counter-clockwise as seen from the camera, so "hidden" sees front faces
+    area = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])[:, 2]
+    faces[area < 0] = faces[area < 0][:, ::-1]
+    mesh = rk.Mesh(v, faces)
+    frame = rk.render(mesh, camera=cam, shading="wireframe", wireframe=style)
+    screen, _ = project(cam, v)
+    expected = missing = 0
+    for a, b, c in faces:
+        for i, j in ((a, b), (b, c), (c, a)):
+            for row, col, margin in _line_pixels(*screen[i], *screen[j]):
+                if margin < 1e-6 or not (0 <= row < H and 0 <= col < W):
+                    continue
+                expected += 1
+                missing += not frame.mask[row, col]
+    assert expected > 1000
+    assert missing == 0, f"{missing} of {expected} line pixels not drawn"
+
+
 def _two_spheres():
     """One mesh made of two spheres, the second partly behind the first as seen from +Z, so
     front faces of the second are hidden by the first."""
