@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .parallel import KERNEL_OPTIONS, run_parts, share
+from .parallel import KERNEL_OPTIONS, run_parts
 from .prefetch import prefetch
 from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
@@ -50,10 +50,10 @@ _MIN_NORMAL2 = np.float32(1e-12)
 NO_CLEAR = 0
 CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
 CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
-# The kernels deal bands to BAND_GROUPS groups round-robin (group g owns bands g, g + G, ...),
-# and the threads split the groups: each thread's bands are spread over the whole image rather
-# than one contiguous block of it (where an object's pixels are rarely evenly spread).
-BAND_GROUPS = 32
+# The kernels deal bands to the parts round-robin (part p of P owns bands p, p + P, ...): each
+# thread's bands are spread over the whole image rather than one contiguous block of it (where
+# an object's pixels are rarely evenly spread), and an image of a few bands still gives every
+# thread some.
 
 
 # How many bin entries ahead the raster kernels ask for a triangle's records: a record's loads
@@ -109,25 +109,23 @@ def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start,
                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                lights, material, view, camera, background, color, zbuf, face_id, dirty,
                gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
-    """:func:`fill_triangles` for part ``part`` of ``parts``: the band groups ``share`` gives
-    it, with scratch copy ``part``."""
-    g_lo, g_hi = share(part, parts, BAND_GROUPS)
-    for g in range(g_lo, g_hi):
-        for bnd in range(g, n_bands, BAND_GROUPS):
-            if clear != NO_CLEAR:
-                row0 = bnd * band_height
-                clear_rows(row0, min(row0 + band_height, zbuf.shape[0]), color, zbuf, face_id,
-                           background, far_key, dirty, clear == CLEAR_ALL)
-            fill_band(mode, write_color, clear != NO_CLEAR, bnd, band_height, band_start, bins,
-                      tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                      lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                      gbuf[part], gface[part], gspan[part], rowwork[part])
-            # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never
-            # draws a wireframe, rasterkern.render draws those with the built-in ones, and with
-            # the constant False there Numba leaves the lines out of its compile)
-            if ROW_SHADING and mode == WIREFRAME:
-                edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
-                           tri_planes, face_offset, edge_tolerance, color, zbuf, face_id, dirty)
+    """:func:`fill_triangles` for part ``part`` of ``parts``: bands part, part + parts, ...,
+    with scratch copy ``part``."""
+    for bnd in range(part, n_bands, parts):
+        if clear != NO_CLEAR:
+            row0 = bnd * band_height
+            clear_rows(row0, min(row0 + band_height, zbuf.shape[0]), color, zbuf, face_id,
+                       background, far_key, dirty, clear == CLEAR_ALL)
+        fill_band(mode, write_color, clear != NO_CLEAR, bnd, band_height, band_start, bins,
+                  tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
+                  lights, material, view, camera, background, color, zbuf, face_id, dirty,
+                  gbuf[part], gface[part], gspan[part], rowwork[part])
+        # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never
+        # draws a wireframe, rasterkern.render draws those with the built-in ones, and with
+        # the constant False there Numba leaves the lines out of its compile)
+        if ROW_SHADING and mode == WIREFRAME:
+            edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
+                       tri_planes, face_offset, edge_tolerance, color, zbuf, face_id, dirty)
 
 
 # A band is a call from the raster kernel's loop, not inlined into it: one call per band costs
@@ -481,12 +479,10 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
 @njit(**KERNEL_OPTIONS)
 def _edges_part(part, parts, band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows,
                 tri_flags, tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty):
-    """:func:`draw_edges` for the band groups ``share`` gives part ``part`` of ``parts``."""
-    g_lo, g_hi = share(part, parts, BAND_GROUPS)
-    for g in range(g_lo, g_hi):
-        for bnd in range(g, n_bands, BAND_GROUPS):
-            edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
-                       tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty)
+    """:func:`draw_edges` for part ``part`` of ``parts``: bands part, part + parts, ..."""
+    for bnd in range(part, n_bands, parts):
+        edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, tri_planes,
+                   face_offset, depth_tolerance, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy")
@@ -600,13 +596,11 @@ def clear_buffers(color, zbuf, face_id, background, far_key, dirty, everything) 
 
 @njit(**KERNEL_OPTIONS)
 def _clear_part(part, parts, color, zbuf, face_id, background, far_key, dirty, everything):
-    """:func:`clear_buffers` for the row groups ``share`` gives part ``part`` of ``parts``."""
+    """:func:`clear_buffers` for part ``part`` of ``parts``: rows part, part + parts, ..."""
     height = zbuf.shape[0]
-    g_lo, g_hi = share(part, parts, BAND_GROUPS)
-    for g in range(g_lo, g_hi):
-        # rows dealt round-robin: the written rows of a frame are usually one contiguous block
-        for row in range(g, height, BAND_GROUPS):
-            clear_rows(row, row + 1, color, zbuf, face_id, background, far_key, dirty, everything)
+    # rows dealt round-robin: the written rows of a frame are usually one contiguous block
+    for row in range(part, height, parts):
+        clear_rows(row, row + 1, color, zbuf, face_id, background, far_key, dirty, everything)
 
 
 @njit(cache=True, error_model="numpy")

@@ -25,7 +25,11 @@ from .scene import (Material, Scene, SceneObject, camera_for, check_interpolatio
 from .auto import DEFAULT_TAU
 from .validate import MAX_MAGNITUDE, positive_int, positive_number, rgb
 
-BAND_HEIGHT = 8        # rows per band owned by one thread
+# Rows per band owned by one thread. 32, not 8: a bunny triangle at 1080p spans ~3 rows, and
+# in bands of 8 it was binned to 1.52 bands on average (1.13 in bands of 32), each bin entry
+# costing the raster its own edge set-up and row walk; frames 0.85-0.91x on two threads
+# (bench/NOTES.md).
+BAND_HEIGHT = 32
 GBUFFER_PAD = 16       # extra columns per G-buffer row (see Renderer._deferred_scratch)
 BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any value is exact)
 GUARD_MARGIN = 8192.0  # guard band, in pixels beyond each side of the image
