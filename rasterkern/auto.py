@@ -221,62 +221,84 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
     are gathered into the columns of its group's scratch, and each quantity of the bound is
     then computed for all of them in one loop (per light for the light's terms).
     """
-    run_parts(_classify_part, faces, counts, world, normals, lights, material, view, tau, scratch,
-              choice)
-
-
-@njit(**KERNEL_OPTIONS)
-def _classify_part(part, parts, faces, counts, world, normals, lights, material, view, tau,
-                   scratch, choice):
-    """:func:`classify_faces` for part ``part`` of ``parts``: the face blocks dealt to it
-    round-robin (part p of P takes blocks p, p + P, ..., with scratch copy p; at most
-    FACE_GROUPS parts take blocks)."""
-    nf = faces.shape[0]
-    n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
-    whole = np.float64(material[13])
-    use_pow = whole < 0.0
     ks = np.float64(material[2])  # a specular term: ks times a specular colour
-    glossy = (ks * np.float64(material[7]) != 0.0 or ks * np.float64(material[8]) != 0.0
-              or ks * np.float64(material[9]) != 0.0)
+    glossy = bool(np.any(ks * np.asarray(material[7:10], np.float64) != 0.0))
+    run_parts(_classify_part_glossy if glossy else _classify_part_matte, faces, counts, world,
+              normals, lights, material, view, tau, scratch, choice)
+
+
+# Two kernels, one for materials with a specular term and one without, chosen in Python so
+# that a render compiles only the one it needs: with ``glossy`` a value known only at run time
+# the vectorised light loop computed the specular terms for a matte material too, as selects
+# (the matte bunny's classifier 0.87x without them, bench/NOTES.md).
+@njit(**KERNEL_OPTIONS)
+def _classify_part_glossy(part, parts, faces, counts, world, normals, lights, material, view,
+                          tau, scratch, choice):
+    """:func:`classify_faces` for part ``part`` of ``parts``, a material with a specular term:
+    the face blocks dealt to it round-robin (part p of P takes blocks p, p + P, ..., with
+    scratch copy p; at most FACE_GROUPS parts take blocks)."""
+    nf = faces.shape[0]
+    use_pow = np.float64(material[13]) < 0.0
     dealt = min(parts, FACE_GROUPS)
     if part >= dealt:  # (more parts than scratch copies: this one takes no blocks)
         return
     s = scratch[part]
-    for blk in range(part, n_blocks, dealt):
-        f0 = blk * CLASSIFY_BLOCK
-        f1 = min(nf, f0 + CLASSIFY_BLOCK)
-        # the gather counts with unsigned indices (vertex indices are validated
-        # non-negative): a signed index is tested for a negative value at every access,
-        # which made the gather 40 % slower (bench/NOTES.md)
-        k = np.uint64(0)
-        for f in range(np.uint64(f0), np.uint64(f1)):
-            choice[f] = 0
-            if counts[f] == 0:
-                continue
-            for v in range(3):
-                p = np.uint64(faces[f, v])
-                for ax in range(3):
-                    s[np.uint64((_S_POS + 3 * v + ax) * _B) + k] = world[p, ax]
-                    s[np.uint64((_S_NRM + 3 * v + ax) * _B) + k] = normals[p, ax]
-            s[np.uint64(_S_FACE * _B) + k] = f
-            k += np.uint64(1)
+    for blk in range(part, (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK, dealt):
+        k = _gather_block(blk, faces, counts, world, normals, s, choice)
         if k == 0:
             continue
-        # (np.int64: a k typed from its literal start would compile the block twice)
-        if not glossy:
-            _classify_block_matte(s, np.int64(k), lights, material, view, tau, choice)
-        elif use_pow:
-            _classify_block_pow(s, np.int64(k), lights, material, view, tau, choice)
+        if use_pow:
+            _classify_block_pow(s, k, lights, material, view, tau, choice)
         else:
-            _classify_block_whole(s, np.int64(k), lights, material, view, tau, choice)
+            _classify_block_whole(s, k, lights, material, view, tau, choice)
+
+
+@njit(**KERNEL_OPTIONS)
+def _classify_part_matte(part, parts, faces, counts, world, normals, lights, material, view,
+                         tau, scratch, choice):
+    """:func:`classify_faces` for part ``part`` of ``parts``, a material without a specular
+    term (see :func:`_classify_part_glossy`)."""
+    nf = faces.shape[0]
+    dealt = min(parts, FACE_GROUPS)
+    if part >= dealt:
+        return
+    s = scratch[part]
+    for blk in range(part, (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK, dealt):
+        k = _gather_block(blk, faces, counts, world, normals, s, choice)
+        if k != 0:
+            _classify_block_matte(s, k, lights, material, view, tau, choice)
+
+
+@njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
+def _gather_block(blk, faces, counts, world, normals, s, choice):
+    """Gather the drawn faces of face block ``blk`` into the columns of the scratch ``s``
+    (corners, vertex normals, face index), set the choice of the others to 0, and return how
+    many were gathered (int64)."""
+    f0 = blk * CLASSIFY_BLOCK
+    f1 = min(faces.shape[0], f0 + CLASSIFY_BLOCK)
+    # the gather counts with unsigned indices (vertex indices are validated non-negative): a
+    # signed index is tested for a negative value at every access, which made the gather 40 %
+    # slower (bench/NOTES.md)
+    k = np.uint64(0)
+    for f in range(np.uint64(f0), np.uint64(f1)):
+        choice[f] = 0
+        if counts[f] == 0:
+            continue
+        for v in range(3):
+            p = np.uint64(faces[f, v])
+            for ax in range(3):
+                s[np.uint64((_S_POS + 3 * v + ax) * _B) + k] = world[p, ax]
+                s[np.uint64((_S_NRM + 3 * v + ax) * _B) + k] = normals[p, ax]
+        s[np.uint64(_S_FACE * _B) + k] = f
+        k += np.uint64(1)
+    # (np.int64: a k typed from its literal start would compile the block twice)
+    return np.int64(k)
 
 
 # The block's work is a call, not inlined into the kernel's loop: a call per 64 faces costs
 # nothing, and inlined (into the parallel loop the kernel then was) Numba's parallel-loop passes
 # over the whole bound took most of the kernel's compile time (bench/NOTES.md). One compiled
-# copy per way of raising to the power n, and one without the specular terms: with ``glossy``
-# a value known only at run time the vectorised loops computed them for a matte material too,
-# as selects (the matte bunny's classifier 0.81x with them compiled out).
+# copy per way of raising to the power n, and one without the specular terms.
 @njit(cache=True, error_model="numpy")
 def _classify_block_pow(s, k, lights, material, view, tau, choice):
     _classify_block(s, k, lights, material, view, tau, True, True, choice)

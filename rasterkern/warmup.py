@@ -61,6 +61,11 @@ def _warm_all(rk, np, icosphere, verbose: bool) -> float:
                     frame.depth  # (the depth resolve's kernel)
             if verbose:
                 print(f"  {type(cam).__name__} {shading}: {time.perf_counter() - t0:.1f} s")
+    # auto classifies a matte material with a kernel of its own (rasterkern.auto)
+    frame = rk.render(mesh, cameras[0], lights=lights, shading="auto", material=rk.Material(ks=0.0))
+    assert np.isfinite(frame.color).all()
+    if verbose:
+        print(f"  auto, matte: {time.perf_counter() - t0:.1f} s")
     return time.perf_counter() - t0
 
 
