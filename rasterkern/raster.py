@@ -50,10 +50,6 @@ _MIN_NORMAL2 = np.float32(1e-12)
 NO_CLEAR = 0
 CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
 CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
-# The kernels deal bands to the parts round-robin (part p of P owns bands p, p + P, ...): each
-# thread's bands are spread over the whole image rather than one contiguous block of it (where
-# an object's pixels are rarely evenly spread), and an image of a few bands still gives every
-# thread some.
 
 
 # How many bin entries ahead the raster kernels ask for a triangle's records: a record's loads
@@ -111,6 +107,9 @@ def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start,
                gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
     """:func:`fill_triangles` for part ``part`` of ``parts``: bands part, part + parts, ...,
     with scratch copy ``part``."""
+    # bands dealt round-robin: each thread's bands are spread over the whole image rather than
+    # one contiguous block of it (where an object's pixels are rarely evenly spread), and an
+    # image of a few bands still gives every thread some
     for bnd in range(part, n_bands, parts):
         if clear != NO_CLEAR:
             row0 = bnd * band_height

@@ -732,9 +732,10 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
         for ch in range(3):
             ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
                                   world[c, ch], q0, q1, q2, geom) and ok
-    if not ok:
+    if not ok:  # dropped: no rows and no edges (a wireframe's binning widens the rows)
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0
+        tri_flags[t] = 0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
