@@ -46,6 +46,13 @@ _SQUARING_BITS = 8  # 2**8 > MAX_SQUARING_EXPONENT
 # Partial products of the squaring below this are flushed to zero (see whole_power): a
 # product of two values above it stays a normal float32 (1e-36 > 1.2e-38).
 _FLUSH = np.float32(1e-18)
+# x below _FLUSH_BELOW[t] is taken as 0 before squaring when the top bit of k is t: its
+# product x^(2^t), a factor of x^k, is then below _FLUSH (by a margin wider than the rounding
+# of t squarings), so x^k would be flushed to 0 anyway, and for x at or above it no partial
+# product falls below about _FLUSH^2 (1e-36): none is subnormal. The last squarings of a
+# small x (x^32 of x = 0.05 is 2e-42) would otherwise be.
+_FLUSH_BELOW = np.array([float(_FLUSH) ** (0.5 ** t) * (1.0 - 1e-3) for t in range(_SQUARING_BITS)],
+                        dtype=np.float32)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -94,15 +101,26 @@ MATTE = 3      # no specular term at all (ks·S is zero: the term adds exactly n
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _top_bit(k):
+    """The index of the highest set bit of 0 < k <= MAX_SQUARING_EXPONENT (0 for k = 0)."""
+    top = 0
+    for bit in range(1, _SQUARING_BITS):
+        top = bit if (k >> bit) != 0 else top
+    return top
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def whole_power(x, k):
     """x^k for 0 <= x <= 1 and a whole 0 <= k <= MAX_SQUARING_EXPONENT, by repeated squaring:
     at most 2·log2(k) multiplies, relative rounding error below 2·k·eps — the same order as
     the k·eps that pow inherits from the rounding of x itself. Partial products below _FLUSH
     are set to 0: they would soon be subnormal, and subnormal arithmetic runs some hundred
     times slower; the specular term they feed is then off by less than ks·Ii·1e-18, far below
-    the float32 resolution of any visible intensity."""
+    the float32 resolution of any visible intensity. An x whose x^k that flush would take to
+    0 anyway is taken as 0 first (see _FLUSH_BELOW), so the squarings of a small x never
+    make a subnormal either; the result is the same, bit for bit."""
     result = _ONE
-    base = x
+    base = x if x >= _FLUSH_BELOW[_top_bit(k)] else _ZERO
     while k > 0:
         if k & 1:
             result *= base
@@ -119,7 +137,7 @@ def whole_power_selects(x, k):
     same products in the same order, so the same value — for loops over many points, which
     then vectorise."""
     result = _ONE
-    base = x
+    base = x if x >= _FLUSH_BELOW[_top_bit(k)] else _ZERO
     for bit in range(_SQUARING_BITS):
         if (k >> bit) & 1:
             result = result * base

@@ -331,6 +331,51 @@ def test_shininess_to_infinity_shrinks_the_highlight_to_nothing():
         assert rk_img.max() == 0.0
 
 
+def test_whole_powers_are_float32_products_with_small_values_flushed():
+    """x^k by repeated squaring, both forms (the branching one of single points and the
+    straight-line one of vectorised rows), for every whole k up to MAX_SQUARING_EXPONENT and x
+    from 1 down to the smallest float32, many of them around the values below which x is taken
+    as 0 before squaring: the same value as float32 products of the squarings with every
+    partial product at or below 1e-18 flushed to 0 (numpy, step by step), and within k·2^-22
+    of float64's x^k wherever that is above 1e-16."""
+    from numba import njit
+
+    from rasterkern import reflection
+
+    @njit
+    def powers(x, k, branching, straight):
+        for i in range(x.shape[0]):
+            branching[i] = reflection.whole_power(x[i], k)
+            straight[i] = reflection.whole_power_selects(x[i], k)
+
+    flush = np.float32(1e-18)
+    rng = np.random.default_rng(3)
+    x = [np.float32(10.0) ** rng.uniform(-45.0, 0.0, 6000).astype(np.float32),
+         rng.uniform(0.0, 1.0, 2000).astype(np.float32),
+         np.array([0.0, 1.0, flush, np.nextafter(flush, np.float32(1))], np.float32)]
+    for c in reflection._FLUSH_BELOW:
+        x.append((c * (1.0 + np.linspace(-0.003, 0.003, 601))).astype(np.float32))
+    x = np.concatenate(x).astype(np.float32)
+    branching = np.empty_like(x)
+    straight = np.empty_like(x)
+    with np.errstate(under="ignore"):
+        for k in range(reflection.MAX_SQUARING_EXPONENT + 1):
+            expected = np.ones_like(x)
+            base = x.copy()
+            for bit in range(8):
+                if (k >> bit) & 1:
+                    expected = expected * base
+                    expected[expected <= flush] = 0.0
+                if k >> (bit + 1):
+                    base = base * base
+            powers(x, k, branching, straight)
+            assert np.array_equal(branching, expected), k
+            assert np.array_equal(straight, expected), k
+            exact = x.astype(np.float64) ** k
+            big = exact > 1e-16
+            assert np.all(np.abs(expected[big] - exact[big]) <= max(k, 1) * 2.0 ** -22 * exact[big]), k
+
+
 def test_shininess_beyond_float32_is_refused():
     with pytest.raises(ValueError, match="shininess must be at most 1e\\+30"):
         rk.Material(shininess=1e31)
