@@ -109,7 +109,8 @@ COVER_SLACK = 1e-6
 def _centre_box(x0, y0, x1, y1, x2, y2, width, height):
     """The pixel centres, within the image, that the screen bounding box holds: rows
     [r0, r1) exactly as the raster walks them, columns [c0, c1) with COVER_SLACK to spare on
-    either side. Empty (c0 >= c1 or r0 >= r1): no pixel can be drawn."""
+    either side. Empty (c0 >= c1 or r0 >= r1): no pixel of the surface can be drawn (a
+    wireframe's lines still may be, see count_triangles)."""
     xmin = min(x0, min(x1, x2))
     xmax = max(x0, max(x1, x2))
     ymin = min(y0, min(y1, y2))
@@ -119,6 +120,25 @@ def _centre_box(x0, y0, x1, y1, x2, y2, width, height):
     r0 = max(_ceil_int(ymin - 0.5), 0)
     r1 = min(_ceil_int(ymax - 0.5), height)
     return c0, c1, r0, r1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _edge_plots(xa, ya, xb, yb, width, height):
+    """Whether the wireframe's line rule (:func:`rasterkern.raster.draw_edges`) steps through
+    any pixel centre of the image along the edge: a steep one through a row centre in
+    [min y, max y), a shallow one through a column centre in [min x, max x) — the same
+    arithmetic as the line's own loop bounds."""
+    dx = xb - xa
+    dy = yb - ya
+    if abs(dy) >= abs(dx):
+        if dy == 0.0:
+            return False
+        lo = max(_ceil_int(min(ya, yb) - 0.5), 0)
+        hi = min(_ceil_int(max(ya, yb) - 0.5), height)
+    else:
+        lo = max(_ceil_int(min(xa, xb) - 0.5), 0)
+        hi = min(_ceil_int(max(xa, xb) - 0.5), width)
+    return lo < hi
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -221,8 +241,10 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
         faces: (F, 3) int32.  clip: (V, 4) float64 clip-space vertices.
         screen: (V, 2) float64 and codes: (V,) int32 from :func:`rasterkern.vertex.transform_vertices`.
         width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
-        drop_uncovering: also drop small unclipped faces that hold no pixel centre
-            (:func:`may_cover`); False for a wireframe, whose lines such faces still draw.
+        drop_uncovering: drop unclipped faces that hold no pixel centre (small ones by
+            :func:`may_cover`); False for a wireframe, whose lines such faces still draw: then
+            a face whose box holds no row or no column of pixel centres is kept when one of
+            its edges steps through a pixel centre (:func:`_edge_plots`).
     Output:
         counts: (F,) int32.
     """
@@ -266,10 +288,17 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
             counts[f] = 0
             continue
         c0, c1, r0, r1 = _centre_box(x0, y0, x1, y1, x2, y2, width, height)
-        keep = c0 < c1 and r0 < r1
         if drop_uncovering:
             small = (c1 - c0 <= 2) and (r1 - r0 <= 2)
-            keep = keep and (not small or may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1))
+            keep = c0 < c1 and r0 < r1 and (
+                not small or may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1))
+        else:
+            # a sliver between two rows of pixel centres (or two columns) covers no pixel,
+            # but its edges may still plot some (see _edge_plots)
+            keep = (c0 < c1 and r0 < r1) or (
+                (c0 < c1 or r0 < r1) and (_edge_plots(x0, y0, x1, y1, width, height)
+                                          or _edge_plots(x1, y1, x2, y2, width, height)
+                                          or _edge_plots(x2, y2, x0, y0, width, height)))
         counts[f] = np.int32(1) if keep else np.int32(0)
 
 

@@ -335,6 +335,37 @@ def _line_pixels(xa, ya, xb, yb):
     return out
 
 
+def _screen_mesh(tris, cam, W, H):
+    """A mesh of screen-space triangles ((n, 3, 2) pixels) for the orthographic ``cam`` whose
+    view plane z = 0 maps screen (sx, sy) to world (sx - W/2, H/2 - sy, 0), each
+    counter-clockwise as the camera sees it (so "hidden" sees front faces)."""
+    s = np.asarray(tris, float)
+    world = np.concatenate([s[..., :1] - W / 2, H / 2 - s[..., 1:], np.zeros(s.shape[:2] + (1,))],
+                           axis=2)
+    faces = np.arange(3 * len(s)).reshape(-1, 3)
+    v = world.reshape(-1, 3)
+    area = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])[:, 2]
+    faces[area < 0] = faces[area < 0][:, ::-1]
+    return rk.Mesh(v, faces)
+
+
+def _missing_line_pixels(frame, cam, mesh):
+    """(line pixels the documented rule plots for every edge of ``mesh`` inside the image, how
+    many of them the frame does not show); samples within 1e-6 of a pixel boundary are left out
+    (rounding may decide them)."""
+    H, W = frame.mask.shape
+    screen, _ = project(cam, mesh.vertices)
+    expected = missing = 0
+    for a, b, c in mesh.faces:
+        for i, j in ((a, b), (b, c), (c, a)):
+            for row, col, margin in _line_pixels(*screen[i], *screen[j]):
+                if margin < 1e-6 or not (0 <= row < H and 0 <= col < W):
+                    continue
+                expected += 1
+                missing += not frame.mask[row, col]
+    return expected, missing
+
+
 @pytest.mark.parametrize("style", ["all", "hidden"])
 def test_wireframe_lines_do_not_depend_on_the_bands(style):
     """A shallow edge plots, at each column centre, the row holding its y, which can be a row
@@ -354,25 +385,36 @@ def test_wireframe_lines_do_not_depend_on_the_bands(style):
                 tris.append([(x, 8 * k - 3.2 + f), (x + 6, 8 * k - 1.4), (x + 31, 8 * k + f)])
             else:      # y_min in [8k - 0.5, 8k): its first row centre is 8k + 0.5
                 tris.append([(x, 8 * k + 3.2 - f), (x + 31, 8 * k - f), (x + 6, 8 * k + 1.4)])
-    s = np.array(tris, float)                            # (n, 3, 2) screen
-    world = np.concatenate([s[..., :1] - W / 2, H / 2 - s[..., 1:], np.zeros(s.shape[:2] + (1,))],
-                           axis=2)
-    faces = np.arange(3 * len(tris)).reshape(-1, 3)
-    v = world.reshape(-1, 3)
-    # counter-clockwise as seen from the camera, so "hidden" sees front faces
-    area = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])[:, 2]
-    faces[area < 0] = faces[area < 0][:, ::-1]
-    mesh = rk.Mesh(v, faces)
+    mesh = _screen_mesh(tris, cam, W, H)
     frame = rk.render(mesh, camera=cam, shading="wireframe", wireframe=style)
-    screen, _ = project(cam, v)
-    expected = missing = 0
-    for a, b, c in faces:
-        for i, j in ((a, b), (b, c), (c, a)):
-            for row, col, margin in _line_pixels(*screen[i], *screen[j]):
-                if margin < 1e-6 or not (0 <= row < H and 0 <= col < W):
-                    continue
-                expected += 1
-                missing += not frame.mask[row, col]
+    expected, missing = _missing_line_pixels(frame, cam, mesh)
+    assert expected > 1000
+    assert missing == 0, f"{missing} of {expected} line pixels not drawn"
+
+
+@pytest.mark.parametrize("style", ["all", "hidden"])
+def test_wireframe_draws_slivers_that_hold_no_pixel_centre(style):
+    """A sliver lying between two rows of pixel centres covers no pixel, but its long edges
+    still plot a pixel at every column centre they pass (and one between two columns of
+    centres, at every row centre): every such pixel is drawn, also along the image's edges."""
+    W, H = 120, 96
+    cam = rk.OrthographicCamera(eye=(0.0, 0.0, 5.0), view_height=float(H), width=W, height=H)
+    rng = np.random.default_rng(5)
+    tris = []
+    for k in range(0, H - 2, 6):                 # shallow: y within (k + 0.5, k + 1.5)
+        x = rng.uniform(-8.0, W - 30.0)
+        a, b, c = rng.uniform(0.55, 1.45, 3)
+        tris.append([(x, k + a), (x + 31.3, k + b), (x + 12.7, k + c)])
+    for k in range(0, W - 2, 6):                 # steep: x within (k + 0.5, k + 1.5)
+        y = rng.uniform(-8.0, H - 30.0)
+        a, b, c = rng.uniform(0.55, 1.45, 3)
+        tris.append([(k + a, y), (k + b, y + 29.1), (k + c, y + 9.4)])
+    # slivers along the image's top row and left column: their lines' pixels are row 0, col 0
+    tris.append([(10.0, 0.1), (60.3, 0.45), (30.0, 0.3)])
+    tris.append([(0.05, 20.0), (0.4, 70.3), (0.2, 44.0)])
+    mesh = _screen_mesh(tris, cam, W, H)
+    frame = rk.render(mesh, camera=cam, shading="wireframe", wireframe=style)
+    expected, missing = _missing_line_pixels(frame, cam, mesh)
     assert expected > 1000
     assert missing == 0, f"{missing} of {expected} line pixels not drawn"
 
