@@ -100,13 +100,16 @@ SELECTS = 2    # the same products in straight-line code, for loops that vectori
 MATTE = 3      # no specular term at all (ks·S is zero: the term adds exactly nothing)
 
 
+_FB0, _FB1, _FB2, _FB3, _FB4, _FB5, _FB6, _FB7 = (np.float32(v) for v in _FLUSH_BELOW)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
-def _top_bit(k):
-    """The index of the highest set bit of 0 < k <= MAX_SQUARING_EXPONENT (0 for k = 0)."""
-    top = 0
-    for bit in range(1, _SQUARING_BITS):
-        top = bit if (k >> bit) != 0 else top
-    return top
+def flush_below(k):
+    """_FLUSH_BELOW[top bit of k] for 0 <= k <= MAX_SQUARING_EXPONENT (k = 0 as k = 1): an x
+    below it may be taken as 0 before x^k is formed by :func:`whole_power` (or its straight-line
+    form), which then gives the same value without a subnormal partial product."""
+    return (_FB7 if k >= 128 else _FB6 if k >= 64 else _FB5 if k >= 32 else _FB4 if k >= 16
+            else _FB3 if k >= 8 else _FB2 if k >= 4 else _FB1 if k >= 2 else _FB0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -116,11 +119,11 @@ def whole_power(x, k):
     the k·eps that pow inherits from the rounding of x itself. Partial products below _FLUSH
     are set to 0: they would soon be subnormal, and subnormal arithmetic runs some hundred
     times slower; the specular term they feed is then off by less than ks·Ii·1e-18, far below
-    the float32 resolution of any visible intensity. An x whose x^k that flush would take to
-    0 anyway is taken as 0 first (see _FLUSH_BELOW), so the squarings of a small x never
-    make a subnormal either; the result is the same, bit for bit."""
+    the float32 resolution of any visible intensity. The squarings of a small x would still
+    make subnormals on the way; :func:`light_terms` therefore takes an x below
+    :func:`flush_below` as 0 first (the same result, bit for bit)."""
     result = _ONE
-    base = x if x >= _FLUSH_BELOW[_top_bit(k)] else _ZERO
+    base = x
     while k > 0:
         if k & 1:
             result *= base
@@ -137,7 +140,7 @@ def whole_power_selects(x, k):
     same products in the same order, so the same value — for loops over many points, which
     then vectorise."""
     result = _ONE
-    base = x if x >= _FLUSH_BELOW[_top_bit(k)] else _ZERO
+    base = x
     for bit in range(_SQUARING_BITS):
         if (k >> bit) & 1:
             result = result * base
@@ -147,18 +150,19 @@ def whole_power_selects(x, k):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power):
+def light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power, small):
     """One light's two factors at a point: (max(N·L, 0), max(R·V, 0)^n), both 0 where the
     light does not reach (``lit`` False: no direction to it) or N·L <= MIN_NL; R·V is formed as
     2(N·L)(N·V) − L·V, without R, and clamped to [0, 1]. nv = N·V; ``power`` is POW, SQUARING
     or SELECTS (m = n as a whole number for the last two), or MATTE (no specular: 0, and V is
-    not read)."""
+    not read). An R·V below ``small`` (:func:`flush_below` of m, else 0) is taken as 0."""
     nl = nx * lx + ny * ly + nz * lz
     lit = lit and nl > MIN_NL
     if power == MATTE:
         return (nl if lit else _ZERO), _ZERO
     rv = _TWO * nl * nv - (lx * vx + ly * vy + lz * vz)
-    rv = min(max(rv, _ZERO), _ONE)
+    # (clamped to [0, 1]; below ``small`` its power would be flushed to 0 anyway)
+    rv = min(rv, _ONE) if rv >= small else _ZERO
     if power == SELECTS:
         spec = whole_power_selects(rv, np.int64(m))
     elif power == SQUARING:
@@ -193,6 +197,7 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
     n = material[3]
     m = material[13]
     power = SQUARING if m >= _ZERO else POW
+    small = flush_below(np.int64(m)) if m >= _ZERO else _ZERO
     dr = _ZERO
     dg = _ZERO
     db = _ZERO
@@ -205,7 +210,7 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
             lx, ly, lz, lit = unit_vector(lights[i, 1] - px, lights[i, 2] - py, lights[i, 3] - pz)
         else:
             lx, ly, lz, lit = lights[i, 1], lights[i, 2], lights[i, 3], True
-        d, s = light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power)
+        d, s = light_terms(nx, ny, nz, vx, vy, vz, nv, lx, ly, lz, lit, n, m, power, small)
         dr += lights[i, 4] * d
         dg += lights[i, 5] * d
         db += lights[i, 6] * d
@@ -247,6 +252,7 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
     count = hi - lo
     n = material[3]
     m = material[13]
+    small = flush_below(np.int64(m)) if m >= _ZERO else _ZERO
     nx = g[0, lo:hi]
     ny = g[1, lo:hi]
     nz = g[2, lo:hi]
@@ -311,13 +317,13 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
                 b_out[x] = lights[i, 3]
         if matte:
             _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m, MATTE,
-                       dr, dg, db, sr, sg, sb)
+                       small, dr, dg, db, sr, sg, sb)
         elif m >= _ZERO:
             _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m,
-                       SELECTS, dr, dg, db, sr, sg, sb)
+                       SELECTS, small, dr, dg, db, sr, sg, sb)
         else:
             _add_light(i, lights, nx, ny, nz, r_out, g_out, b_out, vx, vy, vz, nv, n, m, POW,
-                       dr, dg, db, sr, sg, sb)
+                       small, dr, dg, db, sr, sg, sb)
     for x in range(count):
         r, gg, b = combine(material, dr[x], dg[x], db[x], sr[x], sg[x], sb[x])
         r_out[x] = r
@@ -326,7 +332,7 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _add_light(i, lights, nx, ny, nz, lx, ly, lz, vx, vy, vz, nv, n, m, power,
+def _add_light(i, lights, nx, ny, nz, lx, ly, lz, vx, vy, vz, nv, n, m, power, small,
                dr, dg, db, sr, sg, sb):
     """Light i's share of :func:`shade_rows`' sums, over whole rows: d += Ii·(N·L),
     s += Ii·(R·V)^n, with L (unit, or zero where the light has no direction) given per point
@@ -336,7 +342,7 @@ def _add_light(i, lights, nx, ny, nz, lx, ly, lz, vx, vy, vz, nv, n, m, power,
     ib = lights[i, 6]
     for x in range(nx.shape[0]):
         d, s = light_terms(nx[x], ny[x], nz[x], vx[x], vy[x], vz[x], nv[x],
-                           lx[x], ly[x], lz[x], True, n, m, power)
+                           lx[x], ly[x], lz[x], True, n, m, power, small)
         dr[x] += ir * d
         dg[x] += ig * d
         db[x] += ib * d

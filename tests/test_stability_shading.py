@@ -332,23 +332,27 @@ def test_shininess_to_infinity_shrinks_the_highlight_to_nothing():
 
 
 def test_whole_powers_are_float32_products_with_small_values_flushed():
-    """x^k by repeated squaring, both forms (the branching one of single points and the
-    straight-line one of vectorised rows), for every whole k up to MAX_SQUARING_EXPONENT and x
-    from 1 down to the smallest float32, many of them around the values below which x is taken
-    as 0 before squaring: the same value as float32 products of the squarings with every
-    partial product at or below 1e-18 flushed to 0 (numpy, step by step), and within k·2^-22
-    of float64's x^k wherever that is above 1e-16."""
+    """x^k by repeated squaring as the model forms it — x below flush_below(k) taken as 0
+    first, then either form (the branching one of single points, the straight-line one of
+    vectorised rows) — for every whole k up to MAX_SQUARING_EXPONENT and x from 1 down to the
+    smallest float32, many of them around flush_below's values: the same value as float32
+    products of the squarings with every partial product at or below 1e-18 flushed to 0 (numpy,
+    step by step, without taking x as 0 first), within k·2^-22 of float64's x^k wherever that
+    is above 1e-16, and with no subnormal partial product on the way."""
     from numba import njit
 
     from rasterkern import reflection
 
     @njit
     def powers(x, k, branching, straight):
+        small = reflection.flush_below(k)
         for i in range(x.shape[0]):
-            branching[i] = reflection.whole_power(x[i], k)
-            straight[i] = reflection.whole_power_selects(x[i], k)
+            xi = x[i] if x[i] >= small else np.float32(0.0)
+            branching[i] = reflection.whole_power(xi, k)
+            straight[i] = reflection.whole_power_selects(xi, k)
 
     flush = np.float32(1e-18)
+    tiny = np.finfo(np.float32).tiny
     rng = np.random.default_rng(3)
     x = [np.float32(10.0) ** rng.uniform(-45.0, 0.0, 6000).astype(np.float32),
          rng.uniform(0.0, 1.0, 2000).astype(np.float32),
@@ -371,6 +375,17 @@ def test_whole_powers_are_float32_products_with_small_values_flushed():
             powers(x, k, branching, straight)
             assert np.array_equal(branching, expected), k
             assert np.array_equal(straight, expected), k
+            # the partial products of what the model squares: none subnormal
+            base = np.where(x >= reflection.flush_below(k), x, 0).astype(np.float32)
+            part = np.ones_like(x)
+            for bit in range(8):
+                if (k >> bit) & 1:
+                    part = part * base
+                    assert not np.any((part > 0) & (part < tiny)), k
+                    part[part <= flush] = 0.0
+                if k >> (bit + 1):
+                    base = base * base
+                    assert not np.any((base > 0) & (base < tiny)), k
             exact = x.astype(np.float64) ** k
             big = exact > 1e-16
             assert np.all(np.abs(expected[big] - exact[big]) <= max(k, 1) * 2.0 ** -22 * exact[big]), k
