@@ -123,25 +123,6 @@ def _centre_box(x0, y0, x1, y1, x2, y2, width, height):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _edge_plots(xa, ya, xb, yb, width, height):
-    """Whether the wireframe's line rule (:func:`rasterkern.raster.draw_edges`) steps through
-    any pixel centre of the image along the edge: a steep one through a row centre in
-    [min y, max y), a shallow one through a column centre in [min x, max x) — the same
-    arithmetic as the line's own loop bounds."""
-    dx = xb - xa
-    dy = yb - ya
-    if abs(dy) >= abs(dx):
-        if dy == 0.0:
-            return False
-        lo = max(_ceil_int(min(ya, yb) - 0.5), 0)
-        hi = min(_ceil_int(max(ya, yb) - 0.5), height)
-    else:
-        lo = max(_ceil_int(min(xa, xb) - 0.5), 0)
-        hi = min(_ceil_int(max(xa, xb) - 0.5), width)
-    return lo < hi
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def inverse_slope(xa, ya, xb, yb):
     """dx/dy of the edge from its upper end (xa, ya) to (xb, yb); 0 for a horizontal edge
     (which no scanline centre ever uses). Computed from the endpoints alone, so the two
@@ -243,8 +224,7 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
         width, height: image size.  guard: guard band (Gx, Gy).  cull: drop back faces.
         drop_uncovering: drop unclipped faces that hold no pixel centre (small ones by
             :func:`may_cover`); False for a wireframe, whose lines such faces still draw: then
-            a face whose box holds no row or no column of pixel centres is kept when one of
-            its edges steps through a pixel centre (:func:`_edge_plots`).
+            a face is kept when its box holds a row or a column of pixel centres.
     Output:
         counts: (F,) int32.
     """
@@ -293,12 +273,10 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
             keep = c0 < c1 and r0 < r1 and (
                 not small or may_cover(x0, y0, x1, y1, x2, y2, area2, c0, c1, r0, r1))
         else:
-            # a sliver between two rows of pixel centres (or two columns) covers no pixel,
-            # but its edges may still plot some (see _edge_plots)
-            keep = (c0 < c1 and r0 < r1) or (
-                (c0 < c1 or r0 < r1) and (_edge_plots(x0, y0, x1, y1, width, height)
-                                          or _edge_plots(x1, y1, x2, y2, width, height)
-                                          or _edge_plots(x2, y2, x0, y0, width, height)))
+            # a wireframe's steep edges plot pixels at the row centres they span, its shallow
+            # ones at the column centres: a sliver between two rows of pixel centres (or two
+            # columns) covers no pixel, but its edges may still plot some
+            keep = c0 < c1 or r0 < r1
         counts[f] = np.int32(1) if keep else np.int32(0)
 
 
