@@ -181,13 +181,29 @@ def _cos_bracket(c0, s0, cs, ss, ok):
     return (lo if ok else -1.0), (hi if ok else 1.0)
 
 
+@njit(cache=True, error_model="numpy")
+def _small_base(k, use_pow):
+    """The x below which :func:`_power` takes x as 0 (0 for pow): there x^(2^t), t the top bit
+    of k and a factor of x^k, is below 1e-150, far below anything a float32 kernel shows (they
+    flush x^k below 1e-18 to 0), and at or above it no partial product of the squarings is
+    below 1e-300: none is subnormal (a float64 below 2.2e-308), which would cost a slow path
+    on every vector instruction that made one (x^1024 of x = 0.49 is 1e-317)."""
+    if use_pow or k <= 0:
+        return 0.0
+    top = 0
+    while (k >> (top + 1)) != 0:
+        top += 1
+    return 1e-150 ** (0.5 ** top)
+
+
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _power(x, n, k, use_pow):
+def _power(x, n, k, use_pow, small):
     """max(x, 0)^n with 0^0 = 1, as the model has it (x clamped to 1): ``x ** n`` when
     ``use_pow``, else by repeated squaring with k = n as a whole number up to
     MAX_SQUARING_EXPONENT (float64: relative rounding ~2·n·1e-16, far below the float32
-    kernels'). Straight-line, so a loop of it vectorises."""
-    xc = min(x, 1.0) if x > 0.0 else 0.0
+    kernels'), an x below ``small`` (:func:`_small_base`) taken as 0. Straight-line, so a loop
+    of it vectorises."""
+    xc = min(x, 1.0) if x >= small else 0.0
     if use_pow:
         p = xc ** n
     else:
@@ -318,11 +334,12 @@ def _classify_block_matte(s, k, lights, material, view, tau, choice):
 def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
     """The choice for the k faces gathered in the columns of ``s`` (see classify_faces);
     ``glossy``: the material has a specular term, ``use_pow``: n is not a whole number up to
-    128 (constants in each caller)."""
+    MAX_SQUARING_EXPONENT (constants in each caller)."""
     kd = np.float64(material[1])
     ks = np.float64(material[2])
     n_exp = np.float64(material[3])
     n_whole = np.int64(max(np.float64(material[13]), 0.0))
+    small = _small_base(n_whole, use_pow)
     kdc_r = kd * np.float64(material[4])
     kdc_g = kd * np.float64(material[5])
     kdc_b = kd * np.float64(material[6])
@@ -344,7 +361,7 @@ def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
         _block_light(s, k, i == 0, point, np.float64(lights[i, 1]), np.float64(lights[i, 2]),
                      np.float64(lights[i, 3]), dlx, dly, dlz, np.float64(lights[i, 4]),
                      np.float64(lights[i, 5]), np.float64(lights[i, 6]), glossy, n_exp,
-                     n_whole, use_pow, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b)
+                     n_whole, use_pow, small, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b)
     if lights.shape[0] == 0:
         for j in range(k):
             for c in range(16):
@@ -498,7 +515,7 @@ def _add_to(s, row, j, first, value):
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _block_light(s, k, first, point, px, py, pz, dlx, dly, dlz, ir, ig, ib, glossy, n_exp,
-                 n_whole, use_pow, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b):
+                 n_whole, use_pow, small, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b):
     """One light's terms of the bound for the block's k faces, added to the sums in
     s[_S_ACC:] (set, for the ``first`` light). ``point``: a point light at (px, py, pz); else
     directional, towards the unit (dlx, dly, dlz). ir, ig, ib: its intensity."""
@@ -567,12 +584,12 @@ def _block_light(s, k, first, point, px, py, pz, dlx, dly, dlz, ir, ig, ib, glos
             c_sp, s_sp, ok_sp = _add_angles(s[_S_C_NE * _B + j], s[_S_S_NE * _B + j], cos_l, sin_l)
             rv_lo, rv_hi = _cos_bracket(c_rv, s_rv, c_sp, s_sp,
                                         ok_sp and s[_S_OK_NE * _B + j] != 0.0)
-            p_hi = _power(rv_hi, n_exp, n_whole, use_pow)
-            p_lo = _power(rv_lo, n_exp, n_whole, use_pow)
+            p_hi = _power(rv_hi, n_exp, n_whole, use_pow, small)
+            p_lo = _power(rv_lo, n_exp, n_whole, use_pow, small)
             s_hi = p_hi if nl_hi > 0.0 else 0.0
             s_lo = p_lo if (nl_hi > 0.0 and lit_everywhere) else 0.0
             rfv = 2.0 * d_f * (fx * vx + fy * vy + fz * vz) - (lx * vx + ly * vy + lz * vz)
-            p_f = _power(rfv, n_exp, n_whole, use_pow)
+            p_f = _power(rfv, n_exp, n_whole, use_pow, small)
             fs_hi = p_f if d_f > 0.0 else 0.0
             fs_lo = fs_hi if d_f > _LIT else 0.0
         fd_lo = d_f if d_f > _LIT else 0.0

@@ -21,7 +21,7 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
   the light (L = −direction of travel); r, g, b its intensity Ii.
 * ``material``: (22,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m, p0..p7]`` where
   A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
-  MAX_SQUARING_EXPONENT = 128 (then x^n is computed by repeated squaring, a few multiplies
+  MAX_SQUARING_EXPONENT = 1024 (then x^n is computed by repeated squaring, a few multiplies
   instead of a pow call; its float32 rounding is of the same order as pow's, see
   :func:`whole_power`) and −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
 * ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
@@ -41,8 +41,8 @@ POINT = 0
 DIRECTIONAL = 1
 # Whole shininess values up to this form x^n by repeated squaring (see whole_power): a few
 # multiplies, and in straight-line form code that vectorises across pixels (a pow call does not).
-MAX_SQUARING_EXPONENT = 128
-_SQUARING_BITS = 8  # 2**8 > MAX_SQUARING_EXPONENT
+MAX_SQUARING_EXPONENT = 1024
+_SQUARING_BITS = 11  # 2**11 > MAX_SQUARING_EXPONENT
 # Partial products of the squaring below this are flushed to zero (see whole_power): a
 # product of two values above it stays a normal float32 (1e-36 > 1.2e-38).
 _FLUSH = np.float32(1e-18)
@@ -100,7 +100,7 @@ SELECTS = 2    # the same products in straight-line code, for loops that vectori
 MATTE = 3      # no specular term at all (ks·S is zero: the term adds exactly nothing)
 
 
-_FB0, _FB1, _FB2, _FB3, _FB4, _FB5, _FB6, _FB7 = (np.float32(v) for v in _FLUSH_BELOW)
+_FB0, _FB1, _FB2, _FB3, _FB4, _FB5, _FB6, _FB7, _FB8, _FB9, _FB10 = (np.float32(v) for v in _FLUSH_BELOW)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -108,7 +108,8 @@ def flush_below(k):
     """_FLUSH_BELOW[top bit of k] for 0 <= k <= MAX_SQUARING_EXPONENT (k = 0 as k = 1): an x
     below it may be taken as 0 before x^k is formed by :func:`whole_power` (or its straight-line
     form), which then gives the same value without a subnormal partial product."""
-    return (_FB7 if k >= 128 else _FB6 if k >= 64 else _FB5 if k >= 32 else _FB4 if k >= 16
+    return (_FB10 if k >= 1024 else _FB9 if k >= 512 else _FB8 if k >= 256 else
+            _FB7 if k >= 128 else _FB6 if k >= 64 else _FB5 if k >= 32 else _FB4 if k >= 16
             else _FB3 if k >= 8 else _FB2 if k >= 4 else _FB1 if k >= 2 else _FB0)
 
 

@@ -334,11 +334,11 @@ def test_shininess_to_infinity_shrinks_the_highlight_to_nothing():
 def test_whole_powers_are_float32_products_with_small_values_flushed():
     """x^k by repeated squaring as the model forms it — x below flush_below(k) taken as 0
     first, then either form (the branching one of single points, the straight-line one of
-    vectorised rows) — for every whole k up to MAX_SQUARING_EXPONENT and x from 1 down to the
-    smallest float32, many of them around flush_below's values: the same value as float32
-    products of the squarings with every partial product at or below 1e-18 flushed to 0 (numpy,
-    step by step, without taking x as 0 first), within k·2^-22 of float64's x^k wherever that
-    is above 1e-16, and with no subnormal partial product on the way."""
+    vectorised rows) — for every whole k up to 129 and others up to MAX_SQUARING_EXPONENT,
+    x from 1 down to the smallest float32, many of them around flush_below's values: the same
+    value as float32 products of the squarings with every partial product at or below 1e-18
+    flushed to 0 (numpy, step by step, without taking x as 0 first), within k·2^-22 of
+    float64's x^k wherever that is above 1e-16, and with no subnormal partial product."""
     from numba import njit
 
     from rasterkern import reflection
@@ -363,10 +363,11 @@ def test_whole_powers_are_float32_products_with_small_values_flushed():
     branching = np.empty_like(x)
     straight = np.empty_like(x)
     with np.errstate(under="ignore"):
-        for k in range(reflection.MAX_SQUARING_EXPONENT + 1):
+        top = reflection.MAX_SQUARING_EXPONENT
+        for k in [*range(130), *range(131, top, 37), top // 2 - 1, top // 2, top - 1, top]:
             expected = np.ones_like(x)
             base = x.copy()
-            for bit in range(8):
+            for bit in range(reflection._SQUARING_BITS):
                 if (k >> bit) & 1:
                     expected = expected * base
                     expected[expected <= flush] = 0.0
@@ -378,7 +379,7 @@ def test_whole_powers_are_float32_products_with_small_values_flushed():
             # the partial products of what the model squares: none subnormal
             base = np.where(x >= reflection.flush_below(k), x, 0).astype(np.float32)
             part = np.ones_like(x)
-            for bit in range(8):
+            for bit in range(reflection._SQUARING_BITS):
                 if (k >> bit) & 1:
                     part = part * base
                     assert not np.any((part > 0) & (part < tiny)), k
