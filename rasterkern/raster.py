@@ -40,7 +40,7 @@ from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # (rasterkern.shader_kernels), which call pixel_shader once per pixel.
 ROW_SHADING = True  # SHADER-ROWS
 from .triangle_setup import (AUTO, FLAT, GOURAUD, MODE_SHIFT, NORMALS_AGREE, PHONG, WIREFRAME,
-                             _ceil_int, edge_corners, edge_slopes, row_span)
+                             _ceil_int, edge_corners, edge_slopes, plane_origin, row_span)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -195,6 +195,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         y1 = tri_xy[t, 3]
         x2 = tri_xy[t, 4]
         y2 = tri_xy[t, 5]
+        ox, oy = plane_origin(x0, y0, width, height)
         s02, s01, s12, long_left = edge_slopes(x0, y0, x1, y1, x2, y2)
         fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
         # the face normal stands in for a Phong pixel's normal that has no direction (setup
@@ -215,8 +216,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                 dirty[row, 1] = xe
             # (the pixel loops count with an unsigned x, 0 <= xs < xe here: a signed index is
             # checked for a negative value at every access, see rasterkern.parallel.share)
-            ddx = np.float32(xs + 0.5 - x0)
-            ddy = np.float32(yc - y0)
+            ddx = np.float32(xs + 0.5 - ox)
+            ddy = np.float32(yc - oy)
             # the buffers are indexed [row, x], not through views of the row: a view made per
             # span (a few pixels) costs reference counting that outweighs the span's pixels
             key = tri_planes[t, 0, 0] + tri_planes[t, 0, 1] * ddx + tri_planes[t, 0, 2] * ddy
@@ -502,6 +503,7 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
         flags = tri_flags[t]
         planes = tri_planes[t]
         fid = np.int32(tri_face[t] + face_offset)
+        ox, oy = plane_origin(tri_xy[t, 0], tri_xy[t, 1], width, height)
         for e in range(3):
             bit, ia, ib = edge_corners(e)
             if (flags & bit) == 0:
@@ -510,7 +512,7 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
             ya = tri_xy[t, 2 * ia + 1]
             xb = tri_xy[t, 2 * ib]
             yb = tri_xy[t, 2 * ib + 1]
-            _draw_line(xa, ya, xb, yb, tri_xy[t, 0], tri_xy[t, 1], planes, fid,
+            _draw_line(xa, ya, xb, yb, ox, oy, planes, fid,
                        band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id,
                        dirty)
 
@@ -523,7 +525,7 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
 # made the wireframe 40 % slower). Only for helpers that allocate nothing (bench/NOTES.md,
 # "Compile time: helpers inlined by LLVM").
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol,
+def _draw_line(xa, ya, xb, yb, ox, oy, planes, fid, band_lo, band_hi, width, tol,
                color, zbuf, face_id, dirty):
     dx = xb - xa
     dy = yb - ya
@@ -544,7 +546,7 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             col = int(math.floor(x))
             if col < 0 or col >= width:
                 continue
-            _plot(np.uint64(row), np.uint64(col), x0, y0, planes, fid, r, g, b, tol, color, zbuf,
+            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, fid, r, g, b, tol, color, zbuf,
                   face_id, dirty)
     else:
         if xa > xb:
@@ -559,16 +561,16 @@ def _draw_line(xa, ya, xb, yb, x0, y0, planes, fid, band_lo, band_hi, width, tol
             row = int(math.floor(y))
             if row < band_lo or row >= band_hi:
                 continue
-            _plot(np.uint64(row), np.uint64(col), x0, y0, planes, fid, r, g, b, tol, color, zbuf,
+            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, fid, r, g, b, tol, color, zbuf,
                   face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _plot(row, col, x0, y0, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
-    # the depth of the triangle's plane at the pixel centre: the same value its own surface
-    # wrote there, so a visible edge passes however steeply the surface recedes
-    key = (planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - x0)
-           + planes[0, 2] * np.float32(row + 0.5 - y0))
+def _plot(row, col, ox, oy, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
+    # the depth of the triangle's plane (origin ox, oy) at the pixel centre: the same value its
+    # own surface wrote there, so a visible edge passes however steeply the surface recedes
+    key = (planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - ox)
+           + planes[0, 2] * np.float32(row + 0.5 - oy))
     if key + tol * abs(key) >= zbuf[row, col]:
         color[row, col, 0] = r
         color[row, col, 1] = g

@@ -10,9 +10,12 @@ A prefix sum of these counts gives each face its slots, so the output keeps subm
 
 Pass 2 (:func:`setup_triangles`) fills the slots. For each screen triangle it stores its corners
 sorted top to bottom, the rows it covers, which of its edges are edges of the mesh (for the
-wireframe), its face normal, and one *plane* per interpolated quantity: the value at the top
-corner and its screen-space gradients d/dx and d/dy. The raster kernels seed each span from the
-plane and then step by d/dx pixel by pixel (the incremental form Ps := Ps + Δp).
+wireframe), its face normal, and one *plane* per interpolated quantity: the value at the
+plane's origin and its screen-space gradients d/dx and d/dy. The raster kernels seed each span
+from the plane and then step by d/dx pixel by pixel (the incremental form Ps := Ps + Δp). The
+origin is the top corner, moved into the image rectangle [0, W] × [0, H] if it lies outside
+(a clipped or guard-band corner can be thousands of pixels away: seeded from there, a span's
+value would be the difference of terms that large, with their float32 rounding).
 
 Interpolated quantities (slot: meaning):
     0: depth key — 1/w for a perspective camera (larger is nearer), −z_ndc for orthographic;
@@ -120,6 +123,14 @@ def _centre_box(x0, y0, x1, y1, x2, y2, width, height):
     r0 = max(_ceil_int(ymin - 0.5), 0)
     r1 = min(_ceil_int(ymax - 0.5), height)
     return c0, c1, r0, r1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def plane_origin(x0, y0, width, height):
+    """Where a triangle's planes are given their value: its top corner (x0, y0), or the
+    nearest point of the image rectangle [0, W] × [0, H] to it (see the module doc); found
+    again from the corner by the raster kernels, the same float64 arithmetic."""
+    return min(max(x0, 0.0), np.float64(width)), min(max(y0, 0.0), np.float64(height))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -505,8 +516,8 @@ def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world
                         (xa, ya, clip[a, 2], clip[a, 3], 1.0, 0.0, 0.0),
                         (xb, yb, clip[b, 2], clip[b, 3], 0.0, 1.0, 0.0),
                         (xc, yc, clip[c, 2], clip[c, 3], 0.0, 0.0, 1.0),
-                        EDGE01 | EDGE12 | EDGE20, facing, fnx, fny, fnz, fr, fg, fb, height,
-                        ortho, perspective_interp, world, normals, intensity_front,
+                        EDGE01 | EDGE12 | EDGE20, facing, fnx, fny, fnz, fr, fg, fb,
+                        (width, height), ortho, perspective_interp, world, normals, intensity_front,
                         intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                         tri_planes)
         return row_shaded
@@ -610,7 +621,7 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
                         (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
                         (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),
                         (sx[i2], sy[i2], poly[i2, 2], poly[i2, 3], bary[i2, 0], bary[i2, 1], bary[i2, 2]),
-                        edges, facing, fnx, fny, fnz, fr, fg, fb, height, ortho,
+                        edges, facing, fnx, fny, fnz, fr, fg, fb, (width, height), ortho,
                         perspective_interp, world, normals, intensity_front, intensity_back,
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
@@ -641,9 +652,11 @@ def _sorted_edge_bits(edges, o0, o1, o2):
 # copied into setup's parallel loop took setup ~7 s more to compile.
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fnz, fr, fg, fb,
-                    height, ortho, perspective_interp, world, normals, intensity_front,
+                    size, ortho, perspective_interp, world, normals, intensity_front,
                     intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-    """Write screen triangle ``t``; corners c0..c2 are (sx, sy, z_clip, w, wa, wb, wc)."""
+    """Write screen triangle ``t``; corners c0..c2 are (sx, sy, z_clip, w, wa, wb, wc), size
+    the image's (width, height)."""
+    width, height = size
     sign = -1.0 if facing < 0 else 1.0
     tri_face[t] = f
     if mode == PHONG:  # (the raster reads it for Phong pixels only)
@@ -675,6 +688,7 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     tri_xy[t, 3] = y1
     tri_xy[t, 4] = x2
     tri_xy[t, 5] = y2
+    ox, oy = plane_origin(x0, y0, width, height)
     area2 = (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
     if facing == 0 or area2 == 0.0 or not math.isfinite(area2):
         tri_rows[t, 0] = 0
@@ -702,7 +716,7 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     l12 = ex12 * ex12 + ey12 * ey12
     lmax = max(l01, max(l02, l12))
     sliver = lmax > _SLIVER_ASPECT * abs(area2)
-    geom = (sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area)
+    geom = (sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area, ox - x0, oy - y0)
     perspective_q = perspective_interp and not ortho
     q0 = 1.0 / c0[3] if perspective_q else 1.0
     q1 = 1.0 / c1[3] if perspective_q else 1.0
@@ -782,11 +796,12 @@ def _attribute_plane(pl, s, c0, c1, c2, ea, eb, ec, q0, q1, q2, geom):
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
 def _plane(pl, s, v0, v1, v2, geom):
-    """Write plane slot ``s`` of the values v0, v1, v2 at the sorted corners: [value at corner
-    0, d/dx, d/dy] (a sliver's along its longest edge only, see _SLIVER_ASPECT). Returns
+    """Write plane slot ``s`` of the values v0, v1, v2 at the sorted corners: [value at the
+    origin (corner 0 moved by geom's last two entries), d/dx, d/dy] (a sliver's along its
+    longest edge only, see _SLIVER_ASPECT), all float64 until stored. Returns
     whether |value| + |d/dx| + |d/dy| is at most _MAX_PLANE (False for NaN too): a triangle
     with any plane out of range is dropped."""
-    sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area = geom
+    sliver, lmax, l01, l02, dx1, dy1, dx2, dy2, ex12, ey12, inv_area, mx, my = geom
     if sliver:
         if lmax == l02:
             dv = (v2 - v0) / lmax
@@ -809,6 +824,8 @@ def _plane(pl, s, v0, v1, v2, geom):
         p0 = v0
         gx = (d1 * dy2 - d2 * dy1) * inv_area
         gy = (d2 * dx1 - d1 * dx2) * inv_area
+    if mx != 0.0 or my != 0.0:
+        p0 = p0 + gx * mx + gy * my
     pl[s, 0] = p0
     pl[s, 1] = gx
     pl[s, 2] = gy

@@ -114,6 +114,30 @@ def test_random_triangles_around_the_eye():
                                     depth_rtol=AROUND_EYE_DEPTH_RTOL, color_tol=AROUND_EYE_COLOR_TOL)
 
 
+def test_planes_of_a_triangle_cut_by_the_near_plane_start_inside_the_image():
+    """A triangle with a corner behind the eye is cut at the near plane, where its depth key
+    1/w is 1/near, and the cut's corner can project hundreds of pixels outside the image. A
+    plane seeded there gave each pixel's key as the difference of terms that large: depth off
+    by 5.6e-6 relative (found by test_hypothesis_small_meshes), where a triangle whose planes
+    start inside the image keeps within the reference tolerance. 48 such triangles, every
+    corner behind the eye in a different direction, in flat, Gouraud and Phong: all within
+    DEPTH_RTOL of the reference (15 of them were not)."""
+    checked = 0
+    for eye_z in (0.3, 0.5, 0.7, 1.0):
+        for behind in ((0.0, 1.0, 1.5), (0.5, -1.0, 1.2), (-1.0, 0.5, 1.4), (1.0, 1.0, 1.1)):
+            v = np.array([(0.0, 0.0, 0.0), behind, (-1.0, 0.0, -1.0)])
+            mesh = rk.Mesh(v, np.array([[0, 1, 2]]),
+                           normals=np.array([(0.0, 0.0, 1.0), (0.3, 0.0, 1.0), (0.0, 0.4, 1.0)]))
+            cam = rk.Camera(fov_y=60.0, eye=(0.2, 0.1, eye_z), target=(0.0, 0.0, -1.0),
+                            up=(0.0, 1.0, 0.0), width=48, height=40, near=0.1, far=10.0)
+            for mode in ("flat", "gouraud", "phong"):
+                a = check_against_reference([rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)], cam,
+                                            lights(), DEFAULT_AMBIENT, cull_backfaces=False,
+                                            min_pixels=0, what=f"cut {eye_z} {behind} {mode}")
+                checked += a.compared
+    assert checked > 5000
+
+
 # ------------------------------------------------------------------------- nothing to draw
 def _assert_empty(frame, what):
     assert not frame.mask.any(), f"{what}: {frame.mask.sum()} pixels drawn"

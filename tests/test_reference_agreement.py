@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import ndimage
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 import rasterkern as rk
 from rasterkern import primitives
@@ -102,6 +102,10 @@ _coord = st.floats(-1.5, 1.5, allow_nan=False, allow_infinity=False, width=32)
        normal_seed=st.integers(0, 2**16), mode=st.sampled_from(MODES),
        interpolation=st.sampled_from(INTERPOLATIONS), ortho=st.booleans(),
        eye_z=st.floats(0.3, 4.0))
+# found here: a triangle cut by the near plane, its planes seeded at the cut's corner far
+# outside the image (depth off by 5.6e-6 relative; test_near_plane.py has the fix's own test)
+@example(corners=[(0.0, 0.0, 0.0)] * 4 + [(0.0, 1.0, 1.5), (-1.0, 0.0, -1.0)], normal_seed=0,
+         mode="flat", interpolation="perspective", ortho=False, eye_z=0.5)
 def test_hypothesis_small_meshes(corners, normal_seed, mode, interpolation, ortho, eye_z):
     """A few arbitrary triangles, including ones crossing the near plane or behind the eye
     (the camera sits at z = eye_z inside the coordinate box), degenerate and sliver ones."""
