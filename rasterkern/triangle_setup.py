@@ -4,7 +4,9 @@ step through — both passes parallel over the faces.
 Pass 1 (:func:`count_triangles`) decides, per face, how many screen triangles it becomes: 0 if it
 is outside the view volume, back-facing (with culling on), of zero area or too small to cover a
 pixel centre (for a triangle whose bounding box holds at most 2 × 2 pixel centres: none of them
-inside it, :func:`may_cover`); 1 if it needs no clipping; the size of its clipped fan otherwise.
+inside it, :func:`may_cover`; a wireframe keeps a face whose box holds a row or a column of
+pixel centres, whose edges may still draw); 1 if it needs no clipping; the size of its clipped
+fan otherwise.
 A prefix sum of these counts gives each face its slots, so the output keeps submission order
 (which the depth test's tie rule relies on) whatever the number of threads.
 
