@@ -6,9 +6,8 @@ is outside the view volume, back-facing (with culling on), of zero area or too s
 pixel centre (for a triangle whose bounding box holds at most 2 × 2 pixel centres: none of them
 inside it, :func:`may_cover`; a wireframe keeps a face whose box holds a row or a column of
 pixel centres, whose edges may still draw); 1 if it needs no clipping; the size of its clipped
-fan otherwise.
-A prefix sum of these counts gives each face its slots, so the output keeps submission order
-(which the depth test's tie rule relies on) whatever the number of threads.
+fan otherwise. A prefix sum of these counts gives each face its slots, so the output keeps
+submission order (which the depth test's tie rule relies on) whatever the number of threads.
 
 Pass 2 (:func:`setup_triangles`) fills the slots. For each screen triangle it stores its corners
 sorted top to bottom, the rows it covers, which of its edges are edges of the mesh (for the
