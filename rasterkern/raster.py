@@ -47,6 +47,11 @@ _ONE = np.float32(1.0)
 # An interpolated normal shorter than this (squared) has no direction: the face normal is used.
 _MIN_NORMAL2 = np.float32(1e-12)
 # What the frame's first raster call clears before drawing a band (see fill_triangles).
+# An auto row's Phong pixels are gathered before the row shading when fewer than this share
+# (_NUM / _DEN) of its stored span still shows them; else the whole span is shaded in place.
+_GATHER_BELOW_NUM = 3
+_GATHER_BELOW_DEN = 4
+
 NO_CLEAR = 0
 CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
 CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
@@ -384,7 +389,17 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
         frow = face_id[row]
         crow = color[row]
         if ROW_SHADING:
+            gather = False
             if compact:
+                # how many of the row's stored columns still show their G-buffer face: where
+                # most do (a row of Phong triangles), shading the whole stored span in place
+                # is cheaper than gathering them first
+                k = 0
+                for x in range(np.uint64(lo), np.uint64(hi)):
+                    fid = gf[x]
+                    k += 1 if (fid >= 0) & (fid == frow[x]) else 0
+                gather = k * _GATHER_BELOW_DEN < (hi - lo) * _GATHER_BELOW_NUM
+            if gather:
                 # move the pixels still showing their G-buffer face to the front of the row,
                 # lo .. lo + k - 1 (gface there keeps each one's column: those entries were
                 # read already), so that only those are shaded
@@ -422,7 +437,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
             out = rowwork[10:13]
             shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
-            if compact:
+            if gather:
                 for d in range(lo, end):
                     x = gf[d]
                     gf[d] = -1
