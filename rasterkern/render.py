@@ -343,6 +343,14 @@ class Renderer:
                                "phong": int(chosen[auto.CHOSE_PHONG]), "tau": float(tau)}
                 if show_choice:
                     choices.append(face_choice.copy())
+                # every drawn face given one algorithm: that algorithm's own kernels draw them
+                # (setup and the raster treat a face alike either way, so the image is the same;
+                # auto's mixed rows cost more than a plain frame's)
+                drawn = choice_info["flat"] + choice_info["gouraud"] + choice_info["phong"]
+                for single, chose in ((ts.FLAT, auto.CHOSE_FLAT), (ts.GOURAUD, auto.CHOSE_GOURAUD),
+                                      (ts.PHONG, auto.CHOSE_PHONG)):
+                    if drawn and chosen[chose] == drawn:
+                        mode = single
                 if choice_info["gouraud"]:
                     t_vertex = time.perf_counter()
                     front, back = vertex_intensities()

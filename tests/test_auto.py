@@ -131,6 +131,42 @@ def test_frame_shows_the_classified_choice_and_counts_it():
     assert a["tau"] == TAU
 
 
+def _tilted_quad(degrees):
+    """Two triangles in z = 0 whose vertex normals lean ``degrees`` outwards from +z."""
+    t = np.sin(np.radians(degrees))
+    v = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]])
+    n = np.array([[-t, -t, 1.0], [t, -t, 1.0], [t, t, 1.0], [-t, t, 1.0]])
+    return rk.Mesh(v, np.array([[0, 1, 2], [0, 2, 3]]), normals=n / np.linalg.norm(n, axis=1,
+                                                                                   keepdims=True))
+
+
+@pytest.mark.parametrize("case", ["phong", "flat", "gouraud"])
+def test_one_choice_for_every_face_draws_as_that_algorithm(case):
+    """Where auto gives every drawn face the same algorithm, that algorithm's own kernels draw
+    the object: the frame is the plain algorithm's, bit for bit, and is still counted (and
+    painted by show_choice) as auto's choice."""
+    cam = rk.Camera(eye=(0.3, 0.2, 3.0), width=64, height=48)
+    if case == "gouraud":  # matte, normals leaning 2 degrees: too curved for flat, near-linear
+        sc = scene_of(rk.SceneObject(_tilted_quad(2.0), rk.Material(ka=0.1, kd=0.7, ks=0.0), "auto"),
+                      lights=[rk.DirectionalLight((0.3, -0.2, -1.0), 1.0)], camera=cam)
+        tau = TAU
+    else:  # a coarse glossy sphere: Phong everywhere at the default tau, flat at a huge one
+        sc = scene_of(rk.SceneObject(icosphere_mesh(1), GLOSSY, "auto"), lights=STUDY_LIGHTS,
+                      camera=cam)
+        tau = TAU if case == "phong" else 0.5
+    frame = rk.render(sc, tau=tau)
+    counts = frame.info["auto"]
+    assert counts[case] == frame.info["triangles"] > 0
+    plain = rk.render(sc, shading=case)
+    for key in ("color", "face_id", "depth"):
+        assert np.array_equal(getattr(frame, key), getattr(plain, key)), key
+    painted = rk.render(sc, tau=tau, show_choice=True)
+    m = painted.mask
+    want = CHOICE_COLORS[{"flat": FLAT, "gouraud": GOURAUD, "phong": PHONG}[case]]
+    got = painted.color[m] / painted.color[m].max(axis=1, keepdims=True)
+    np.testing.assert_allclose(got, np.broadcast_to(want / want.max(), got.shape), atol=1e-5)
+
+
 # ------------------------------------------------------------------------------ matte scenes
 def test_matte_scene_within_the_bound_has_no_phong():
     """Matte (ks = 0), finely tessellated sphere on a fine floor, lit from the camera's side (no
