@@ -70,7 +70,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .parallel import KERNEL_OPTIONS, run_parts
+from .parallel import KERNEL_OPTIONS, run_claiming, take_next
 from .reflection import _SQUARING_BITS
 from .triangle_setup import FACE_GROUPS
 
@@ -123,7 +123,7 @@ _S_FACE = 56      # the face index
 CLASSIFY_ROWS = 57
 
 
-# The classifier's faces per block (dealt round-robin to the parts, as setup deals its own): a
+# The classifier's faces per block (claimed by the parts as they go, as setup's are): a
 # block's float64 scratch, CLASSIFY_ROWS x 64 values (29 KiB), stays in L1; at setup's 256 faces
 # (117 KiB) the classifier ran 1.2-1.3x slower.
 CLASSIFY_BLOCK = 64
@@ -233,14 +233,14 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
     Outputs:
         choice: (F,) int8 CHOSE_FLAT / CHOSE_GOURAUD / CHOSE_PHONG (0 for faces not drawn).
 
-    Faces go to the threads in blocks dealt round-robin, as in setup. A block's drawn faces
+    Faces go to the threads in blocks they claim as they go, as in setup. A block's drawn faces
     are gathered into the columns of its group's scratch, and each quantity of the bound is
     then computed for all of them in one loop (per light for the light's terms).
     """
     ks = np.float64(material[2])  # a specular term: ks times a specular colour
     glossy = bool(np.any(ks * np.asarray(material[7:10], np.float64) != 0.0))
-    run_parts(_classify_part_glossy if glossy else _classify_part_matte, faces, counts, world,
-              normals, lights, material, view, tau, scratch, choice)
+    run_claiming(_classify_part_glossy if glossy else _classify_part_matte, faces, counts,
+                 world, normals, lights, material, view, tau, scratch, choice)
 
 
 # Two kernels, one for materials with a specular term and one without, chosen in Python so
@@ -248,18 +248,23 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
 # the vectorised light loop computed the specular terms for a matte material too, as selects
 # (the matte bunny's classifier 0.87x without them, bench/NOTES.md).
 @njit(**KERNEL_OPTIONS)
-def _classify_part_glossy(part, parts, faces, counts, world, normals, lights, material, view,
-                          tau, scratch, choice):
+def _classify_part_glossy(part, parts, next_block, faces, counts, world, normals, lights,
+                          material, view, tau, scratch, choice):
     """:func:`classify_faces` for part ``part`` of ``parts``, a material with a specular term:
-    the face blocks dealt to it round-robin (part p of P takes blocks p, p + P, ..., with
-    scratch copy p; at most FACE_GROUPS parts take blocks)."""
+    the face blocks it claims from ``next_block`` ((1,) int64, 0 on entry;
+    :func:`rasterkern.parallel.take_next`), with scratch copy ``part`` (at most FACE_GROUPS
+    parts take blocks)."""
     nf = faces.shape[0]
     use_pow = np.float64(material[13]) < 0.0
     dealt = min(parts, FACE_GROUPS)
     if part >= dealt:  # (more parts than scratch copies: this one takes no blocks)
         return
     s = scratch[part]
-    for blk in range(part, (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK, dealt):
+    n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
+    while True:
+        blk = take_next(next_block)
+        if blk >= n_blocks:
+            break
         k = _gather_block(blk, faces, counts, world, normals, s, choice)
         if k == 0:
             continue
@@ -270,8 +275,8 @@ def _classify_part_glossy(part, parts, faces, counts, world, normals, lights, ma
 
 
 @njit(**KERNEL_OPTIONS)
-def _classify_part_matte(part, parts, faces, counts, world, normals, lights, material, view,
-                         tau, scratch, choice):
+def _classify_part_matte(part, parts, next_block, faces, counts, world, normals, lights,
+                         material, view, tau, scratch, choice):
     """:func:`classify_faces` for part ``part`` of ``parts``, a material without a specular
     term (see :func:`_classify_part_glossy`)."""
     nf = faces.shape[0]
@@ -279,7 +284,11 @@ def _classify_part_matte(part, parts, faces, counts, world, normals, lights, mat
     if part >= dealt:
         return
     s = scratch[part]
-    for blk in range(part, (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK, dealt):
+    n_blocks = (nf + CLASSIFY_BLOCK - 1) // CLASSIFY_BLOCK
+    while True:
+        blk = take_next(next_block)
+        if blk >= n_blocks:
+            break
         k = _gather_block(blk, faces, counts, world, normals, s, choice)
         if k != 0:
             _classify_block_matte(s, k, lights, material, view, tau, choice)

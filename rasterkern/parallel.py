@@ -128,6 +128,23 @@ def _launch(address, parts, status, args):
     _run_on_threads(address, parts, status, args)
 
 
+@intrinsic
+def take_next(typingctx, counter):
+    """Atomically add 1 to ``counter[0]`` (a C-contiguous int64 array) and return its value
+    before: the next unclaimed piece of work, for parts that claim pieces as they go. Each
+    value is handed out once, to whichever part asks first; what a piece writes must depend on
+    the piece only, never on the part that took it."""
+    if not (isinstance(counter, types.Array) and counter.dtype == types.int64):
+        return None
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        # (monotonic: the counter orders nothing but itself; the pieces share no data)
+        return builder.atomic_rmw("add", data, _I64(1), "monotonic")
+
+    return types.int64(counter), codegen
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def share(part, parts, n):
     """Part ``part`` of ``parts``' contiguous share [lo, hi) of range(n).
@@ -171,6 +188,16 @@ def _address(kernel, args: tuple) -> int:
     return found
 
 
+def _launch_parts(kernel, parts: int, args: tuple) -> np.ndarray:
+    """kernel(p, parts, *args) for p = 0 .. parts − 1 on the threading layer's threads; the
+    parts' statuses ((parts,) int32, 0 where a part returned normally)."""
+    if not _THREADS_READY:
+        _start_threads()
+    status = np.full(parts, -1, np.int32)
+    _launch(_address(kernel, args), np.int64(parts), status, args)
+    return status
+
+
 def run_parts(kernel, *args) -> None:
     """kernel(p, n, *args) for p = 0 .. n − 1 on n = ``numba.get_num_threads()`` threads (one
     part in this thread when n is 1). An exception a part raises is raised here."""
@@ -178,12 +205,28 @@ def run_parts(kernel, *args) -> None:
     if parts == 1:
         kernel(0, 1, *args)
         return
-    if not _THREADS_READY:
-        _start_threads()
-    status = np.full(parts, -1, np.int32)
-    _launch(_address(kernel, args), np.int64(parts), status, args)
+    status = _launch_parts(kernel, parts, args)
     if not status.any():
         return
     for p in np.flatnonzero(status):
         kernel(int(p), parts, *args)  # again, through the dispatcher, to raise its exception
         raise RuntimeError(f"{kernel.__name__} part {p} failed")  # pragma: no cover
+
+
+def run_claiming(kernel, *args) -> None:
+    """:func:`run_parts` for a kernel whose parts claim their pieces of work as they go:
+    kernel(p, n, counter, *args), ``counter`` a fresh (1,) int64 zero that the parts take the
+    next piece from (:func:`take_next`). An exception a part raises is raised here (the whole
+    kernel runs again in this thread to raise it: which part took the failing piece is not
+    known)."""
+    counter = np.zeros(1, np.int64)
+    parts = numba.get_num_threads()
+    if parts == 1:
+        kernel(0, 1, counter, *args)
+        return
+    status = _launch_parts(kernel, parts, (counter,) + args)
+    if not status.any():
+        return
+    counter[0] = 0
+    kernel(0, 1, counter, *args)  # through the dispatcher, to raise the exception
+    raise RuntimeError(f"{kernel.__name__} failed")  # pragma: no cover

@@ -31,7 +31,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .parallel import KERNEL_OPTIONS, run_parts
+from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, take_next
 from .prefetch import prefetch
 from .reflection import shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
@@ -99,23 +99,26 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
     the band's rows are still in cache (the bunny's 1080p frame took 0.93-0.96x the time of a
     second pass over the frame for the lines). A band's lines depend on that band's depth only,
     so the image is the one the two passes draw."""
-    run_parts(_fill_part, mode, write_color, band_height, n_bands, band_start, bins, tri_face,
-              tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset, lights, material,
-              view, camera, background, color, zbuf, face_id, dirty, gbuf, gface, gspan, rowwork,
-              clear, far_key, edge_tolerance)
+    run_claiming(_fill_part, mode, write_color, band_height, n_bands, band_start, bins,
+                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
+                 lights, material, view, camera, background, color, zbuf, face_id, dirty, gbuf,
+                 gface, gspan, rowwork, clear, far_key, edge_tolerance)
 
 
 @njit(**KERNEL_OPTIONS)
-def _fill_part(part, parts, mode, write_color, band_height, n_bands, band_start, bins,
-               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
+def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, band_start,
+               bins, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                lights, material, view, camera, background, color, zbuf, face_id, dirty,
                gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
-    """:func:`fill_triangles` for part ``part`` of ``parts``: bands part, part + parts, ...,
-    with scratch copy ``part``."""
-    # bands dealt round-robin: each thread's bands are spread over the whole image rather than
-    # one contiguous block of it (where an object's pixels are rarely evenly spread), and an
-    # image of a few bands still gives every thread some
-    for bnd in range(part, n_bands, parts):
+    """:func:`fill_triangles` for part ``part`` of ``parts``: the bands it claims from
+    ``next_band`` ((1,) int64, 0 on entry), with scratch copy ``part``."""
+    # each part claims the next band as it finishes one: a band's cost varies with what covers
+    # it (an object's pixels are rarely evenly spread), and a part that started late or was
+    # held up by another process takes fewer; a band's pixels depend on the band alone
+    while True:
+        bnd = take_next(next_band)
+        if bnd >= n_bands:
+            break
         if clear != NO_CLEAR:
             row0 = bnd * band_height
             clear_rows(row0, min(row0 + band_height, zbuf.shape[0]), color, zbuf, face_id,

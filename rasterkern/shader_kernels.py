@@ -241,16 +241,17 @@ class ShaderKernels:
         self.vertex_kernel = vertex_module._shade_part
 
     def fill_triangles(self, *args):
-        return self._call(self.raster_kernel, "fill_triangles", args)
+        from .parallel import run_claiming  # (the raster's parts claim their bands)
+        return self._call(run_claiming, self.raster_kernel, "fill_triangles", args)
 
     def shade_vertices(self, *args):
-        return self._call(self.vertex_kernel, "shade_vertices", args)
-
-    def _call(self, kernel, name, args):
-        from numba.core.errors import NumbaError
         from .parallel import run_parts
+        return self._call(run_parts, self.vertex_kernel, "shade_vertices", args)
+
+    def _call(self, run, kernel, name, args):
+        from numba.core.errors import NumbaError
         try:
-            return run_parts(kernel, *args)
+            return run(kernel, *args)
         except NumbaError as exc:
             raise ShaderError(f"shader {self.name!r} does not compile into rasterkern's "
                               f"{name} kernel: {_numba_reason(exc)}") from None

@@ -37,7 +37,7 @@ from numba import njit
 
 from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
                    outcode)
-from .parallel import KERNEL_OPTIONS, run_parts, share
+from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_next
 from .prefetch import prefetch
 from .reflection import row_scratch, shade, shade_rows, view_vector
 
@@ -74,10 +74,11 @@ _SLIVER_ASPECT = 2.0**18
 # A triangle with a plane value or gradient beyond this is dropped rather than rasterised: the
 # raster's float32 arithmetic could overflow (the validated scene ranges never come close).
 _MAX_PLANE = 1e30
-# Setup hands faces to threads in blocks of FACE_BLOCK, dealt round-robin to the parts (at most
-# FACE_GROUPS of them, one scratch copy each), so each thread's faces are spread over the whole
-# mesh: a plain contiguous split of the faces left one of two threads ~84% of the bunny's work
-# (its front faces cluster in face order). 256 faces a block, not 64: flat's setup 0.81-0.83x on
+# Setup hands faces to threads in blocks of FACE_BLOCK, each part claiming the next block as it
+# finishes one (at most FACE_GROUPS parts, one scratch copy each), so the threads share the
+# work however it is spread over the mesh: a plain contiguous split of the faces left one of
+# two threads ~84% of the bunny's work (its front faces cluster in face order); blocks dealt
+# round-robin balanced that, but not a thread that started late. 256 faces a block, not 64: flat's setup 0.81-0.83x on
 # the bunny (its model evaluated for a block's faces at once) and every mode's faster on the
 # 1.3M sphere (bench/NOTES.md). (The auto classifier deals its own blocks, CLASSIFY_BLOCK.)
 FACE_BLOCK = 256
@@ -359,24 +360,24 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
-    Faces are handed to the threads in interleaved blocks (see :data:`FACE_BLOCK`).
+    Faces are handed to the threads in blocks they claim as they go (see :data:`FACE_BLOCK`).
     """
-    run_parts(_setup_part, mode, face_choice, faces, counts, offsets, clip, screen, codes, world,
-              normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
-              ortho, perspective_interp, lights, material, view, scratch,
-              clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags,
-              tri_normal, tri_planes)
+    run_claiming(_setup_part, mode, face_choice, faces, counts, offsets, clip, screen, codes,
+                 world, normals, intensity_front, intensity_back, face_color, width, height,
+                 guard, cull, ortho, perspective_interp, lights, material, view, scratch,
+                 clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags,
+                 tri_normal, tri_planes)
 
 
 @njit(**KERNEL_OPTIONS)
-def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, screen, codes, world,
-                normals, intensity_front, intensity_back, face_color, width, height, guard, cull,
-                ortho, perspective_interp, lights, material, view, scratch, clip_work,
-                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-    """:func:`setup_triangles` for part ``part`` of ``parts``: the face blocks dealt to it
-    round-robin (part p of P takes blocks p, p + P, ..., with scratch copy p; at most
-    FACE_GROUPS parts take blocks, one scratch copy each). Each face writes its own slots, so
-    which part sets it up changes nothing."""
+def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, offsets, clip, screen,
+                codes, world, normals, intensity_front, intensity_back, face_color, width,
+                height, guard, cull, ortho, perspective_interp, lights, material, view, scratch,
+                clip_work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+    """:func:`setup_triangles` for part ``part`` of ``parts``: the face blocks it claims from
+    ``next_block`` ((1,) int64, 0 on entry; :func:`rasterkern.parallel.take_next`), with
+    scratch copy ``part`` (at most FACE_GROUPS parts take blocks, one scratch copy each). Each
+    face writes its own slots, so which part sets it up changes nothing."""
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     dealt = min(parts, FACE_GROUPS)
@@ -384,7 +385,10 @@ def _setup_part(part, parts, mode, face_choice, faces, counts, offsets, clip, sc
         return
     clip_copy = clip_work[part]
     points, work, colors = row_scratch(scratch[part])
-    for blk in range(part, n_blocks, dealt):
+    while True:
+        blk = take_next(next_block)
+        if blk >= n_blocks:
+            break
         f0 = np.uint64(blk * FACE_BLOCK)
         f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
         k = 0
