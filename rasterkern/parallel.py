@@ -1,11 +1,15 @@
 """Running a kernel on Numba's threads, with the kernel compiled once and outside any parallel loop.
 
 A kernel here is a plain ``@njit(nogil=True, _nrt=False)`` function whose first two arguments
-are ``part`` and ``parts``: part p of n does its share of the work (the band or face groups,
-chunks or range of vertices :func:`share` gives it, or groups dealt round-robin) and uses copy p
-of any per-thread scratch, so which thread runs a part never changes what it writes.
+are ``part`` and ``parts``: part p of n does its share of the work and uses copy p of any
+per-thread scratch, so which thread runs a part never changes what it writes.
 :func:`run_parts` calls parts 0 .. n − 1, n = ``numba.get_num_threads()``, on the threads of
-Numba's threading layer, calling the kernel through its address.
+Numba's threading layer, calling the kernel through its address. A part's share is either
+fixed in advance (the range :func:`share` gives it, or groups dealt round-robin) or claimed
+as it goes: :func:`run_claiming` passes a counter from which each part takes the next band,
+block or chunk when it finishes one (:func:`take_next`), so a part that starts late or is held
+up by another process takes fewer, and the others do not wait for it. Each piece writes what
+depends on it alone.
 
 Why not a ``prange`` loop in each kernel: Numba compiles a parallel loop's body into a function
 of its own and then links and optimises it again at each level of the wrapper that hands it to

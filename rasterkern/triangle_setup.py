@@ -83,6 +83,8 @@ _MAX_PLANE = 1e30
 # 1.3M sphere (bench/NOTES.md). (The auto classifier deals its own blocks, CLASSIFY_BLOCK.)
 FACE_BLOCK = 256
 FACE_GROUPS = 64
+# Pass 1 hands out faces in blocks of this many (claimed by the parts as they go).
+COUNT_BLOCK = 2048
 # How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
 VERTEX_PREFETCH = 8
 _AHEAD = np.uint64(VERTEX_PREFETCH)  # (for the unsigned face counters)
@@ -241,17 +243,30 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
     Output:
         counts: (F,) int32.
     """
-    run_parts(_count_part, faces, clip, screen, codes, width, height, guard, cull,
-              drop_uncovering, clip_scratch(numba.get_num_threads()), counts)
+    run_claiming(_count_part, faces, clip, screen, codes, width, height, guard, cull,
+                 drop_uncovering, clip_scratch(numba.get_num_threads()), counts)
 
 
 @njit(**KERNEL_OPTIONS)
-def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, cull,
+def _count_part(part, parts, next_block, faces, clip, screen, codes, width, height, guard, cull,
                 drop_uncovering, clip_work, counts):
-    """:func:`count_triangles` for part ``part`` of ``parts`` (a range of faces); clip_work:
+    """:func:`count_triangles` for part ``part`` of ``parts``: the blocks of COUNT_BLOCK faces
+    it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
     nf = np.uint64(faces.shape[0])
-    lo, hi = share(part, parts, faces.shape[0])
+    while True:
+        blk = take_next(next_block)
+        lo = blk * COUNT_BLOCK
+        if lo >= faces.shape[0]:
+            break
+        _count_block(lo, min(lo + COUNT_BLOCK, faces.shape[0]), nf, faces, clip, screen, codes,
+                     width, height, guard, cull, drop_uncovering, clip_work[part], counts)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _count_block(lo, hi, nf, faces, clip, screen, codes, width, height, guard, cull,
+                 drop_uncovering, clip_copy, counts):
+    """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`)."""
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         ahead = f + np.uint64(VERTEX_PREFETCH)
         if ahead < nf:
@@ -268,7 +283,7 @@ def _count_part(part, parts, faces, clip, screen, codes, width, height, guard, c
             continue
         if ((oa | ob | oc) & (NEAR | GUARD)) != 0:
             counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard, cull,
-                                       clip_work[part])
+                                       clip_copy)
             continue
         x0 = screen[a, 0]
         y0 = screen[a, 1]
@@ -878,16 +893,20 @@ def bin_count(tri_rows, band_height, n_bands, margin, n_chunks, chunk_counts) ->
     Output:
         chunk_counts: (n_chunks, n_bands) int64, zeroed here.
     """
-    run_parts(_bin_count_part, tri_rows, band_height, n_bands, margin, n_chunks, chunk_counts)
+    run_claiming(_bin_count_part, tri_rows, band_height, n_bands, margin, n_chunks,
+                 chunk_counts)
 
 
 @njit(**KERNEL_OPTIONS)
-def _bin_count_part(part, parts, tri_rows, band_height, n_bands, margin, n_chunks,
+def _bin_count_part(part, parts, next_chunk, tri_rows, band_height, n_bands, margin, n_chunks,
                     chunk_counts):
-    """:func:`bin_count` for the chunks ``share`` gives part ``part`` of ``parts``."""
+    """:func:`bin_count` for the chunks part ``part`` of ``parts`` claims from ``next_chunk``
+    (:func:`rasterkern.parallel.take_next`)."""
     total = tri_rows.shape[0]
-    c_lo, c_hi = share(part, parts, n_chunks)
-    for ch in range(c_lo, c_hi):
+    while True:
+        ch = take_next(next_chunk)
+        if ch >= n_chunks:
+            break
         lo, hi = share(ch, n_chunks, total)
         counts = chunk_counts[ch]
         for bnd in range(n_bands):
@@ -918,17 +937,20 @@ def bin_fill(tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets, bi
     """Write each triangle index into the bins of the bands it touches (as :func:`bin_count`
     counts them). Within a band the indices come out in increasing order — submission order —
     for any thread count."""
-    run_parts(_bin_fill_part, tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets,
-              bins)
+    run_claiming(_bin_fill_part, tri_rows, band_height, n_bands, margin, n_chunks,
+                 chunk_offsets, bins)
 
 
 @njit(**KERNEL_OPTIONS)
-def _bin_fill_part(part, parts, tri_rows, band_height, n_bands, margin, n_chunks, chunk_offsets,
-                   bins):
-    """:func:`bin_fill` for the chunks ``share`` gives part ``part`` of ``parts``."""
+def _bin_fill_part(part, parts, next_chunk, tri_rows, band_height, n_bands, margin, n_chunks,
+                   chunk_offsets, bins):
+    """:func:`bin_fill` for the chunks part ``part`` of ``parts`` claims from ``next_chunk``
+    (:func:`rasterkern.parallel.take_next`)."""
     total = tri_rows.shape[0]
-    c_lo, c_hi = share(part, parts, n_chunks)
-    for ch in range(c_lo, c_hi):
+    while True:
+        ch = take_next(next_chunk)
+        if ch >= n_chunks:
+            break
         lo, hi = share(ch, n_chunks, total)
         offsets = chunk_offsets[ch]
         for t in range(np.uint64(lo), np.uint64(hi)):  # (unsigned, as in bin_count)

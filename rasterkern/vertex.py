@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from .clip import outcode
-from .parallel import KERNEL_OPTIONS, run_parts, share
+from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_next
 from .reflection import row_scratch, shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 # True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
@@ -21,6 +21,9 @@ ROW_SHADING = True  # SHADER-ROWS
 # scratch block each: ``scratch`` is (VERTEX_GROUPS, ROW_SCRATCH_ROWS, VERTEX_BLOCK) float32).
 VERTEX_BLOCK = 256
 VERTEX_GROUPS = 16
+# The vertex transform hands out vertices in blocks of this many (claimed by the parts as they
+# go, see rasterkern.parallel.take_next).
+TRANSFORM_BLOCK = 2048
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -61,15 +64,17 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
             vertices outside the near plane or the guard band (their faces are clipped first).
         code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
     """
-    run_parts(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
-              height, guard, world_out, normal_out, clip_out, screen_out, code_out)
+    run_claiming(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
+                 height, guard, world_out, normal_out, clip_out, screen_out, code_out)
 
 
 @njit(**KERNEL_OPTIONS)
-def _transform_part(part, parts, positions, normals, model, normal_matrix, clip_matrix, width,
-                    height, guard, world_out, normal_out, clip_out, screen_out, code_out):
-    """:func:`transform_vertices` for part ``part`` of ``parts`` (a range of vertices)."""
-    lo, hi = share(part, parts, positions.shape[0])
+def _transform_part(part, parts, next_block, positions, normals, model, normal_matrix,
+                    clip_matrix, width, height, guard, world_out, normal_out, clip_out,
+                    screen_out, code_out):
+    """:func:`transform_vertices` for part ``part`` of ``parts``: the blocks of
+    TRANSFORM_BLOCK vertices it claims from ``next_block``
+    (:func:`rasterkern.parallel.take_next`)."""
     m0, m1, m2 = _row(model, 0), _row(model, 1), _row(model, 2)
     p0, p1, p2, p3 = _row(clip_matrix, 0), _row(clip_matrix, 1), _row(clip_matrix, 2), \
         _row(clip_matrix, 3)
@@ -77,46 +82,52 @@ def _transform_part(part, parts, positions, normals, model, normal_matrix, clip_
     n1 = (normal_matrix[1, 0], normal_matrix[1, 1], normal_matrix[1, 2])
     n2 = (normal_matrix[2, 0], normal_matrix[2, 1], normal_matrix[2, 2])
     band = (guard[0], guard[1])
-    for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
-        x = positions[i, 0]
-        y = positions[i, 1]
-        z = positions[i, 2]
-        wx = _affine_row(m0, x, y, z)
-        wy = _affine_row(m1, x, y, z)
-        wz = _affine_row(m2, x, y, z)
-        world_out[i, 0] = wx
-        world_out[i, 1] = wy
-        world_out[i, 2] = wz
-        cx = _affine_row(p0, wx, wy, wz)
-        cy = _affine_row(p1, wx, wy, wz)
-        cz = _affine_row(p2, wx, wy, wz)
-        cw = _affine_row(p3, wx, wy, wz)
-        clip_out[i, 0] = cx
-        clip_out[i, 1] = cy
-        clip_out[i, 2] = cz
-        clip_out[i, 3] = cw
-        code_out[i] = outcode(cx, cy, cz, cw, band)
-        if cw > 0.0:
-            inv = 1.0 / cw
-            screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
-            screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
-        else:
-            screen_out[i, 0] = 0.0
-            screen_out[i, 1] = 0.0
-        nx = normals[i, 0]
-        ny = normals[i, 1]
-        nz = normals[i, 2]
-        mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
-        my = n1[0] * nx + n1[1] * ny + n1[2] * nz
-        mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
-        length = np.sqrt(mx * mx + my * my + mz * mz)
-        if length > 0.0:
-            mx /= length
-            my /= length
-            mz /= length
-        normal_out[i, 0] = mx
-        normal_out[i, 1] = my
-        normal_out[i, 2] = mz
+    nv = positions.shape[0]
+    while True:
+        lo = take_next(next_block) * TRANSFORM_BLOCK
+        if lo >= nv:
+            break
+        hi = min(lo + TRANSFORM_BLOCK, nv)
+        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
+            x = positions[i, 0]
+            y = positions[i, 1]
+            z = positions[i, 2]
+            wx = _affine_row(m0, x, y, z)
+            wy = _affine_row(m1, x, y, z)
+            wz = _affine_row(m2, x, y, z)
+            world_out[i, 0] = wx
+            world_out[i, 1] = wy
+            world_out[i, 2] = wz
+            cx = _affine_row(p0, wx, wy, wz)
+            cy = _affine_row(p1, wx, wy, wz)
+            cz = _affine_row(p2, wx, wy, wz)
+            cw = _affine_row(p3, wx, wy, wz)
+            clip_out[i, 0] = cx
+            clip_out[i, 1] = cy
+            clip_out[i, 2] = cz
+            clip_out[i, 3] = cw
+            code_out[i] = outcode(cx, cy, cz, cw, band)
+            if cw > 0.0:
+                inv = 1.0 / cw
+                screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
+                screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
+            else:
+                screen_out[i, 0] = 0.0
+                screen_out[i, 1] = 0.0
+            nx = normals[i, 0]
+            ny = normals[i, 1]
+            nz = normals[i, 2]
+            mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
+            my = n1[0] * nx + n1[1] * ny + n1[2] * nz
+            mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
+            length = np.sqrt(mx * mx + my * my + mz * mz)
+            if length > 0.0:
+                mx /= length
+                my /= length
+                mz /= length
+            normal_out[i, 0] = mx
+            normal_out[i, 1] = my
+            normal_out[i, 2] = mz
 
 
 def shade_vertices(world, normals, sign, lights, material, view, camera, scratch,
