@@ -2,8 +2,9 @@
 rasterkern stands against the renderers a user would pick instead — all measured in one run.
 
 For every case (mesh × image size × mode) a :class:`rasterkern.Renderer` is reused frame after
-frame: a few untimed warm-up frames, then ``repeats`` timed ones; the median and the spread
-(quartiles, min, max) are kept, with the per-stage split from ``Frame.info["timings"]`` and the
+frame: a few untimed warm-up frames, then ``repeats`` timed ones, taking turns with llvmpipe's
+frames of the same scene where it is measured; the median and the spread (quartiles, min, max)
+are kept, with the per-stage split from ``Frame.info["timings"]`` and the
 number of covered pixels. From the cases the run derives
 
 * ms per frame and ns per covered pixel for each mode;
@@ -323,25 +324,44 @@ def _no_gc():
 
 
 def time_frames(renderer, scene, *, repeats: int, warmup: int, interpolation: str = "perspective",
-                threads: int | None = None):
+                threads: int | None = None, peer=None):
     """Render ``scene`` ``warmup`` times untimed, then ``repeats`` times timed, reusing
     ``renderer``. Returns (summary of the frame times, per-stage medians in ms with "other" =
     frame time not inside a stage, the last frame — which shares the renderer's buffers). If the
     renderer resolves depth lazily, the summary's ``depth_on_access_ms`` is the time of the
-    first ``frame.depth`` read of the last frame (not part of the frame time)."""
+    first ``frame.depth`` read of the last frame (not part of the frame time).
+
+    ``peer``: a function drawing the same scene with another renderer (e.g. the ``draw`` of
+    :func:`gl_draw_loop`); it is called ``warmup`` times untimed and then once per timed frame,
+    the two taking turns (rasterkern first in even rounds, the peer first in odd ones), so that
+    a stretch of load from other processes slows both alike. Then a fourth value is returned:
+    the peer's times, seconds."""
     kw = {"interpolation": interpolation, "threads": threads}
     frame = None
     for _ in range(max(0, int(warmup))):
         frame = renderer.render(scene, **kw)
+        if peer is not None:
+            peer()
     totals = []
     per_frame = []
+    peer_times = []
+
+    def timed_peer():
+        t0 = time.perf_counter()
+        peer()
+        peer_times.append(time.perf_counter() - t0)
+
     with _no_gc():
-        for _ in range(max(1, int(repeats))):
+        for i in range(max(1, int(repeats))):
+            if peer is not None and i % 2 == 1:
+                timed_peer()
             t0 = time.perf_counter()
             frame = renderer.render(scene, **kw)
             dt = time.perf_counter() - t0
             totals.append(dt)
             per_frame.append(dict(frame.info["timings"]))
+            if peer is not None and i % 2 == 0:
+                timed_peer()
     # the stages the renderer reports, in pipeline order
     keys = [k for k in STAGES if any(k in t for t in per_frame)]
     keys += [k for t in per_frame for k in t if k not in keys]
@@ -353,6 +373,8 @@ def time_frames(renderer, scene, *, repeats: int, warmup: int, interpolation: st
         t0 = time.perf_counter()
         frame.depth
         summary["depth_on_access_ms"] = (time.perf_counter() - t0) * 1e3
+    if peer is not None:
+        return summary, split, frame, peer_times
     return summary, split, frame
 
 
@@ -379,17 +401,16 @@ def _gl_available() -> tuple:
     return gl.available()
 
 
-def _measure_gl(glr, scene, frame, *, mode, interpolation, repeats, warmup) -> dict:
+def _measure_gl(glr, scene, frame, *, mode, interpolation, times) -> dict:
     """llvmpipe on the same scene: PSNR of its image against ``frame`` over the pixels both
-    cover, then its frame time (clear + draw + finish, readback excluded)."""
+    cover, with its frame times ``times`` (seconds; clear + draw + finish, readback excluded,
+    timed in turns with rasterkern's frames by :func:`time_frames`)."""
     kw = _peer_kwargs(scene)
     out = glr.render(**kw, mode=mode, interpolation=interpolation, cull_backfaces=True)
     both = frame.mask & out["mask"]
     covered = int(frame.mask.sum())
     psnr_db = _psnr_over(frame.color, out["color"], both)
     mismatch = int(np.count_nonzero(frame.mask ^ out["mask"]))
-    times = glr.time_render(**kw, mode=mode, interpolation=interpolation, cull_backfaces=True,
-                            repeats=max(1, repeats), warmup=max(1, warmup))
     res = summarize(times)
     res.update({"psnr_db": psnr_db, "psnr_identical": psnr_db is None and bool(np.any(both)),
                 "coverage_mismatch_px": mismatch,
@@ -785,9 +806,19 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
             for name, bm in meshes.items():
                 for mode in config.modes:
                     scene = build_scene(bm, mode, w, h)
-                    summary, split, frame = time_frames(renderer, scene, repeats=config.repeats,
-                                                        warmup=config.warmup,
-                                                        interpolation=config.interpolation)
+                    peer_times = None
+                    if glr is not None and mode in PEER_MODES:
+                        # (rasterkern's and llvmpipe's frames in turns: their ratio does not
+                        # move with the load other processes put on the machine meanwhile)
+                        with gl_draw_loop(glr, scene, mode, config.interpolation) as draw:
+                            summary, split, frame, peer_times = time_frames(
+                                renderer, scene, repeats=config.repeats, warmup=config.warmup,
+                                interpolation=config.interpolation, peer=draw)
+                    else:
+                        summary, split, frame = time_frames(renderer, scene,
+                                                            repeats=config.repeats,
+                                                            warmup=config.warmup,
+                                                            interpolation=config.interpolation)
                     covered = int(frame.mask.sum())
                     case = {"mesh": name, "label": bm.label, "faces": bm.faces,
                             "triangles_drawn": int(frame.info["triangles"]), "size": [w, h],
@@ -797,10 +828,9 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
                             "stages_ms": split}
                     msg = (f"{bm.label:>8} {w}x{h} {mode:<9} {summary['median_ms']:9.2f} ms  "
                            f"{covered:>9,} px")
-                    if glr is not None and mode in PEER_MODES:
+                    if peer_times is not None:
                         peer = _measure_gl(glr, scene, frame, mode=mode,
-                                           interpolation=config.interpolation,
-                                           repeats=config.repeats, warmup=config.warmup)
+                                           interpolation=config.interpolation, times=peer_times)
                         case["llvmpipe"] = peer
                         case["ratio_rk_over_llvmpipe"] = summary["median_ms"] / peer["median_ms"]
                         msg += (f"   llvmpipe {peer['median_ms']:8.2f} ms  "
