@@ -245,8 +245,8 @@ class ShaderKernels:
         return self._call(run_claiming, self.raster_kernel, "fill_triangles", args)
 
     def shade_vertices(self, *args):
-        from .parallel import run_parts
-        return self._call(run_parts, self.vertex_kernel, "shade_vertices", args)
+        from .parallel import run_claiming  # (so do the vertex kernel's)
+        return self._call(run_claiming, self.vertex_kernel, "shade_vertices", args)
 
     def _call(self, run, kernel, name, args):
         from numba.core.errors import NumbaError

@@ -10,15 +10,16 @@ import numpy as np
 from numba import njit
 
 from .clip import outcode
-from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_next
+from .parallel import KERNEL_OPTIONS, run_claiming, take_next
 from .reflection import row_scratch, shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 # True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
 # (vectorised); False in the modules compiled for a user's shader, which call vertex_shader
 # once per vertex (see rasterkern.shader_kernels).
 ROW_SHADING = True  # SHADER-ROWS
-# Vertices per block of the row-shaded path, and the groups the blocks are dealt to (one
-# scratch block each: ``scratch`` is (VERTEX_GROUPS, ROW_SCRATCH_ROWS, VERTEX_BLOCK) float32).
+# Vertices per block of the row-shaded path (claimed by the parts as they go), and the scratch
+# copies, one per part (at most VERTEX_GROUPS parts take blocks: ``scratch`` is
+# (VERTEX_GROUPS, ROW_SCRATCH_ROWS, VERTEX_BLOCK) float32).
 VERTEX_BLOCK = 256
 VERTEX_GROUPS = 16
 # The vertex transform hands out vertices in blocks of this many (claimed by the parts as they
@@ -88,46 +89,46 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
         if lo >= nv:
             break
         hi = min(lo + TRANSFORM_BLOCK, nv)
-        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
-            x = positions[i, 0]
-            y = positions[i, 1]
-            z = positions[i, 2]
-            wx = _affine_row(m0, x, y, z)
-            wy = _affine_row(m1, x, y, z)
-            wz = _affine_row(m2, x, y, z)
-            world_out[i, 0] = wx
-            world_out[i, 1] = wy
-            world_out[i, 2] = wz
-            cx = _affine_row(p0, wx, wy, wz)
-            cy = _affine_row(p1, wx, wy, wz)
-            cz = _affine_row(p2, wx, wy, wz)
-            cw = _affine_row(p3, wx, wy, wz)
-            clip_out[i, 0] = cx
-            clip_out[i, 1] = cy
-            clip_out[i, 2] = cz
-            clip_out[i, 3] = cw
-            code_out[i] = outcode(cx, cy, cz, cw, band)
-            if cw > 0.0:
-                inv = 1.0 / cw
-                screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
-                screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
-            else:
-                screen_out[i, 0] = 0.0
-                screen_out[i, 1] = 0.0
-            nx = normals[i, 0]
-            ny = normals[i, 1]
-            nz = normals[i, 2]
-            mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
-            my = n1[0] * nx + n1[1] * ny + n1[2] * nz
-            mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
-            length = np.sqrt(mx * mx + my * my + mz * mz)
-            if length > 0.0:
-                mx /= length
-                my /= length
-                mz /= length
-            normal_out[i, 0] = mx
-            normal_out[i, 1] = my
-            normal_out[i, 2] = mz
+        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
+                x = positions[i, 0]
+                y = positions[i, 1]
+                z = positions[i, 2]
+                wx = _affine_row(m0, x, y, z)
+                wy = _affine_row(m1, x, y, z)
+                wz = _affine_row(m2, x, y, z)
+                world_out[i, 0] = wx
+                world_out[i, 1] = wy
+                world_out[i, 2] = wz
+                cx = _affine_row(p0, wx, wy, wz)
+                cy = _affine_row(p1, wx, wy, wz)
+                cz = _affine_row(p2, wx, wy, wz)
+                cw = _affine_row(p3, wx, wy, wz)
+                clip_out[i, 0] = cx
+                clip_out[i, 1] = cy
+                clip_out[i, 2] = cz
+                clip_out[i, 3] = cw
+                code_out[i] = outcode(cx, cy, cz, cw, band)
+                if cw > 0.0:
+                    inv = 1.0 / cw
+                    screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
+                    screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
+                else:
+                    screen_out[i, 0] = 0.0
+                    screen_out[i, 1] = 0.0
+                nx = normals[i, 0]
+                ny = normals[i, 1]
+                nz = normals[i, 2]
+                mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
+                my = n1[0] * nx + n1[1] * ny + n1[2] * nz
+                mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
+                length = np.sqrt(mx * mx + my * my + mz * mz)
+                if length > 0.0:
+                    mx /= length
+                    my /= length
+                    mz /= length
+                normal_out[i, 0] = mx
+                normal_out[i, 1] = my
+                normal_out[i, 2] = mz
 
 
 def shade_vertices(world, normals, sign, lights, material, view, camera, scratch,
@@ -146,38 +147,46 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
-    run_parts(_shade_part, world, normals, sign, lights, material, view, camera, scratch,
-              intensity_out)
+    run_claiming(_shade_part, world, normals, sign, lights, material, view, camera, scratch,
+                 intensity_out)
 
 
 @njit(**KERNEL_OPTIONS)
-def _shade_part(part, parts, world, normals, sign, lights, material, view, camera, scratch,
-                intensity_out):
-    """:func:`shade_vertices` for part ``part`` of ``parts``: the block groups dealt to it
-    (row shading), or a range of vertices (per-vertex shader)."""
+def _shade_part(part, parts, next_block, world, normals, sign, lights, material, view, camera,
+                scratch, intensity_out):
+    """:func:`shade_vertices` for part ``part`` of ``parts``: the blocks of VERTEX_BLOCK
+    vertices it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`), row-shaded
+    in scratch copy ``part`` (at most VERTEX_GROUPS parts take blocks), or shaded one vertex
+    at a time (a per-vertex shader)."""
     nv = world.shape[0]
     if ROW_SHADING:
-        n_blocks = (nv + VERTEX_BLOCK - 1) // VERTEX_BLOCK
-        for grp in range(part, VERTEX_GROUPS, parts):
-            g, work, out = row_scratch(scratch[grp])
-            for blk in range(grp, n_blocks, VERTEX_GROUPS):
-                lo = blk * VERTEX_BLOCK
-                count = min(nv - lo, VERTEX_BLOCK)
-                for k in range(count):
-                    g[0, k] = sign * normals[lo + k, 0]
-                    g[1, k] = sign * normals[lo + k, 1]
-                    g[2, k] = sign * normals[lo + k, 2]
-                    g[3, k] = world[lo + k, 0]
-                    g[4, k] = world[lo + k, 1]
-                    g[5, k] = world[lo + k, 2]
-                shade_rows(g, np.int64(0), np.int64(count), lights, material, view, work, out)
-                for k in range(count):
-                    intensity_out[lo + k, 0] = out[0, k]
-                    intensity_out[lo + k, 1] = out[1, k]
-                    intensity_out[lo + k, 2] = out[2, k]
-    else:
-        lo, hi = share(part, parts, nv)
-        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
+        if part >= VERTEX_GROUPS:  # (more parts than scratch copies: this one takes none)
+            return
+        g, work, out = row_scratch(scratch[part])
+        while True:
+            lo = take_next(next_block) * VERTEX_BLOCK
+            if lo >= nv:
+                break
+            count = min(nv - lo, VERTEX_BLOCK)
+            for k in range(count):
+                g[0, k] = sign * normals[lo + k, 0]
+                g[1, k] = sign * normals[lo + k, 1]
+                g[2, k] = sign * normals[lo + k, 2]
+                g[3, k] = world[lo + k, 0]
+                g[4, k] = world[lo + k, 1]
+                g[5, k] = world[lo + k, 2]
+            shade_rows(g, np.int64(0), np.int64(count), lights, material, view, work, out)
+            for k in range(count):
+                intensity_out[lo + k, 0] = out[0, k]
+                intensity_out[lo + k, 1] = out[1, k]
+                intensity_out[lo + k, 2] = out[2, k]
+        return
+    while True:
+        lo = take_next(next_block) * VERTEX_BLOCK
+        if lo >= nv:
+            break
+        hi = min(lo + VERTEX_BLOCK, nv)
+        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
             px = world[i, 0]
             py = world[i, 1]
             pz = world[i, 2]
