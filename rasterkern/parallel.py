@@ -150,6 +150,14 @@ def take_next(typingctx, counter):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def take_block(counter, block, n):
+    """The next unclaimed block of ``block`` items out of range(n), [lo, hi), claimed from
+    ``counter`` (:func:`take_next`); lo >= hi once every block is taken."""
+    lo = take_next(counter) * block
+    return lo, min(lo + block, n)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def share(part, parts, n):
     """Part ``part`` of ``parts``' contiguous share [lo, hi) of range(n).
 

@@ -37,7 +37,7 @@ from numba import njit
 
 from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
                    outcode)
-from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_next
+from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_block, take_next
 from .prefetch import prefetch
 from .reflection import row_scratch, shade, shade_rows, view_vector
 
@@ -255,12 +255,11 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
     nf = np.uint64(faces.shape[0])
     while True:
-        blk = take_next(next_block)
-        lo = blk * COUNT_BLOCK
-        if lo >= faces.shape[0]:
+        lo, hi = take_block(next_block, COUNT_BLOCK, faces.shape[0])
+        if lo >= hi:
             break
-        _count_block(lo, min(lo + COUNT_BLOCK, faces.shape[0]), nf, faces, clip, screen, codes,
-                     width, height, guard, cull, drop_uncovering, clip_work[part], counts)
+        _count_block(lo, hi, nf, faces, clip, screen, codes, width, height, guard, cull,
+                     drop_uncovering, clip_work[part], counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

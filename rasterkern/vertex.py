@@ -10,7 +10,7 @@ import numpy as np
 from numba import njit
 
 from .clip import outcode
-from .parallel import KERNEL_OPTIONS, run_claiming, take_next
+from .parallel import KERNEL_OPTIONS, run_claiming, take_block
 from .reflection import row_scratch, shade_rows, view_vector
 from .shaders import phong as vertex_shader  # SHADER-IMPORT
 # True for the built-in model: vertices are shaded in blocks by reflection.shade_rows
@@ -85,50 +85,49 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
     band = (guard[0], guard[1])
     nv = positions.shape[0]
     while True:
-        lo = take_next(next_block) * TRANSFORM_BLOCK
-        if lo >= nv:
+        lo, hi = take_block(next_block, TRANSFORM_BLOCK, nv)
+        if lo >= hi:
             break
-        hi = min(lo + TRANSFORM_BLOCK, nv)
         for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
-                x = positions[i, 0]
-                y = positions[i, 1]
-                z = positions[i, 2]
-                wx = _affine_row(m0, x, y, z)
-                wy = _affine_row(m1, x, y, z)
-                wz = _affine_row(m2, x, y, z)
-                world_out[i, 0] = wx
-                world_out[i, 1] = wy
-                world_out[i, 2] = wz
-                cx = _affine_row(p0, wx, wy, wz)
-                cy = _affine_row(p1, wx, wy, wz)
-                cz = _affine_row(p2, wx, wy, wz)
-                cw = _affine_row(p3, wx, wy, wz)
-                clip_out[i, 0] = cx
-                clip_out[i, 1] = cy
-                clip_out[i, 2] = cz
-                clip_out[i, 3] = cw
-                code_out[i] = outcode(cx, cy, cz, cw, band)
-                if cw > 0.0:
-                    inv = 1.0 / cw
-                    screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
-                    screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
-                else:
-                    screen_out[i, 0] = 0.0
-                    screen_out[i, 1] = 0.0
-                nx = normals[i, 0]
-                ny = normals[i, 1]
-                nz = normals[i, 2]
-                mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
-                my = n1[0] * nx + n1[1] * ny + n1[2] * nz
-                mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
-                length = np.sqrt(mx * mx + my * my + mz * mz)
-                if length > 0.0:
-                    mx /= length
-                    my /= length
-                    mz /= length
-                normal_out[i, 0] = mx
-                normal_out[i, 1] = my
-                normal_out[i, 2] = mz
+            x = positions[i, 0]
+            y = positions[i, 1]
+            z = positions[i, 2]
+            wx = _affine_row(m0, x, y, z)
+            wy = _affine_row(m1, x, y, z)
+            wz = _affine_row(m2, x, y, z)
+            world_out[i, 0] = wx
+            world_out[i, 1] = wy
+            world_out[i, 2] = wz
+            cx = _affine_row(p0, wx, wy, wz)
+            cy = _affine_row(p1, wx, wy, wz)
+            cz = _affine_row(p2, wx, wy, wz)
+            cw = _affine_row(p3, wx, wy, wz)
+            clip_out[i, 0] = cx
+            clip_out[i, 1] = cy
+            clip_out[i, 2] = cz
+            clip_out[i, 3] = cw
+            code_out[i] = outcode(cx, cy, cz, cw, band)
+            if cw > 0.0:
+                inv = 1.0 / cw
+                screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
+                screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
+            else:
+                screen_out[i, 0] = 0.0
+                screen_out[i, 1] = 0.0
+            nx = normals[i, 0]
+            ny = normals[i, 1]
+            nz = normals[i, 2]
+            mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
+            my = n1[0] * nx + n1[1] * ny + n1[2] * nz
+            mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
+            length = np.sqrt(mx * mx + my * my + mz * mz)
+            if length > 0.0:
+                mx /= length
+                my /= length
+                mz /= length
+            normal_out[i, 0] = mx
+            normal_out[i, 1] = my
+            normal_out[i, 2] = mz
 
 
 def shade_vertices(world, normals, sign, lights, material, view, camera, scratch,
@@ -164,10 +163,10 @@ def _shade_part(part, parts, next_block, world, normals, sign, lights, material,
             return
         g, work, out = row_scratch(scratch[part])
         while True:
-            lo = take_next(next_block) * VERTEX_BLOCK
-            if lo >= nv:
+            lo, hi = take_block(next_block, VERTEX_BLOCK, nv)
+            if lo >= hi:
                 break
-            count = min(nv - lo, VERTEX_BLOCK)
+            count = hi - lo
             for k in range(count):
                 g[0, k] = sign * normals[lo + k, 0]
                 g[1, k] = sign * normals[lo + k, 1]
@@ -182,10 +181,9 @@ def _shade_part(part, parts, next_block, world, normals, sign, lights, material,
                 intensity_out[lo + k, 2] = out[2, k]
         return
     while True:
-        lo = take_next(next_block) * VERTEX_BLOCK
-        if lo >= nv:
+        lo, hi = take_block(next_block, VERTEX_BLOCK, nv)
+        if lo >= hi:
             break
-        hi = min(lo + VERTEX_BLOCK, nv)
         for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
             px = world[i, 0]
             py = world[i, 1]
