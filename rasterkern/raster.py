@@ -61,6 +61,10 @@ CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
 # wait on memory (a frame's records do not stay in cache), so they are fetched while the
 # triangles before it are drawn (bench/NOTES.md).
 PREFETCH_AHEAD = 4
+# A deferred band of at most SUB_BAND_TRIANGLES triangles is drawn in slices of SUB_BAND_ROWS
+# rows (see fill_band).
+SUB_BAND_TRIANGLES = 64
+SUB_BAND_ROWS = 8
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -176,190 +180,201 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
-    band_lo = bnd * band_height
-    band_hi = min(band_lo + band_height, height)
-    deferred = False
-    if mode == PHONG or mode == AUTO:
-        for r in range(band_hi - band_lo):
-            gspan[r, 0] = width
-            gspan[r, 1] = 0
-    k_end = band_start[bnd + 1]
-    for k in range(band_start[bnd], k_end):
-        if k + PREFETCH_AHEAD < k_end:
-            ahead = np.int64(bins[k + PREFETCH_AHEAD])
-            _prefetch_record(ahead, tri_xy, tri_face, tri_flags, tri_planes)
-            prefetch(tri_rows, 2 * ahead)
-            if mode == PHONG or mode == AUTO:
-                prefetch(tri_normal, 3 * ahead)
-        t = bins[k]
-        row0 = max(tri_rows[t, 0], band_lo)
-        row1 = min(tri_rows[t, 1], band_hi)
-        if row0 >= row1:
-            continue
-        tmode = mode if mode != AUTO else (tri_flags[t] >> MODE_SHIFT) & 7
-        x0 = tri_xy[t, 0]
-        y0 = tri_xy[t, 1]
-        x1 = tri_xy[t, 2]
-        y1 = tri_xy[t, 3]
-        x2 = tri_xy[t, 4]
-        y2 = tri_xy[t, 5]
-        ox, oy = plane_origin(x0, y0, width, height)
-        s02, s01, s12, long_left = edge_slopes(x0, y0, x1, y1, x2, y2)
-        fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
-        # the face normal stands in for a Phong pixel's normal that has no direction (setup
-        # writes it for Phong triangles only)
-        fnx = tri_normal[t, 0] if tmode == PHONG else _ZERO
-        fny = tri_normal[t, 1] if tmode == PHONG else _ZERO
-        fnz = tri_normal[t, 2] if tmode == PHONG else _ZERO
-        # no normal interpolated across it can lack a direction (see setup's NORMALS_AGREE)
-        agree = (tri_flags[t] & NORMALS_AGREE) != 0
-        for row in range(row0, row1):
-            xs, xe = row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width)
-            if xs >= xe:
+    band_first = bnd * band_height
+    band_end = min(band_first + band_height, height)
+    # a deferred band of few triangles in slices of SUB_BAND_ROWS rows, each rasterised and
+    # shaded before the next: its large triangles would fill the whole band's G-buffer
+    # (band_height x 7 x W floats, 1.7 MB at 1920 wide), too large for the cache, and going
+    # over a few triangles once per slice costs nothing. A row is drawn and shaded the same
+    # way in either case, so the image is the same.
+    slice_rows = band_height
+    if ((mode == PHONG or mode == AUTO)
+            and band_start[bnd + 1] - band_start[bnd] <= SUB_BAND_TRIANGLES):
+        slice_rows = min(SUB_BAND_ROWS, band_height)
+    for band_lo in range(band_first, band_end, slice_rows):
+        band_hi = min(band_lo + slice_rows, band_end)
+        deferred = False
+        if mode == PHONG or mode == AUTO:
+            for r in range(band_hi - band_lo):
+                gspan[r, 0] = width
+                gspan[r, 1] = 0
+        k_end = band_start[bnd + 1]
+        for k in range(band_start[bnd], k_end):
+            if k + PREFETCH_AHEAD < k_end:
+                ahead = np.int64(bins[k + PREFETCH_AHEAD])
+                _prefetch_record(ahead, tri_xy, tri_face, tri_flags, tri_planes)
+                prefetch(tri_rows, 2 * ahead)
+                if mode == PHONG or mode == AUTO:
+                    prefetch(tri_normal, 3 * ahead)
+            t = bins[k]
+            row0 = max(tri_rows[t, 0], band_lo)
+            row1 = min(tri_rows[t, 1], band_hi)
+            if row0 >= row1:
                 continue
-            yc = row + 0.5
-            if xs < dirty[row, 0]:
-                dirty[row, 0] = xs
-            if xe > dirty[row, 1]:
-                dirty[row, 1] = xe
-            # (the pixel loops count with an unsigned x, 0 <= xs < xe here: a signed index is
-            # checked for a negative value at every access, see rasterkern.parallel.share)
-            ddx = np.float32(xs + 0.5 - ox)
-            ddy = np.float32(yc - oy)
-            # the buffers are indexed [row, x], not through views of the row: a view made per
-            # span (a few pixels) costs reference counting that outweighs the span's pixels
-            key = tri_planes[t, 0, 0] + tri_planes[t, 0, 1] * ddx + tri_planes[t, 0, 2] * ddy
-            dkey = tri_planes[t, 0, 1]
-            if not write_color and cleared:
-                # nothing but the background under it yet: depth is all an occluder changes
-                for x in range(np.uint64(xs), np.uint64(xe)):
-                    if key > zbuf[row, x]:
-                        zbuf[row, x] = key
-                    key += dkey
-            elif not write_color:
-                for x in range(np.uint64(xs), np.uint64(xe)):
-                    if key > zbuf[row, x]:
-                        zbuf[row, x] = key
-                        face_id[row, x] = fid
-                        color[row, x, 0] = background[0]
-                        color[row, x, 1] = background[1]
-                        color[row, x, 2] = background[2]
-                    key += dkey
-            elif tmode == FLAT:
-                r = tri_planes[t, 2, 0]
-                g = tri_planes[t, 3, 0]
-                b = tri_planes[t, 4, 0]
-                for x in range(np.uint64(xs), np.uint64(xe)):
-                    if key > zbuf[row, x]:
-                        zbuf[row, x] = key
-                        face_id[row, x] = fid
-                        color[row, x, 0] = r
-                        color[row, x, 1] = g
-                        color[row, x, 2] = b
-                    key += dkey
-            elif tmode == GOURAUD:
-                q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
-                dq = tri_planes[t, 1, 1]
-                ir = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
-                ig = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
-                ib = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
-                dir_ = tri_planes[t, 2, 1]
-                dig = tri_planes[t, 3, 1]
-                dib = tri_planes[t, 4, 1]
-                for x in range(np.uint64(xs), np.uint64(xe)):
-                    if key > zbuf[row, x]:
-                        zbuf[row, x] = key
-                        face_id[row, x] = fid
-                        iq = _ONE / q
-                        color[row, x, 0] = ir * iq
-                        color[row, x, 1] = ig * iq
-                        color[row, x, 2] = ib * iq
-                    key += dkey
-                    q += dq
-                    ir += dir_
-                    ig += dig
-                    ib += dib
-            else:  # PHONG: step N·q, P·q and q, store them for the pixels that pass
-                deferred = True
-                grow = row - band_lo
-                if xs < gspan[grow, 0]:
-                    gspan[grow, 0] = xs
-                if xe > gspan[grow, 1]:
-                    gspan[grow, 1] = xe
-                q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
-                dq = tri_planes[t, 1, 1]
-                nx = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
-                ny = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
-                nz = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
-                px = tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx + tri_planes[t, 5, 2] * ddy
-                py = tri_planes[t, 6, 0] + tri_planes[t, 6, 1] * ddx + tri_planes[t, 6, 2] * ddy
-                pz = tri_planes[t, 7, 0] + tri_planes[t, 7, 1] * ddx + tri_planes[t, 7, 2] * ddy
-                dnx = tri_planes[t, 2, 1]
-                dny = tri_planes[t, 3, 1]
-                dnz = tri_planes[t, 4, 1]
-                dpx = tri_planes[t, 5, 1]
-                dpy = tri_planes[t, 6, 1]
-                dpz = tri_planes[t, 7, 1]
-                if agree:
-                    # no interpolated normal here can lack a direction: store N·q, P·q and q
-                    # as stepped, and leave the division by q to the row pass (vectorised)
+            tmode = mode if mode != AUTO else (tri_flags[t] >> MODE_SHIFT) & 7
+            x0 = tri_xy[t, 0]
+            y0 = tri_xy[t, 1]
+            x1 = tri_xy[t, 2]
+            y1 = tri_xy[t, 3]
+            x2 = tri_xy[t, 4]
+            y2 = tri_xy[t, 5]
+            ox, oy = plane_origin(x0, y0, width, height)
+            s02, s01, s12, long_left = edge_slopes(x0, y0, x1, y1, x2, y2)
+            fid = np.int32(tri_face[t] + face_offset) if write_color else np.int32(-1)
+            # the face normal stands in for a Phong pixel's normal that has no direction (setup
+            # writes it for Phong triangles only)
+            fnx = tri_normal[t, 0] if tmode == PHONG else _ZERO
+            fny = tri_normal[t, 1] if tmode == PHONG else _ZERO
+            fnz = tri_normal[t, 2] if tmode == PHONG else _ZERO
+            # no normal interpolated across it can lack a direction (see setup's NORMALS_AGREE)
+            agree = (tri_flags[t] & NORMALS_AGREE) != 0
+            for row in range(row0, row1):
+                xs, xe = row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width)
+                if xs >= xe:
+                    continue
+                yc = row + 0.5
+                if xs < dirty[row, 0]:
+                    dirty[row, 0] = xs
+                if xe > dirty[row, 1]:
+                    dirty[row, 1] = xe
+                # (the pixel loops count with an unsigned x, 0 <= xs < xe here: a signed index is
+                # checked for a negative value at every access, see rasterkern.parallel.share)
+                ddx = np.float32(xs + 0.5 - ox)
+                ddy = np.float32(yc - oy)
+                # the buffers are indexed [row, x], not through views of the row: a view made per
+                # span (a few pixels) costs reference counting that outweighs the span's pixels
+                key = tri_planes[t, 0, 0] + tri_planes[t, 0, 1] * ddx + tri_planes[t, 0, 2] * ddy
+                dkey = tri_planes[t, 0, 1]
+                if not write_color and cleared:
+                    # nothing but the background under it yet: depth is all an occluder changes
                     for x in range(np.uint64(xs), np.uint64(xe)):
                         if key > zbuf[row, x]:
                             zbuf[row, x] = key
-                            face_id[row, x] = fid
-                            gface[grow, x] = fid
-                            gbuf[grow, 0, x] = nx
-                            gbuf[grow, 1, x] = ny
-                            gbuf[grow, 2, x] = nz
-                            gbuf[grow, 3, x] = px
-                            gbuf[grow, 4, x] = py
-                            gbuf[grow, 5, x] = pz
-                            gbuf[grow, 6, x] = q
                         key += dkey
-                        q += dq
-                        nx += dnx
-                        ny += dny
-                        nz += dnz
-                        px += dpx
-                        py += dpy
-                        pz += dpz
-                else:
+                elif not write_color:
                     for x in range(np.uint64(xs), np.uint64(xe)):
                         if key > zbuf[row, x]:
                             zbuf[row, x] = key
                             face_id[row, x] = fid
-                            gface[grow, x] = fid
-                            # divide by q here, so the length test applies to N itself at any
-                            # depth (and N·q cannot overflow when squared); q is then stored as 1,
-                            # which the row pass divides by exactly
+                            color[row, x, 0] = background[0]
+                            color[row, x, 1] = background[1]
+                            color[row, x, 2] = background[2]
+                        key += dkey
+                elif tmode == FLAT:
+                    r = tri_planes[t, 2, 0]
+                    g = tri_planes[t, 3, 0]
+                    b = tri_planes[t, 4, 0]
+                    for x in range(np.uint64(xs), np.uint64(xe)):
+                        if key > zbuf[row, x]:
+                            zbuf[row, x] = key
+                            face_id[row, x] = fid
+                            color[row, x, 0] = r
+                            color[row, x, 1] = g
+                            color[row, x, 2] = b
+                        key += dkey
+                elif tmode == GOURAUD:
+                    q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
+                    dq = tri_planes[t, 1, 1]
+                    ir = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
+                    ig = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
+                    ib = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
+                    dir_ = tri_planes[t, 2, 1]
+                    dig = tri_planes[t, 3, 1]
+                    dib = tri_planes[t, 4, 1]
+                    for x in range(np.uint64(xs), np.uint64(xe)):
+                        if key > zbuf[row, x]:
+                            zbuf[row, x] = key
+                            face_id[row, x] = fid
                             iq = _ONE / q
-                            mx = nx * iq
-                            my = ny * iq
-                            mz = nz * iq
-                            if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
-                                gbuf[grow, 0, x] = mx
-                                gbuf[grow, 1, x] = my
-                                gbuf[grow, 2, x] = mz
-                            else:
-                                gbuf[grow, 0, x] = fnx
-                                gbuf[grow, 1, x] = fny
-                                gbuf[grow, 2, x] = fnz
-                            gbuf[grow, 3, x] = px * iq
-                            gbuf[grow, 4, x] = py * iq
-                            gbuf[grow, 5, x] = pz * iq
-                            gbuf[grow, 6, x] = _ONE
+                            color[row, x, 0] = ir * iq
+                            color[row, x, 1] = ig * iq
+                            color[row, x, 2] = ib * iq
                         key += dkey
                         q += dq
-                        nx += dnx
-                        ny += dny
-                        nz += dnz
-                        px += dpx
-                        py += dpy
-                        pz += dpz
-    if deferred:
-        # under auto a row's Phong pixels lie between Gouraud and flat ones: gather them first
-        _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera, color,
-                        face_id, gbuf, gface, gspan, rowwork)
+                        ir += dir_
+                        ig += dig
+                        ib += dib
+                else:  # PHONG: step N·q, P·q and q, store them for the pixels that pass
+                    deferred = True
+                    grow = row - band_lo
+                    if xs < gspan[grow, 0]:
+                        gspan[grow, 0] = xs
+                    if xe > gspan[grow, 1]:
+                        gspan[grow, 1] = xe
+                    q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
+                    dq = tri_planes[t, 1, 1]
+                    nx = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
+                    ny = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
+                    nz = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
+                    px = tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx + tri_planes[t, 5, 2] * ddy
+                    py = tri_planes[t, 6, 0] + tri_planes[t, 6, 1] * ddx + tri_planes[t, 6, 2] * ddy
+                    pz = tri_planes[t, 7, 0] + tri_planes[t, 7, 1] * ddx + tri_planes[t, 7, 2] * ddy
+                    dnx = tri_planes[t, 2, 1]
+                    dny = tri_planes[t, 3, 1]
+                    dnz = tri_planes[t, 4, 1]
+                    dpx = tri_planes[t, 5, 1]
+                    dpy = tri_planes[t, 6, 1]
+                    dpz = tri_planes[t, 7, 1]
+                    if agree:
+                        # no interpolated normal here can lack a direction: store N·q, P·q and q
+                        # as stepped, and leave the division by q to the row pass (vectorised)
+                        for x in range(np.uint64(xs), np.uint64(xe)):
+                            if key > zbuf[row, x]:
+                                zbuf[row, x] = key
+                                face_id[row, x] = fid
+                                gface[grow, x] = fid
+                                gbuf[grow, 0, x] = nx
+                                gbuf[grow, 1, x] = ny
+                                gbuf[grow, 2, x] = nz
+                                gbuf[grow, 3, x] = px
+                                gbuf[grow, 4, x] = py
+                                gbuf[grow, 5, x] = pz
+                                gbuf[grow, 6, x] = q
+                            key += dkey
+                            q += dq
+                            nx += dnx
+                            ny += dny
+                            nz += dnz
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+                    else:
+                        for x in range(np.uint64(xs), np.uint64(xe)):
+                            if key > zbuf[row, x]:
+                                zbuf[row, x] = key
+                                face_id[row, x] = fid
+                                gface[grow, x] = fid
+                                # divide by q here, so the length test applies to N itself at any
+                                # depth (and N·q cannot overflow when squared); q is then stored as 1,
+                                # which the row pass divides by exactly
+                                iq = _ONE / q
+                                mx = nx * iq
+                                my = ny * iq
+                                mz = nz * iq
+                                if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
+                                    gbuf[grow, 0, x] = mx
+                                    gbuf[grow, 1, x] = my
+                                    gbuf[grow, 2, x] = mz
+                                else:
+                                    gbuf[grow, 0, x] = fnx
+                                    gbuf[grow, 1, x] = fny
+                                    gbuf[grow, 2, x] = fnz
+                                gbuf[grow, 3, x] = px * iq
+                                gbuf[grow, 4, x] = py * iq
+                                gbuf[grow, 5, x] = pz * iq
+                                gbuf[grow, 6, x] = _ONE
+                            key += dkey
+                            q += dq
+                            nx += dnx
+                            ny += dny
+                            nz += dnz
+                            px += dpx
+                            py += dpy
+                            pz += dpz
+        if deferred:
+            # under auto a row's Phong pixels lie between Gouraud and flat ones: gather them first
+            _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera, color,
+                            face_id, gbuf, gface, gspan, rowwork)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
