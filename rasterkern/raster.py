@@ -46,12 +46,11 @@ _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
 # An interpolated normal shorter than this (squared) has no direction: the face normal is used.
 _MIN_NORMAL2 = np.float32(1e-12)
-# What the frame's first raster call clears before drawing a band (see fill_triangles).
 # An auto row's Phong pixels are gathered before the row shading when fewer than this share
 # (_NUM / _DEN) of its stored span still shows them; else the whole span is shaded in place.
 _GATHER_BELOW_NUM = 3
 _GATHER_BELOW_DEN = 4
-
+# What the frame's first raster call clears before drawing a band (see fill_triangles).
 NO_CLEAR = 0
 CLEAR_WRITTEN = 1  # the columns written since the last clear (Framebuffer.dirty)
 CLEAR_ALL = 2      # every pixel (the background or the far plane changed)
@@ -344,9 +343,9 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                                 zbuf[row, x] = key
                                 face_id[row, x] = fid
                                 gface[grow, x] = fid
-                                # divide by q here, so the length test applies to N itself at any
-                                # depth (and N·q cannot overflow when squared); q is then stored as 1,
-                                # which the row pass divides by exactly
+                                # divide by q here, so the length test applies to N itself
+                                # at any depth (and N·q cannot overflow when squared); q is
+                                # then stored as 1, which the row pass divides by exactly
                                 iq = _ONE / q
                                 mx = nx * iq
                                 my = ny * iq

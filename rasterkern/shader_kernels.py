@@ -241,17 +241,16 @@ class ShaderKernels:
         self.vertex_kernel = vertex_module._shade_part
 
     def fill_triangles(self, *args):
-        from .parallel import run_claiming  # (the raster's parts claim their bands)
-        return self._call(run_claiming, self.raster_kernel, "fill_triangles", args)
+        return self._call(self.raster_kernel, "fill_triangles", args)
 
     def shade_vertices(self, *args):
-        from .parallel import run_claiming  # (so do the vertex kernel's)
-        return self._call(run_claiming, self.vertex_kernel, "shade_vertices", args)
+        return self._call(self.vertex_kernel, "shade_vertices", args)
 
-    def _call(self, run, kernel, name, args):
+    def _call(self, kernel, name, args):
         from numba.core.errors import NumbaError
+        from .parallel import run_claiming  # (both kernels' parts claim their work as they go)
         try:
-            return run(kernel, *args)
+            return run_claiming(kernel, *args)
         except NumbaError as exc:
             raise ShaderError(f"shader {self.name!r} does not compile into rasterkern's "
                               f"{name} kernel: {_numba_reason(exc)}") from None

@@ -78,9 +78,10 @@ _MAX_PLANE = 1e30
 # finishes one (at most FACE_GROUPS parts, one scratch copy each), so the threads share the
 # work however it is spread over the mesh: a plain contiguous split of the faces left one of
 # two threads ~84% of the bunny's work (its front faces cluster in face order); blocks dealt
-# round-robin balanced that, but not a thread that started late. 256 faces a block, not 64: flat's setup 0.81-0.83x on
-# the bunny (its model evaluated for a block's faces at once) and every mode's faster on the
-# 1.3M sphere (bench/NOTES.md). (The auto classifier deals its own blocks, CLASSIFY_BLOCK.)
+# round-robin balanced that, but not a thread that started late. 256 faces a block, not 64:
+# flat's setup 0.81-0.83x on the bunny (its model evaluated for a block's faces at once) and
+# every mode's faster on the 1.3M sphere (bench/NOTES.md). (The auto classifier has its own
+# blocks, CLASSIFY_BLOCK.)
 FACE_BLOCK = 256
 FACE_GROUPS = 64
 # Pass 1 hands out faces in blocks of this many (claimed by the parts as they go).
@@ -253,19 +254,19 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
     """:func:`count_triangles` for part ``part`` of ``parts``: the blocks of COUNT_BLOCK faces
     it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
-    nf = np.uint64(faces.shape[0])
     while True:
         lo, hi = take_block(next_block, COUNT_BLOCK, faces.shape[0])
         if lo >= hi:
             break
-        _count_block(lo, hi, nf, faces, clip, screen, codes, width, height, guard, cull,
+        _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
                      drop_uncovering, clip_work[part], counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _count_block(lo, hi, nf, faces, clip, screen, codes, width, height, guard, cull,
+def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
                  drop_uncovering, clip_copy, counts):
     """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`)."""
+    nf = np.uint64(faces.shape[0])
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         ahead = f + np.uint64(VERTEX_PREFETCH)
         if ahead < nf:
@@ -371,7 +372,8 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
         tri_flags: (T,) int32 EDGE*/BACK bits.  tri_normal: (T, 3) float32 unit face normal,
         flipped for back faces (written for Phong triangles only).
-        tri_planes: (T, S, 3) float32 [value at corner 0, d/dx, d/dy].
+        tri_planes: (T, S, 3) float32 [value at the plane origin, d/dx, d/dy] (see
+            :func:`plane_origin`).
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in blocks they claim as they go (see :data:`FACE_BLOCK`).
