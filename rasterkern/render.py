@@ -293,9 +293,10 @@ class Renderer:
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             threads_for("transform", nv)
+            # (flat and wireframe triangles read no vertex normal)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
                                       self.width, self.height, guard, world, normals, clip, screen,
-                                      codes)
+                                      codes, mode not in (ts.FLAT, ts.WIREFRAME))
             kernels = _kernels_for(obj, mode)
 
             def vertex_intensities():

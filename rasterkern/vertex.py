@@ -45,7 +45,8 @@ def _affine_row(row, x, y, z):
 
 
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
-                       world_out, normal_out, clip_out, screen_out, code_out) -> None:
+                       world_out, normal_out, clip_out, screen_out, code_out,
+                       with_normals: bool = True) -> None:
     """Transform every vertex, and project it to the screen once for all the faces that share
     it (one kernel launch for both: a launch costs ~0.1 ms of waking the threads).
 
@@ -57,6 +58,8 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         clip_matrix: (4, 4) float64 world-to-clip matrix (projection @ view).
         width, height: image size in pixels.
         guard: the guard band (Gx, Gy) of :mod:`rasterkern.clip`.
+        with_normals: transform the normals too; False leaves ``normal_out`` as it was (flat
+            and wireframe triangles read no vertex normal: a third of the bytes this pass moves).
     Outputs (preallocated):
         world_out: (V, 3) float32 world positions.
         normal_out: (V, 3) float32 world unit normals (zero where the input was zero).
@@ -66,13 +69,14 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
     """
     run_claiming(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
-                 height, guard, world_out, normal_out, clip_out, screen_out, code_out)
+                 height, guard, bool(with_normals), world_out, normal_out, clip_out, screen_out,
+                 code_out)
 
 
 @njit(**KERNEL_OPTIONS)
 def _transform_part(part, parts, next_block, positions, normals, model, normal_matrix,
-                    clip_matrix, width, height, guard, world_out, normal_out, clip_out,
-                    screen_out, code_out):
+                    clip_matrix, width, height, guard, with_normals, world_out, normal_out,
+                    clip_out, screen_out, code_out):
     """:func:`transform_vertices` for part ``part`` of ``parts``: the blocks of
     TRANSFORM_BLOCK vertices it claims from ``next_block``
     (:func:`rasterkern.parallel.take_next`)."""
@@ -114,6 +118,8 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
             else:
                 screen_out[i, 0] = 0.0
                 screen_out[i, 1] = 0.0
+            if not with_normals:
+                continue
             nx = normals[i, 0]
             ny = normals[i, 1]
             nz = normals[i, 2]
