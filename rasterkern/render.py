@@ -327,8 +327,8 @@ class Renderer:
             # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, mode != ts.WIREFRAME, counts)
-            offsets = ws.get("offsets", (nf,), np.int64)
-            n_tri = ts.face_offsets(counts, offsets)
+            block_start = ws.get("block_start", (ts.face_blocks(nf),), np.int64)
+            n_tri = ts.block_offsets(counts, block_start)
             choice_info = None
             threads_for("setup", nf)
             if mode == ts.AUTO:
@@ -371,7 +371,7 @@ class Renderer:
             tri_normal = ws.get("tri_normal", (n_tri, 3), np.float32)
             tri_planes = ws.get(f"tri_planes{slots}", (n_tri, slots, 3), np.float32)
             if n_tri:
-                ts.setup_triangles(mode, face_choice, mesh.faces, counts, offsets, clip, screen,
+                ts.setup_triangles(mode, face_choice, mesh.faces, counts, block_start, clip, screen,
                                    codes, world, normals, front, back,
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,

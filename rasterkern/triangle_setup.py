@@ -8,6 +8,8 @@ inside it, :func:`may_cover`; a wireframe keeps a face whose box holds a row or 
 pixel centres, whose edges may still draw); 1 if it needs no clipping; the size of its clipped
 fan otherwise. A prefix sum of these counts gives each face its slots, so the output keeps
 submission order (which the depth test's tie rule relies on) whatever the number of threads.
+Setup needs only each block of FACE_BLOCK faces' first slot (:func:`block_offsets`): it numbers
+a block's triangles from there as it walks the block's faces in order.
 
 Pass 2 (:func:`setup_triangles`) fills the slots. For each screen triangle it stores its corners
 sorted top to bottom, the rows it covers, which of its edges are edges of the mesh (for the
@@ -230,6 +232,11 @@ def _facing(area2, cull):
     return 0 if cull else -1
 
 
+def face_blocks(n_faces: int) -> int:
+    """How many of setup's blocks of FACE_BLOCK faces ``n_faces`` faces make."""
+    return (n_faces + FACE_BLOCK - 1) // FACE_BLOCK
+
+
 def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop_uncovering,
                     counts) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
@@ -309,19 +316,25 @@ def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
 
 
 @njit(cache=True, error_model="numpy")
-def face_offsets(counts, offsets):
-    """Exclusive prefix sum of pass 1's counts: face f's triangles are the slots
-    ``offsets[f] : offsets[f] + counts[f]``. Returns the total (the number of slots).
+def block_offsets(counts, block_start):
+    """Each block of FACE_BLOCK faces' first slot: the triangles of block b's faces are the
+    slots from ``block_start[b]`` on, face by face in order (an exclusive prefix sum of pass
+    1's counts, kept once a block). Returns the total (the number of slots).
 
     Args:
         counts: (F,) int32 from :func:`count_triangles`.
     Output:
-        offsets: (F,) int64.
+        block_start: (face_blocks(F),) int64.
     """
-    run = 0
-    for f in range(counts.shape[0]):
-        offsets[f] = run
-        run += counts[f]
+    run = np.int64(0)
+    nf = counts.shape[0]
+    for b in range(block_start.shape[0]):
+        block_start[b] = run
+        total = np.int32(0)  # (FACE_BLOCK faces of at most MAX_POLY - 2 triangles each)
+        # (unsigned: see share)
+        for f in range(np.uint64(b * FACE_BLOCK), np.uint64(min(nf, b * FACE_BLOCK + FACE_BLOCK))):
+            total += counts[f]
+        run += total
     return run
 
 
@@ -346,17 +359,17 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull, work):
     return n - 2
 
 
-def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, codes, world, normals,
-                    intensity_front,
-                    intensity_back, face_color, width, height, guard, cull, ortho, perspective_interp,
-                    lights, material, view, scratch,
+def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen, codes, world,
+                    normals, intensity_front, intensity_back, face_color, width, height, guard,
+                    cull, ortho, perspective_interp, lights, material, view, scratch,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes) -> None:
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
     Args:
         mode: WIREFRAME, FLAT, GOURAUD, PHONG, or AUTO: then face f is set up for the algorithm
             ``face_choice[f]`` ((F,) int8, FLAT/GOURAUD/PHONG), recorded in its flags.
-        faces: (F, 3) int32.  counts, offsets: (F,) from pass 1 and its exclusive prefix sum.
+        faces: (F, 3) int32.  counts: (F,) int32 from pass 1.
+        block_start: (face_blocks(F),) int64, each block's first slot (:func:`block_offsets`).
         clip: (V, 4) float64.  screen, codes: per-vertex projection (see count_triangles).
         world: (V, 3) float32.  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
@@ -367,7 +380,7 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
         scratch: (FACE_GROUPS, ROW_SCRATCH_ROWS, FACE_BLOCK) float32 work space
             (:func:`rasterkern.reflection.row_scratch`): flat shading evaluates the
             model for a block's unclipped faces at once (:func:`rasterkern.reflection.shade_rows`).
-    Outputs (T = offsets[-1] + counts[-1] rows):
+    Outputs (T = the sum of ``counts`` rows):
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
         tri_flags: (T,) int32 EDGE*/BACK bits.  tri_normal: (T, 3) float32 unit face normal,
@@ -378,7 +391,7 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in blocks they claim as they go (see :data:`FACE_BLOCK`).
     """
-    run_claiming(_setup_part, mode, face_choice, faces, counts, offsets, clip, screen, codes,
+    run_claiming(_setup_part, mode, face_choice, faces, counts, block_start, clip, screen, codes,
                  world, normals, intensity_front, intensity_back, face_color, width, height,
                  guard, cull, ortho, perspective_interp, lights, material, view, scratch,
                  clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags,
@@ -386,10 +399,11 @@ def setup_triangles(mode, face_choice, faces, counts, offsets, clip, screen, cod
 
 
 @njit(**KERNEL_OPTIONS)
-def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, offsets, clip, screen,
-                codes, world, normals, intensity_front, intensity_back, face_color, width,
-                height, guard, cull, ortho, perspective_interp, lights, material, view, scratch,
-                clip_work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block_start, clip,
+                screen, codes, world, normals, intensity_front, intensity_back, face_color,
+                width, height, guard, cull, ortho, perspective_interp, lights, material, view,
+                scratch, clip_work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                tri_planes):
     """:func:`setup_triangles` for part ``part`` of ``parts``: the face blocks it claims from
     ``next_block`` ((1,) int64, 0 on entry; :func:`rasterkern.parallel.take_next`), with
     scratch copy ``part`` (at most FACE_GROUPS parts take blocks, one scratch copy each). Each
@@ -433,21 +447,25 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, offse
                 shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work,
                            colors)
         k = 0
+        slot = block_start[blk]
         for f in range(f0, f1):
             if mode != FLAT and mode != AUTO:
                 _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
                                world, normals, intensity_front)
             # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
             # _setup_face takes it exactly when f is such a face
-            if counts[f] != 0 and _setup_face(
-                    f, mode, face_choice, faces, offsets, clip, screen, codes, world,
-                    normals, intensity_front, intensity_back, face_color, width, height,
-                    guard, cull, ortho, perspective_interp, lights, material, view,
-                    clip_copy,
-                    (colors[0, k], colors[1, k], colors[2, k],
-                     points[0, k], points[1, k], points[2, k]),
-                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-                k += 1
+            n = counts[f]
+            if n != 0:
+                if _setup_face(
+                        f, slot, mode, face_choice, faces, clip, screen, codes, world,
+                        normals, intensity_front, intensity_back, face_color, width, height,
+                        guard, cull, ortho, perspective_interp, lights, material, view,
+                        clip_copy,
+                        (colors[0, k], colors[1, k], colors[2, k],
+                         points[0, k], points[1, k], points[2, k]),
+                        tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                    k += 1
+                slot += n
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -493,17 +511,17 @@ def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _setup_face(f, mode, face_choice, faces, offsets, clip, screen, codes, world, normals,
+def _setup_face(f, base, mode, face_choice, faces, clip, screen, codes, world, normals,
                 intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
                 perspective_interp, lights, material, view, clip_work, flat,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
-    """Set up the screen triangles of face f (which pass 1 counted as drawn). ``flat`` is
+    """Set up the screen triangles of face f (which pass 1 counted as drawn), in the slots
+    from ``base`` on. ``flat`` is
     (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
     pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
     :func:`_row_flat_facing`); returns whether it was used. ``clip_work``: one copy of
     :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30
     arguments compile to a form Numba cannot inline: keep below.)"""
-    base = offsets[f]
     a, b, c = _vertices(faces, f)
     m = mode if mode != AUTO else np.int64(face_choice[f])
     clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
