@@ -243,6 +243,31 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
                  world, normals, lights, material, view, tau, scratch, choice)
 
 
+@njit(cache=True, error_model="numpy")
+def count_choices(choice, out) -> None:
+    """How many faces got each choice: ``out[k]`` = the number of faces with choice[f] == k,
+    for k = 0 (not drawn), CHOSE_FLAT, CHOSE_GOURAUD, CHOSE_PHONG. (np.bincount widens the
+    int8 choices to int64 first: 0.2 ms a frame for the bunny's 69,451 faces.)
+
+    Args:
+        choice: (F,) int8 from :func:`classify_faces`.
+    Output:
+        out: (4,) int64.
+    """
+    flat = np.int64(0)
+    gouraud = np.int64(0)
+    phong = np.int64(0)
+    for f in range(np.uint64(choice.shape[0])):  # (unsigned: see parallel.share)
+        c = choice[f]
+        flat += c == CHOSE_FLAT
+        gouraud += c == CHOSE_GOURAUD
+        phong += c == CHOSE_PHONG
+    out[0] = choice.shape[0] - flat - gouraud - phong
+    out[CHOSE_FLAT] = flat
+    out[CHOSE_GOURAUD] = gouraud
+    out[CHOSE_PHONG] = phong
+
+
 # Two kernels, one for materials with a specular term and one without, chosen in Python so
 # that a render compiles only the one it needs: with ``glossy`` a value known only at run time
 # the vectorised light loop computed the specular terms for a matte material too, as selects

@@ -338,7 +338,8 @@ class Renderer:
                                     ws.get("classify_scratch", auto.CLASSIFY_SCRATCH_SHAPE,
                                            np.float64),
                                     face_choice)
-                chosen = np.bincount(face_choice, minlength=4)
+                chosen = ws.get("choice_counts", (4,), np.int64)
+                auto.count_choices(face_choice, chosen)
                 choice_info = {"flat": int(chosen[auto.CHOSE_FLAT]),
                                "gouraud": int(chosen[auto.CHOSE_GOURAUD]),
                                "phong": int(chosen[auto.CHOSE_PHONG]), "tau": float(tau)}
