@@ -19,8 +19,11 @@ centre exactly on a left or top edge is covered, one on a right or bottom edge i
 Shading algorithms (the reflection model itself is :func:`rasterkern.reflection.shade`):
     flat     one intensity per triangle, from setup.
     gouraud  intensity·q stepped along the span, divided by q per pixel (ΔI).
-    phong    normal·q and position·q stepped (ΔN), the normal renormalised and the model
-             evaluated per pixel. (Renormalising makes the division by q unnecessary for N.)
+    phong    normal·q stepped (ΔN), the normal renormalised and the model evaluated per pixel
+             at the surface point the pixel shows (found from its depth and its ray, see
+             :func:`pack_unprojection`; under affine interpolation or an orthographic
+             camera position·q is stepped too).
+             (Renormalising makes the division by q unnecessary for N.)
 A pixel is shaded only after it passes the depth test (early z).
 """
 
@@ -40,7 +43,8 @@ from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # (rasterkern.shader_kernels), which call pixel_shader once per pixel.
 ROW_SHADING = True  # SHADER-ROWS
 from .triangle_setup import (AUTO, FLAT, GOURAUD, MODE_SHIFT, NORMALS_AGREE, PHONG, WIREFRAME,
-                             _ceil_int, edge_corners, edge_slopes, plane_origin, row_span)
+                             _ceil_int, edge_corners, edge_slopes, plane_origin,
+                             positions_interpolated, row_span)
 
 _ZERO = np.float32(0.0)
 _ONE = np.float32(1.0)
@@ -65,6 +69,41 @@ PREFETCH_AHEAD = 4
 SUB_BAND_TRIANGLES = 64
 SUB_BAND_ROWS = 8
 
+# pack_unprojection's block: how Phong's world position is found (the first entry), then the
+# camera's frame and the pixel-centre to NDC mapping.
+POSITION_INTERPOLATED = 0  # stepped as position·q and stored in the G-buffer
+POSITION_FROM_DEPTH = 1    # eye + (F + xn·R + yn·U) / key (perspective camera, 1/w keys)
+UNPROJECTION_SIZE = 17
+
+
+def pack_unprojection(camera, perspective_interp: bool) -> np.ndarray:
+    """(UNPROJECTION_SIZE,) float32: how the deferred Phong shading finds the world position a
+    pixel shows. [0] the method (POSITION_INTERPOLATED where
+    :func:`rasterkern.triangle_setup.positions_interpolated`, else POSITION_FROM_DEPTH), [1:4]
+    the eye, [4:7] the forward unit vector F, [7:10] R = right / P[0, 0], [10:13] U = up /
+    P[1, 1] (P the projection matrix), [13:15] xn = a + b·column, [15:17] yn = c + d·row (the
+    pixel centre in NDC).
+
+    For a perspective camera the view-space point at NDC (xn, yn) and w = 1/key is
+    w·(xn / P[0, 0], yn / P[1, 1], −1), so in world space eye + w·(F + xn·R + yn·U): exactly
+    where perspective-correct interpolation of the position puts it (the triangle's point on
+    the pixel centre's ray), in float32 within a few units in the last place of it."""
+    proj = camera.projection_matrix()
+    view = camera.view_matrix
+    out = np.zeros(UNPROJECTION_SIZE, dtype=np.float64)
+    ortho = bool(camera.orthographic)
+    out[0] = (POSITION_INTERPOLATED if positions_interpolated(ortho, perspective_interp)
+              else POSITION_FROM_DEPTH)
+    out[1:4] = camera.eye
+    out[4:7] = -view[2, :3]  # (the view matrix's rows: right, up, back)
+    out[7:10] = view[0, :3] / proj[0, 0]
+    out[10:13] = view[1, :3] / proj[1, 1]
+    out[13] = 1.0 / camera.width - 1.0    # xn = 2 (column + 0.5) / W - 1
+    out[14] = 2.0 / camera.width
+    out[15] = 1.0 - 1.0 / camera.height   # yn = 1 - 2 (row + 0.5) / H
+    out[16] = -2.0 / camera.height
+    return out.astype(np.float32)
+
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _prefetch_record(t, tri_xy, tri_face, tri_flags, tri_planes):
@@ -81,8 +120,8 @@ def _prefetch_record(t, tri_xy, tri_face, tri_flags, tri_planes):
 
 def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                   lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                   gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance) -> None:
+                   lights, material, view, camera, unproject, background, color, zbuf, face_id,
+                   dirty, gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance) -> None:
     """Rasterise and shade every binned triangle of one object into the frame buffer, with
     the built-in reflection model (see :func:`fill_band` for the arguments). ``gbuf``
     (T, band_height, 7, W') float32, ``gface`` (T, band_height, W') int32 (all -1 between
@@ -104,15 +143,15 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
     so the image is the one the two passes draw."""
     run_claiming(_fill_part, mode, write_color, band_height, n_bands, band_start, bins,
                  tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                 lights, material, view, camera, background, color, zbuf, face_id, dirty, gbuf,
-                 gface, gspan, rowwork, clear, far_key, edge_tolerance)
+                 lights, material, view, camera, unproject, background, color, zbuf, face_id,
+                 dirty, gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance)
 
 
 @njit(**KERNEL_OPTIONS)
 def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, band_start,
                bins, tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-               lights, material, view, camera, background, color, zbuf, face_id, dirty,
-               gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
+               lights, material, view, camera, unproject, background, color, zbuf, face_id,
+               dirty, gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
     """:func:`fill_triangles` for part ``part`` of ``parts``: the bands it claims from
     ``next_band`` ((1,) int64, 0 on entry), with scratch copy ``part``."""
     # each part claims the next band as it finishes one: a band's cost varies with what covers
@@ -128,8 +167,8 @@ def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, 
                        background, far_key, dirty, clear == CLEAR_ALL)
         fill_band(mode, write_color, clear != NO_CLEAR, bnd, band_height, band_start, bins,
                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-                  lights, material, view, camera, background, color, zbuf, face_id, dirty,
-                  gbuf[part], gface[part], gspan[part], rowwork[part])
+                  lights, material, view, camera, unproject, background, color, zbuf, face_id,
+                  dirty, gbuf[part], gface[part], gspan[part], rowwork[part])
         # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never
         # draws a wireframe, rasterkern.render draws those with the built-in ones, and with
         # the constant False there Numba leaves the lines out of its compile)
@@ -144,8 +183,8 @@ def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, 
 @njit(cache=True, error_model="numpy")
 def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
-              lights, material, view, camera, background, color, zbuf, face_id, dirty,
-              gbuf, gface, gspan, rowwork):
+              lights, material, view, camera, unproject, background, color, zbuf, face_id,
+              dirty, gbuf, gface, gspan, rowwork):
     """Rasterise the triangles binned to band ``bnd`` — the work of one thread. PHONG calls
     ``pixel_shader`` per covered pixel (the built-in reflection model here; a module compiled
     for a user's shader imports that one instead, see :mod:`rasterkern.shader_kernels`).
@@ -162,7 +201,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
         band_height: rows per band; band_start: (n_bands + 1,) and bins: (E,) int32 from binning.
         tri_*: the setup records (see :mod:`rasterkern.triangle_setup`).
         face_offset: added to face indices written to ``face_id`` (objects share one buffer).
-        lights, material, view: packed reflection-model inputs; camera: packed shader camera.
+        lights, material, view: packed reflection-model inputs; camera: packed shader camera;
+        unproject: (UNPROJECTION_SIZE,) float32 from :func:`pack_unprojection`.
         color: (H, W, 3) float32, zbuf: (H, W) float32 depth keys (larger is nearer),
         face_id: (H, W) int32 — updated in place, rows of this band only.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear — widened
@@ -171,14 +211,16 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
             int32 — the band's G-buffer for Phong (see below); gface is all -1 on entry and exit.
             rowwork: (13, W) float32 scratch for the row shading.
 
-    Phong is deferred: the span loops step N·q and P·q and, where the depth test passes, store
-    the pixel's N and P in ``gbuf`` (and its face id in ``gface``); once every triangle of the
-    band is in, each surviving pixel is shaded once, along whole rows of the band. Each pixel
+    Phong is deferred: the span loops step N·q and, where the depth test passes, store the
+    pixel's N·q and q in ``gbuf`` (rows 0-2 and 6; rows 3-5 P·q under POSITION_INTERPOLATED)
+    and its face id in ``gface``; once every triangle of the band is in, each surviving pixel
+    is shaded once, along whole rows of the band, at the position its depth gives. Each pixel
     is shaded once however many triangles covered it, and the shading loop runs over long rows
     instead of spans of a few pixels.
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
+    store_p = unproject[0] == POSITION_INTERPOLATED
     band_first = bnd * band_height
     band_end = min(band_first + band_height, height)
     # a deferred band of few triangles in slices of SUB_BAND_ROWS rows, each rasterised and
@@ -293,7 +335,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                         ir += dir_
                         ig += dig
                         ib += dib
-                else:  # PHONG: step N·q, P·q and q, store them for the pixels that pass
+                else:  # PHONG: step N·q and q (and P·q), store them for the pixels that pass
                     deferred = True
                     grow = row - band_lo
                     if xs < gspan[grow, 0]:
@@ -305,18 +347,12 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                     nx = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
                     ny = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
                     nz = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
-                    px = tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx + tri_planes[t, 5, 2] * ddy
-                    py = tri_planes[t, 6, 0] + tri_planes[t, 6, 1] * ddx + tri_planes[t, 6, 2] * ddy
-                    pz = tri_planes[t, 7, 0] + tri_planes[t, 7, 1] * ddx + tri_planes[t, 7, 2] * ddy
                     dnx = tri_planes[t, 2, 1]
                     dny = tri_planes[t, 3, 1]
                     dnz = tri_planes[t, 4, 1]
-                    dpx = tri_planes[t, 5, 1]
-                    dpy = tri_planes[t, 6, 1]
-                    dpz = tri_planes[t, 7, 1]
-                    if agree:
-                        # no interpolated normal here can lack a direction: store N·q, P·q and q
-                        # as stepped, and leave the division by q to the row pass (vectorised)
+                    if agree and not store_p:
+                        # no interpolated normal here can lack a direction: store N·q and q as
+                        # stepped, and leave the division by q to the row pass (vectorised)
                         for x in range(np.uint64(xs), np.uint64(xe)):
                             if key > zbuf[row, x]:
                                 zbuf[row, x] = key
@@ -325,19 +361,26 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                                 gbuf[grow, 0, x] = nx
                                 gbuf[grow, 1, x] = ny
                                 gbuf[grow, 2, x] = nz
-                                gbuf[grow, 3, x] = px
-                                gbuf[grow, 4, x] = py
-                                gbuf[grow, 5, x] = pz
                                 gbuf[grow, 6, x] = q
                             key += dkey
                             q += dq
                             nx += dnx
                             ny += dny
                             nz += dnz
-                            px += dpx
-                            py += dpy
-                            pz += dpz
                     else:
+                        # P·q too where it is interpolated (affine under a perspective camera,
+                        # q = 1; the position's planes exist only then, slots 5-7)
+                        px = py = pz = dpx = dpy = dpz = _ZERO
+                        if store_p:
+                            px = (tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx
+                                  + tri_planes[t, 5, 2] * ddy)
+                            py = (tri_planes[t, 6, 0] + tri_planes[t, 6, 1] * ddx
+                                  + tri_planes[t, 6, 2] * ddy)
+                            pz = (tri_planes[t, 7, 0] + tri_planes[t, 7, 1] * ddx
+                                  + tri_planes[t, 7, 2] * ddy)
+                            dpx = tri_planes[t, 5, 1]
+                            dpy = tri_planes[t, 6, 1]
+                            dpz = tri_planes[t, 7, 1]
                         for x in range(np.uint64(xs), np.uint64(xe)):
                             if key > zbuf[row, x]:
                                 zbuf[row, x] = key
@@ -358,10 +401,11 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                                     gbuf[grow, 0, x] = fnx
                                     gbuf[grow, 1, x] = fny
                                     gbuf[grow, 2, x] = fnz
-                                gbuf[grow, 3, x] = px * iq
-                                gbuf[grow, 4, x] = py * iq
-                                gbuf[grow, 5, x] = pz * iq
                                 gbuf[grow, 6, x] = _ONE
+                                if store_p:
+                                    gbuf[grow, 3, x] = px * iq
+                                    gbuf[grow, 4, x] = py * iq
+                                    gbuf[grow, 5, x] = pz * iq
                             key += dkey
                             q += dq
                             nx += dnx
@@ -372,8 +416,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                             pz += dpz
         if deferred:
             # under auto a row's Phong pixels lie between Gouraud and flat ones: gather them first
-            _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera, color,
-                            face_id, gbuf, gface, gspan, rowwork)
+            _shade_deferred(band_lo, band_hi, mode == AUTO, lights, material, view, camera,
+                            unproject, color, zbuf, face_id, gbuf, gface, gspan, rowwork)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -387,14 +431,27 @@ def _renormalised(mx, my, mz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, color, face_id,
-                    gbuf, gface, gspan, rowwork):
+def _surface_point(xn, yx, yy, yz, key, u):
+    """The world position a pixel shows under POSITION_FROM_DEPTH (:func:`pack_unprojection`
+    ``u``): its centre's NDC x ``xn``, its row's yn·U (``yx, yy, yz``) and its depth key 1/w:
+    eye + w·(F + xn·R + yn·U)."""
+    w = _ONE / key
+    return (u[1] + w * (u[4] + xn * u[7] + yx),
+            u[2] + w * (u[5] + xn * u[8] + yy),
+            u[3] + w * (u[6] + xn * u[9] + yz))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, unproject, color,
+                    zbuf, face_id, gbuf, gface, gspan, rowwork):
     """Shade the band's G-buffer pixels still showing the face that stored them (a nearer
     flat or Gouraud triangle of an auto-shaded object may have covered them since), and mark
     the G-buffer empty again. N is renormalised here (a stored face normal, which stood in for
-    an interpolated normal with no direction, is already unit length). ``compact``: gather the
+    an interpolated normal with no direction, is already unit length); P is found from the
+    pixel's depth (or divided by q where it was interpolated). ``compact``: gather the
     surviving pixels of a row before shading them (else the row is shaded from its first to its
     last stored column, which is cheaper when nearly all of them survive)."""
+    store_p = unproject[0] == POSITION_INTERPOLATED
     for grow in range(band_hi - band_lo):
         lo = gspan[grow, 0]
         hi = gspan[grow, 1]
@@ -405,6 +462,11 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
         gf = gface[grow]
         frow = face_id[row]
         crow = color[row]
+        zrow = zbuf[row]
+        yn = unproject[15] + unproject[16] * np.float32(row)
+        yx = yn * unproject[10]
+        yy = yn * unproject[11]
+        yz = yn * unproject[12]
         if ROW_SHADING:
             gather = False
             if compact:
@@ -427,8 +489,17 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                         gf[x] = -1
                         if fid == frow[x]:
                             d = lo + k
-                            for c in range(7):
-                                gb[c, d] = gb[c, x]
+                            gb[0, d] = gb[0, x]
+                            gb[1, d] = gb[1, x]
+                            gb[2, d] = gb[2, x]
+                            gb[6, d] = gb[6, x]
+                            if store_p:
+                                gb[3, d] = gb[3, x]
+                                gb[4, d] = gb[4, x]
+                                gb[5, d] = gb[5, x]
+                            else:  # (rows 3, 4 free: the pixel's depth key and column)
+                                gb[3, d] = zrow[x]
+                                gb[4, d] = np.float32(x)  # (exact: columns < 2**24)
                             gf[d] = x
                             k += 1
                 end = lo + k
@@ -447,10 +518,20 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                 iq = _ONE / gq[x]
                 gq[x] = iq
                 gx[x], gy[x], gz[x] = _renormalised(gx[x] * iq, gy[x] * iq, gz[x] * iq)
-            for x in range(end - lo):
-                wx[x] = wx[x] * gq[x]
-                wy[x] = wy[x] * gq[x]
-                wz[x] = wz[x] * gq[x]
+            if store_p:
+                for x in range(end - lo):
+                    wx[x] = wx[x] * gq[x]
+                    wy[x] = wy[x] * gq[x]
+                    wz[x] = wz[x] * gq[x]
+            elif gather:  # (the key and column the gather put in rows 3, 4)
+                for x in range(end - lo):
+                    xn = unproject[13] + unproject[14] * wy[x]
+                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, wx[x], unproject)
+            else:
+                keys = zrow[lo:end]
+                for x in range(end - lo):
+                    xn = unproject[13] + unproject[14] * np.float32(lo + x)
+                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, keys[x], unproject)
             out = rowwork[10:13]
             shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
@@ -482,9 +563,13 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, c
                     continue
                 iq = _ONE / gb[6, x]
                 ux, uy, uz = _renormalised(gb[0, x] * iq, gb[1, x] * iq, gb[2, x] * iq)
-                wx = gb[3, x] * iq
-                wy = gb[4, x] * iq
-                wz = gb[5, x] * iq
+                if store_p:
+                    wx = gb[3, x] * iq
+                    wy = gb[4, x] * iq
+                    wz = gb[5, x] * iq
+                else:
+                    xn = unproject[13] + unproject[14] * np.float32(x)
+                    wx, wy, wz = _surface_point(xn, yx, yy, yz, zrow[x], unproject)
                 vx, vy, vz = view_vector(wx, wy, wz, view)
                 r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
                                        lights, material, camera)

@@ -270,6 +270,7 @@ class Renderer:
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
         camera_block = pack_camera(cam)
+        unproject = raster.pack_unprojection(cam, interpolation == "perspective")
         guard = np.array([1.0 + 2.0 * GUARD_MARGIN / self.width,
                           1.0 + 2.0 * GUARD_MARGIN / self.height])
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
@@ -364,7 +365,7 @@ class Renderer:
                 face_choice = ws.get("face_choice_none", (1,), np.int8)
                 if show_choice:
                     choices.append(np.full(nf, mode, dtype=np.int8))
-            slots = ts.PLANE_SLOTS[mode]
+            slots = ts.plane_slots(mode, cam.orthographic, perspective_interp)
             tri_face = ws.get("tri_face", (n_tri,), np.int32)
             tri_xy = ws.get("tri_xy", (n_tri, 6), np.float64)
             tri_rows = ws.get("tri_rows", (n_tri, 2), np.int32)
@@ -414,9 +415,9 @@ class Renderer:
                 kernels.fill_triangles(mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands,
                                        band_start, bins, tri_face, tri_xy, tri_rows, tri_flags,
                                        tri_normal, tri_planes, face_offset, packed_lights,
-                                       material, view, camera_block, background, fb.color,
-                                       fb.zbuf, fb.face_id, fb.dirty, gbuf, gface, gspan,
-                                       rowwork, clear, far_key,
+                                       material, view, camera_block, unproject, background,
+                                       fb.color, fb.zbuf, fb.face_id, fb.dirty, gbuf, gface,
+                                       gspan, rowwork, clear, far_key,
                                        np.float32(WIRE_DEPTH_TOLERANCE))
             if n_tri and mode == ts.WIREFRAME and not fills:  # (else drawn by the fill)
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
@@ -491,14 +492,8 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
         if perspective_interp:
             q_max = 1.0 / max(cam.near, float(depth.min()))
     mat = obj.material
-    # Phong steps P/w: |P|/w <= |eye|/w + |P - eye|/w, and the second term is bounded by the
-    # guard band's extent in units of w
-    eye_reach = float(np.abs(np.asarray(cam.eye)).max())
-    if obj.shading == "phong" and eye_reach * q_max > MAX_MAGNITUDE:
-        raise ValueError(f"object {name!r}: an eye {eye_reach:.3g} from the origin seeing it from as "
-                         f"near as {1.0 / q_max:.3g} overflows float32 in perspective-correct "
-                         "interpolation (position/w); move the scene towards the origin or raise "
-                         "camera near")
+    # (Phong steps no position/w: a perspective-correct position is found from the depth, see
+    # rasterkern.raster.pack_unprojection; an affine one is stepped as it is, q = 1)
     if mat.shader is not None:
         return
     c = np.asarray(mat.color)

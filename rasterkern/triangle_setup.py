@@ -25,8 +25,16 @@ Interpolated quantities (slot: meaning):
        both are affine in screen space.
     1: q — 1/w for perspective-correct interpolation, 1 for affine (screen-linear).
     2..: attribute·q per shading mode: flat — colour (constant, no gradient);
-       gouraud — intensity RGB; phong — normal xyz then world position xyz.
+       gouraud — intensity RGB; phong — normal xyz, then world position xyz where it is
+       interpolated (see :func:`positions_interpolated`).
 The raster kernels recover an attribute as (attribute·q) / q.
+
+Phong's world position is where the model is evaluated. Perspective-correct interpolation gives
+the point of the triangle seen through the pixel centre, which is also the point at the
+pixel's depth along its ray: the raster's row shading finds it from the depth buffer instead
+(:func:`rasterkern.raster.pack_unprojection`), so a Phong triangle has no position planes to
+set up or step. Affine interpolation, whose screen-linear positions lie off that ray, and an
+orthographic camera (see :func:`positions_interpolated`) interpolate them.
 """
 
 from __future__ import annotations
@@ -49,8 +57,27 @@ GOURAUD = 2
 PHONG = 3
 AUTO = 4  # per triangle: flat, Gouraud or Phong, chosen by rasterkern.auto.classify_faces
 MODE_IDS = {"wireframe": WIREFRAME, "flat": FLAT, "gouraud": GOURAUD, "phong": PHONG, "auto": AUTO}
-# Interpolated slots per mode: key, q, then the attribute.
+# Interpolated slots per mode: key, q, then the attribute (Phong's and auto's last three, the
+# world position, only where positions_interpolated).
 PLANE_SLOTS = {WIREFRAME: 5, FLAT: 5, GOURAUD: 5, PHONG: 8, AUTO: 8}
+
+
+def positions_interpolated(ortho: bool, perspective_interp: bool) -> bool:
+    """Whether Phong's world positions are interpolated (planes 5..7, stored in the raster's
+    G-buffer) rather than found from the depth of each pixel: for affine interpolation, and
+    for an orthographic camera, whose depth key −z_ndc has the absolute precision of a float32
+    in [−1, 1] over the whole depth range (a position found from it was off by 1e-5 of the
+    range; a perspective camera's 1/w has the same relative precision at every distance)."""
+    return ortho or not perspective_interp
+
+
+def plane_slots(mode: int, ortho: bool, perspective_interp: bool) -> int:
+    """The plane slots a triangle of ``mode`` needs (PLANE_SLOTS, less the three position
+    planes where Phong's positions are not interpolated)."""
+    slots = PLANE_SLOTS[mode]
+    if mode in (PHONG, AUTO) and not positions_interpolated(ortho, perspective_interp):
+        slots -= 3
+    return slots
 
 # Per-triangle flag bits.
 EDGE01 = 1   # sorted corners 0-1 lie on a mesh edge
@@ -789,9 +816,10 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
                                   normals[c, ch], q0 * sq, q1 * sq, q2 * sq, geom) and ok
         if _normals_agree(normals, a, b, c):
             tri_flags[t] |= NORMALS_AGREE
-        for ch in range(3):
-            ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
-                                  world[c, ch], q0, q1, q2, geom) and ok
+        if ortho or not perspective_interp:  # (positions_interpolated)
+            for ch in range(3):
+                ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
+                                      world[c, ch], q0, q1, q2, geom) and ok
     if not ok:  # dropped: no rows and no edges (a wireframe's binning widens the rows)
         tri_rows[t, 0] = 0
         tri_rows[t, 1] = 0

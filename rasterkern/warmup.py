@@ -122,9 +122,10 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
     tri_rows = np.zeros((0, 2), np.int32)
     tri_flags = np.zeros(0, np.int32)
     tri_normal = np.zeros((0, 3), np.float32)
-    tri_planes = np.zeros((0, ts.PLANE_SLOTS[ts.PHONG], 3), np.float32)
+    tri_planes = np.zeros((0, ts.plane_slots(ts.PHONG, False, True), 3), np.float32)
     view = pack_view(cam)
     camera_block = pack_camera(cam)
+    unproject = raster.pack_unprojection(cam, True)
     background = np.zeros(3, np.float32)
     far_key = np.float32(1.0 / cam.far)
     gbuf, gface, gspan, rowwork = renderer._deferred_scratch(True)
@@ -135,8 +136,8 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
             _BuiltinKernels.fill_triangles(
                 ts.PHONG, ts.PHONG != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
-                material, view, camera_block, background, fb.color, fb.zbuf, fb.face_id,
-                fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key,
+                material, view, camera_block, unproject, background, fb.color, fb.zbuf,
+                fb.face_id, fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key,
                 np.float32(WIRE_DEPTH_TOLERANCE))
             if wireframe:
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,

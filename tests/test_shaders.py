@@ -374,6 +374,89 @@ def test_gouraud_runs_the_shader_per_vertex_and_phong_per_pixel(monkeypatch, mod
     assert diff > 0.05, f"{mode} must differ from {other_mode} on a coarse mesh (max diff {diff})"
 
 
+# --------------------------------------------------- the position a Phong pixel is shaded at
+@rk.shader
+def show_position(n, p, v, lights, material, camera):
+    """The world position the model is evaluated at, as the colour."""
+    return p[0], p[1], p[2]
+
+
+def _tilted_quad():
+    """Two triangles of the plane z = 0.6 x − 0.3 y − 1, receding steeply from the camera."""
+    xy = np.array([[-2.0, -1.5], [2.0, -1.5], [2.0, 1.5], [-2.0, 1.5]])
+    vertices = np.column_stack([xy, 0.6 * xy[:, 0] - 0.3 * xy[:, 1] - 1.0])
+    normal = np.array([-0.6, 0.3, 1.0]) / np.linalg.norm([-0.6, 0.3, 1.0])
+    return rk.Mesh(vertices, np.array([[0, 1, 2], [0, 2, 3]]), np.tile(normal, (4, 1))), vertices
+
+
+def _pixel_rays(cam):
+    """Per pixel centre, a point on its ray and the ray's direction (float64, world space)."""
+    rows, cols = np.mgrid[0:cam.height, 0:cam.width]
+    xn = 2.0 * (cols + 0.5) / cam.width - 1.0
+    yn = 1.0 - 2.0 * (rows + 0.5) / cam.height
+    inverse = np.linalg.inv(cam.clip_matrix())
+    ends = []
+    for z in (-1.0, 1.0):
+        h = np.stack([xn, yn, np.full_like(xn, z), np.ones_like(xn)], axis=-1) @ inverse.T
+        ends.append(h[..., :3] / h[..., 3:])
+    return ends[0], ends[1] - ends[0]
+
+
+@pytest.mark.parametrize("camera", ["perspective", "orthographic"])
+def test_phong_shades_the_surface_point_seen_through_each_pixel(camera):
+    # Phong's world position is found from each pixel's depth (not interpolated): it must be
+    # the exact intersection of the pixel centre's ray with the surface, to float32 precision
+    mesh, vertices = _tilted_quad()
+    if camera == "perspective":
+        cam = rk.Camera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0), fov_y=70.0, width=96,
+                        height=72, near=0.05, far=50.0)
+    else:
+        cam = rk.OrthographicCamera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0),
+                                    view_height=3.0, width=96, height=72, near=0.05, far=50.0)
+    frame = rk.render(rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(shader=show_position),
+                                                       "phong")],
+                               lights=[rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)], camera=cam),
+                      cull_backfaces=False)
+    origin, direction = _pixel_rays(cam)
+    normal = np.cross(vertices[1] - vertices[0], vertices[2] - vertices[0])
+    t = ((vertices[0] - origin) @ normal) / (direction @ normal)
+    exact = origin + t[..., None] * direction
+    drawn = frame.mask
+    assert drawn.sum() > 1000
+    error = np.abs(frame.color[drawn] - exact[drawn]).max(axis=-1)
+    scale = np.maximum(1.0, np.abs(exact[drawn]).max(axis=-1))
+    assert (error / scale).max() < 2e-6, (error / scale).max()
+
+
+def test_affine_phong_interpolates_the_position_in_screen_space():
+    # under affine interpolation the position is screen-linear, as every other attribute: the
+    # vertices' positions weighted by the pixel centre's screen-space barycentrics
+    mesh, vertices = _tilted_quad()
+    cam = rk.Camera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0), fov_y=70.0, width=96,
+                    height=72, near=0.05, far=50.0)
+    scene = rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(shader=show_position), "phong")],
+                     lights=[rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)], camera=cam)
+    affine = rk.render(scene, cull_backfaces=False, interpolation="affine")
+    correct = rk.render(scene, cull_backfaces=False)
+    h = np.column_stack([vertices, np.ones(4)]) @ cam.clip_matrix().T
+    screen = np.column_stack([(h[:, 0] / h[:, 3] + 1.0) * 0.5 * cam.width,
+                              (1.0 - h[:, 1] / h[:, 3]) * 0.5 * cam.height])
+    rows, cols = np.mgrid[0:cam.height, 0:cam.width]
+    centre = np.stack([cols + 0.5, rows + 0.5], axis=-1)
+    expected = np.zeros((cam.height, cam.width, 3))
+    for f, (a, b, c) in enumerate(mesh.faces):
+        inside = affine.face_id == f
+        m = np.column_stack([screen[b] - screen[a], screen[c] - screen[a]])
+        wb, wc = np.linalg.solve(m, (centre[inside] - screen[a]).T)
+        expected[inside] = ((1.0 - wb - wc)[:, None] * vertices[a] + wb[:, None] * vertices[b]
+                            + wc[:, None] * vertices[c])
+    drawn = affine.mask
+    assert drawn.sum() > 1000
+    assert np.abs(affine.color[drawn] - expected[drawn]).max() < 1e-4
+    # (and not the perspective-correct position: the two differ by far more than that)
+    assert np.abs(affine.color[drawn] - correct.color[drawn]).max() > 0.05
+
+
 # -------------------------------------------------------------- shaders that are not importable
 def _local_shader():
     """A shader defined inside a function, as in a notebook or a script's main(): not importable
