@@ -794,7 +794,12 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
         ok = _plane(pl, _SLOT_KEY, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
     else:
         ok = _plane(pl, _SLOT_KEY, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
-    ok = _plane(pl, _SLOT_Q, q0, q1, q2, geom) and ok
+    if perspective_q:  # q is 1/w, the key's very values: its plane is the key's, bit for bit
+        pl[_SLOT_Q, 0] = pl[_SLOT_KEY, 0]
+        pl[_SLOT_Q, 1] = pl[_SLOT_KEY, 1]
+        pl[_SLOT_Q, 2] = pl[_SLOT_KEY, 2]
+    else:
+        ok = _plane(pl, _SLOT_Q, q0, q1, q2, geom) and ok
     # slots 2..: the attribute times q
     if mode == FLAT or mode == WIREFRAME:
         pl[2, 0] = fr
