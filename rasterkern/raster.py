@@ -212,8 +212,8 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
             rowwork: (13, W) float32 scratch for the row shading.
 
     Phong is deferred: the span loops step N·q and, where the depth test passes, store the
-    pixel's N·q and q in ``gbuf`` (rows 0-2 and 6; rows 3-5 P·q under POSITION_INTERPOLATED)
-    and its face id in ``gface``; once every triangle of the band is in, each surviving pixel
+    pixel's N·q in ``gbuf`` (rows 0-2; under POSITION_INTERPOLATED also P·q and q, rows 3-5
+    and 6, else q is the depth key) and its face id in ``gface``; once every triangle of the band is in, each surviving pixel
     is shaded once, along whole rows of the band, at the position its depth gives. Each pixel
     is shaded once however many triangles covered it, and the shading loop runs over long rows
     instead of spans of a few pixels.
@@ -351,8 +351,9 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                     dny = tri_planes[t, 3, 1]
                     dnz = tri_planes[t, 4, 1]
                     if agree and not store_p:
-                        # no interpolated normal here can lack a direction: store N·q and q as
-                        # stepped, and leave the division by q to the row pass (vectorised)
+                        # no interpolated normal here can lack a direction: store N·q as
+                        # stepped, and leave the division by q to the row pass (vectorised;
+                        # q is 1/w there, the depth key itself, bit for bit)
                         for x in range(np.uint64(xs), np.uint64(xe)):
                             if key > zbuf[row, x]:
                                 zbuf[row, x] = key
@@ -361,9 +362,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                                 gbuf[grow, 0, x] = nx
                                 gbuf[grow, 1, x] = ny
                                 gbuf[grow, 2, x] = nz
-                                gbuf[grow, 6, x] = q
                             key += dkey
-                            q += dq
                             nx += dnx
                             ny += dny
                             nz += dnz
@@ -387,22 +386,22 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                                 face_id[row, x] = fid
                                 gface[grow, x] = fid
                                 # divide by q here, so the length test applies to N itself
-                                # at any depth (and N·q cannot overflow when squared); q is
-                                # then stored as 1, which the row pass divides by exactly
+                                # at any depth (and N·q cannot overflow when squared); stored
+                                # times q again for the row pass to divide (q = 1 where P is
+                                # stored, and row 6 holds it; else q is the depth key)
                                 iq = _ONE / q
                                 mx = nx * iq
                                 my = ny * iq
                                 mz = nz * iq
-                                if mx * mx + my * my + mz * mz > _MIN_NORMAL2:
-                                    gbuf[grow, 0, x] = mx
-                                    gbuf[grow, 1, x] = my
-                                    gbuf[grow, 2, x] = mz
-                                else:
-                                    gbuf[grow, 0, x] = fnx
-                                    gbuf[grow, 1, x] = fny
-                                    gbuf[grow, 2, x] = fnz
-                                gbuf[grow, 6, x] = _ONE
+                                if not mx * mx + my * my + mz * mz > _MIN_NORMAL2:
+                                    mx = fnx
+                                    my = fny
+                                    mz = fnz
+                                gbuf[grow, 0, x] = mx * q
+                                gbuf[grow, 1, x] = my * q
+                                gbuf[grow, 2, x] = mz * q
                                 if store_p:
+                                    gbuf[grow, 6, x] = q
                                     gbuf[grow, 3, x] = px * iq
                                     gbuf[grow, 4, x] = py * iq
                                     gbuf[grow, 5, x] = pz * iq
@@ -431,11 +430,10 @@ def _renormalised(mx, my, mz):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _surface_point(xn, yx, yy, yz, key, u):
+def _surface_point(xn, yx, yy, yz, w, u):
     """The world position a pixel shows under POSITION_FROM_DEPTH (:func:`pack_unprojection`
-    ``u``): its centre's NDC x ``xn``, its row's yn·U (``yx, yy, yz``) and its depth key 1/w:
-    eye + w·(F + xn·R + yn·U)."""
-    w = _ONE / key
+    ``u``): its centre's NDC x ``xn``, its row's yn·U (``yx, yy, yz``) and w, the inverse of
+    its depth key: eye + w·(F + xn·R + yn·U)."""
     return (u[1] + w * (u[4] + xn * u[7] + yx),
             u[2] + w * (u[5] + xn * u[8] + yy),
             u[3] + w * (u[6] + xn * u[9] + yz))
@@ -492,14 +490,14 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
                             gb[0, d] = gb[0, x]
                             gb[1, d] = gb[1, x]
                             gb[2, d] = gb[2, x]
-                            gb[6, d] = gb[6, x]
                             if store_p:
                                 gb[3, d] = gb[3, x]
                                 gb[4, d] = gb[4, x]
                                 gb[5, d] = gb[5, x]
-                            else:  # (rows 3, 4 free: the pixel's depth key and column)
-                                gb[3, d] = zrow[x]
-                                gb[4, d] = np.float32(x)  # (exact: columns < 2**24)
+                                gb[6, d] = gb[6, x]
+                            else:  # (rows 3, 6 free: the pixel's column and depth key)
+                                gb[3, d] = np.float32(x)  # (exact: columns < 2**24)
+                                gb[6, d] = zrow[x]
                             gf[d] = x
                             k += 1
                 end = lo + k
@@ -511,27 +509,30 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
             wx = gb[3, lo:end]
             wy = gb[4, lo:end]
             wz = gb[5, lo:end]
-            gq = gb[6, lo:end]
+            # q: row 6 where P is stored (and under a gather), else the depth key; 1/q goes to
+            # a scratch row (a loop that wrote it over q, from the same array, would not
+            # vectorise: LLVM runs its scalar version when the two overlap)
+            qs = gb[6, lo:end] if store_p or gather else zrow[lo:end]
+            iqs = rowwork[0, lo:end]
             # (two loops: few enough views in each that LLVM's overlap checks stay cheap and
-            # it vectorises them; the first leaves 1/q in place of q for the second)
+            # it vectorises them)
             for x in range(end - lo):
-                iq = _ONE / gq[x]
-                gq[x] = iq
+                iq = _ONE / qs[x]
+                iqs[x] = iq
                 gx[x], gy[x], gz[x] = _renormalised(gx[x] * iq, gy[x] * iq, gz[x] * iq)
             if store_p:
                 for x in range(end - lo):
-                    wx[x] = wx[x] * gq[x]
-                    wy[x] = wy[x] * gq[x]
-                    wz[x] = wz[x] * gq[x]
-            elif gather:  # (the key and column the gather put in rows 3, 4)
+                    wx[x] = wx[x] * iqs[x]
+                    wy[x] = wy[x] * iqs[x]
+                    wz[x] = wz[x] * iqs[x]
+            elif gather:  # (the column the gather put in row 3)
                 for x in range(end - lo):
-                    xn = unproject[13] + unproject[14] * wy[x]
-                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, wx[x], unproject)
+                    xn = unproject[13] + unproject[14] * wx[x]
+                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, iqs[x], unproject)
             else:
-                keys = zrow[lo:end]
                 for x in range(end - lo):
                     xn = unproject[13] + unproject[14] * np.float32(lo + x)
-                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, keys[x], unproject)
+                    wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, iqs[x], unproject)
             out = rowwork[10:13]
             shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
@@ -561,7 +562,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
                 gf[x] = -1
                 if fid != frow[x]:
                     continue
-                iq = _ONE / gb[6, x]
+                iq = _ONE / (gb[6, x] if store_p else zrow[x])
                 ux, uy, uz = _renormalised(gb[0, x] * iq, gb[1, x] * iq, gb[2, x] * iq)
                 if store_p:
                     wx = gb[3, x] * iq
@@ -569,7 +570,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
                     wz = gb[5, x] * iq
                 else:
                     xn = unproject[13] + unproject[14] * np.float32(x)
-                    wx, wy, wz = _surface_point(xn, yx, yy, yz, zrow[x], unproject)
+                    wx, wy, wz = _surface_point(xn, yx, yy, yz, iq, unproject)
                 vx, vy, vz = view_vector(wx, wy, wz, view)
                 r, g, b = pixel_shader((ux, uy, uz), (wx, wy, wz), (vx, vy, vz),
                                        lights, material, camera)
