@@ -213,10 +213,11 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
 
     Phong is deferred: the span loops step N·q and, where the depth test passes, store the
     pixel's N·q in ``gbuf`` (rows 0-2; under POSITION_INTERPOLATED also P·q and q, rows 3-5
-    and 6, else q is the depth key) and its face id in ``gface``; once every triangle of the band is in, each surviving pixel
-    is shaded once, along whole rows of the band, at the position its depth gives. Each pixel
-    is shaded once however many triangles covered it, and the shading loop runs over long rows
-    instead of spans of a few pixels.
+    and 6, else q is the depth key) and its face id in ``gface``; once every triangle of the
+    band is in, each surviving pixel is shaded once, along whole rows of the band, at the
+    position its depth gives (or the one stored). Each pixel is shaded once however many
+    triangles covered it, and the shading loop runs over long rows instead of spans of a few
+    pixels.
     """
     height = zbuf.shape[0]
     width = zbuf.shape[1]
@@ -335,7 +336,7 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                         ir += dir_
                         ig += dig
                         ib += dib
-                else:  # PHONG: step N·q and q (and P·q), store them for the pixels that pass
+                else:  # PHONG: step N·q (and q, P·q), store them for the pixels that pass
                     deferred = True
                     grow = row - band_lo
                     if xs < gspan[grow, 0]:
@@ -367,8 +368,9 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                             ny += dny
                             nz += dnz
                     else:
-                        # P·q too where it is interpolated (affine under a perspective camera,
-                        # q = 1; the position's planes exist only then, slots 5-7)
+                        # P·q too where it is interpolated (affine interpolation or an
+                        # orthographic camera, q = 1; the position's planes exist only then,
+                        # slots 5-7)
                         px = py = pz = dpx = dpy = dpz = _ZERO
                         if store_p:
                             px = (tri_planes[t, 5, 0] + tri_planes[t, 5, 1] * ddx
