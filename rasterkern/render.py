@@ -270,11 +270,11 @@ class Renderer:
         packed_lights = pack_lights(lights)
         view = pack_view(cam)
         camera_block = pack_camera(cam)
-        unproject = raster.pack_unprojection(cam, interpolation == "perspective")
         guard = np.array([1.0 + 2.0 * GUARD_MARGIN / self.width,
                           1.0 + 2.0 * GUARD_MARGIN / self.height])
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
         perspective_interp = interpolation == "perspective"
+        unproject = raster.pack_unprojection(cam, perspective_interp)
         objects_info = []
         face_offset = 0
         for index, obj in enumerate(scene.objects):

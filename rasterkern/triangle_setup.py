@@ -67,7 +67,8 @@ def positions_interpolated(ortho: bool, perspective_interp: bool) -> bool:
     G-buffer) rather than found from the depth of each pixel: for affine interpolation, and
     for an orthographic camera, whose depth key −z_ndc has the absolute precision of a float32
     in [−1, 1] over the whole depth range (a position found from it was off by 1e-5 of the
-    range; a perspective camera's 1/w has the same relative precision at every distance)."""
+    range; a perspective camera's 1/w has the same relative precision at every distance).
+    That is exactly where q is not 1/w (see the module doc)."""
     return ortho or not perspective_interp
 
 
@@ -821,7 +822,7 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
                                   normals[c, ch], q0 * sq, q1 * sq, q2 * sq, geom) and ok
         if _normals_agree(normals, a, b, c):
             tri_flags[t] |= NORMALS_AGREE
-        if ortho or not perspective_interp:  # (positions_interpolated)
+        if not perspective_q:  # (positions_interpolated: exactly where q is not 1/w)
             for ch in range(3):
                 ok = _attribute_plane(pl, 5 + ch, c0, c1, c2, world[a, ch], world[b, ch],
                                       world[c, ch], q0, q1, q2, geom) and ok

@@ -389,23 +389,9 @@ def _tilted_quad():
     return rk.Mesh(vertices, np.array([[0, 1, 2], [0, 2, 3]]), np.tile(normal, (4, 1))), vertices
 
 
-def _pixel_rays(cam):
-    """Per pixel centre, a point on its ray and the ray's direction (float64, world space)."""
-    rows, cols = np.mgrid[0:cam.height, 0:cam.width]
-    xn = 2.0 * (cols + 0.5) / cam.width - 1.0
-    yn = 1.0 - 2.0 * (rows + 0.5) / cam.height
-    inverse = np.linalg.inv(cam.clip_matrix())
-    ends = []
-    for z in (-1.0, 1.0):
-        h = np.stack([xn, yn, np.full_like(xn, z), np.ones_like(xn)], axis=-1) @ inverse.T
-        ends.append(h[..., :3] / h[..., 3:])
-    return ends[0], ends[1] - ends[0]
-
-
-@pytest.mark.parametrize("camera", ["perspective", "orthographic"])
-def test_phong_shades_the_surface_point_seen_through_each_pixel(camera):
-    # Phong's world position is found from each pixel's depth (not interpolated): it must be
-    # the exact intersection of the pixel centre's ray with the surface, to float32 precision
+def _position_scene(camera):
+    """The tilted quad shaded with ``show_position``, seen by a perspective or an orthographic
+    camera; and the quad's vertices."""
     mesh, vertices = _tilted_quad()
     if camera == "perspective":
         cam = rk.Camera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0), fov_y=70.0, width=96,
@@ -413,11 +399,23 @@ def test_phong_shades_the_surface_point_seen_through_each_pixel(camera):
     else:
         cam = rk.OrthographicCamera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0),
                                     view_height=3.0, width=96, height=72, near=0.05, far=50.0)
-    frame = rk.render(rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(shader=show_position),
-                                                       "phong")],
-                               lights=[rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)], camera=cam),
-                      cull_backfaces=False)
-    origin, direction = _pixel_rays(cam)
+    scene = rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(shader=show_position), "phong")],
+                     lights=[rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)], camera=cam)
+    return scene, vertices
+
+
+@pytest.mark.parametrize("camera", ["perspective", "orthographic"])
+def test_phong_shades_the_surface_point_seen_through_each_pixel(camera):
+    # Phong's world position is found from each pixel's depth (not interpolated): it must be
+    # the exact intersection of the pixel centre's ray with the surface, to float32 precision
+    from rasterkern.analytic import pixel_rays
+    scene, vertices = _position_scene(camera)
+    cam = scene.camera
+    frame = rk.render(scene, cull_backfaces=False)
+    origin, direction = pixel_rays(cam.view_matrix, cam.projection_matrix(), cam.width,
+                                   cam.height)
+    origin = origin.reshape(cam.height, cam.width, 3)
+    direction = direction.reshape(cam.height, cam.width, 3)
     normal = np.cross(vertices[1] - vertices[0], vertices[2] - vertices[0])
     t = ((vertices[0] - origin) @ normal) / (direction @ normal)
     exact = origin + t[..., None] * direction
@@ -431,11 +429,9 @@ def test_phong_shades_the_surface_point_seen_through_each_pixel(camera):
 def test_affine_phong_interpolates_the_position_in_screen_space():
     # under affine interpolation the position is screen-linear, as every other attribute: the
     # vertices' positions weighted by the pixel centre's screen-space barycentrics
-    mesh, vertices = _tilted_quad()
-    cam = rk.Camera(eye=(0.4, -2.5, 1.2), target=(0.0, 0.5, -1.0), fov_y=70.0, width=96,
-                    height=72, near=0.05, far=50.0)
-    scene = rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(shader=show_position), "phong")],
-                     lights=[rk.DirectionalLight((0.0, 0.0, -1.0), 1.0)], camera=cam)
+    scene, vertices = _position_scene("perspective")
+    cam = scene.camera
+    faces = scene.objects[0].mesh.faces
     affine = rk.render(scene, cull_backfaces=False, interpolation="affine")
     correct = rk.render(scene, cull_backfaces=False)
     h = np.column_stack([vertices, np.ones(4)]) @ cam.clip_matrix().T
@@ -444,7 +440,7 @@ def test_affine_phong_interpolates_the_position_in_screen_space():
     rows, cols = np.mgrid[0:cam.height, 0:cam.width]
     centre = np.stack([cols + 0.5, rows + 0.5], axis=-1)
     expected = np.zeros((cam.height, cam.width, 3))
-    for f, (a, b, c) in enumerate(mesh.faces):
+    for f, (a, b, c) in enumerate(faces):
         inside = affine.face_id == f
         m = np.column_stack([screen[b] - screen[a], screen[c] - screen[a]])
         wb, wc = np.linalg.solve(m, (centre[inside] - screen[a]).T)
