@@ -926,13 +926,27 @@ WIRE_BIN_MARGIN = 1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _binned_bands(t, tri_rows, band_height, n_bands, margin):
+def _band_shift(band_height):
+    """log2(band_height) when it is a power of two, else -1: a band is then found with a
+    shift (two integer divisions a triangle were most of the binning passes' time)."""
+    shift = 0
+    while (1 << shift) < band_height:
+        shift += 1
+    return shift if (1 << shift) == band_height else -1
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _binned_bands(t, tri_rows, band_height, band_shift, n_bands, margin):
     """The bands [lo, hi) triangle t is binned to: those its rows, widened by ``margin`` rows
-    each way, touch (empty when lo >= hi)."""
+    each way, touch (empty when lo >= hi). ``band_shift`` from :func:`_band_shift`."""
     r0 = max(np.int64(tri_rows[t, 0]) - margin, 0)
     r1 = min(np.int64(tri_rows[t, 1]) + margin, n_bands * band_height)
     if r1 <= r0:
         return np.uint64(0), np.uint64(0)
+    # (r0 >= 0 and r1 > 0: the shift is the floor division)
+    if band_shift >= 0:
+        return np.uint64(r0) >> np.uint64(band_shift), ((np.uint64(r1) - np.uint64(1))
+                                                          >> np.uint64(band_shift)) + np.uint64(1)
     return np.uint64(r0 // band_height), np.uint64((r1 - 1) // band_height + 1)
 
 
@@ -956,6 +970,7 @@ def _bin_count_part(part, parts, next_chunk, tri_rows, band_height, n_bands, mar
     """:func:`bin_count` for the chunks part ``part`` of ``parts`` claims from ``next_chunk``
     (:func:`rasterkern.parallel.take_next`)."""
     total = tri_rows.shape[0]
+    band_shift = _band_shift(band_height)
     while True:
         ch = take_next(next_chunk)
         if ch >= n_chunks:
@@ -966,7 +981,7 @@ def _bin_count_part(part, parts, next_chunk, tri_rows, band_height, n_bands, mar
             counts[bnd] = 0
         # (unsigned indices: setup writes rows in [0, H], see rasterkern.parallel.share)
         for t in range(np.uint64(lo), np.uint64(hi)):
-            b0, b1 = _binned_bands(t, tri_rows, band_height, n_bands, margin)
+            b0, b1 = _binned_bands(t, tri_rows, band_height, band_shift, n_bands, margin)
             for bnd in range(b0, b1):
                 counts[bnd] += 1
 
@@ -1000,6 +1015,7 @@ def _bin_fill_part(part, parts, next_chunk, tri_rows, band_height, n_bands, marg
     """:func:`bin_fill` for the chunks part ``part`` of ``parts`` claims from ``next_chunk``
     (:func:`rasterkern.parallel.take_next`)."""
     total = tri_rows.shape[0]
+    band_shift = _band_shift(band_height)
     while True:
         ch = take_next(next_chunk)
         if ch >= n_chunks:
@@ -1007,7 +1023,7 @@ def _bin_fill_part(part, parts, next_chunk, tri_rows, band_height, n_bands, marg
         lo, hi = share(ch, n_chunks, total)
         offsets = chunk_offsets[ch]
         for t in range(np.uint64(lo), np.uint64(hi)):  # (unsigned, as in bin_count)
-            b0, b1 = _binned_bands(t, tri_rows, band_height, n_bands, margin)
+            b0, b1 = _binned_bands(t, tri_rows, band_height, band_shift, n_bands, margin)
             for bnd in range(b0, b1):
                 bins[np.uint64(offsets[bnd])] = t
                 offsets[bnd] += 1
