@@ -728,14 +728,20 @@ def _clear_part(part, parts, color, zbuf, face_id, background, far_key, dirty, e
 def clear_rows(row0, row1, color, zbuf, face_id, background, far_key, dirty, everything):
     """:func:`clear_buffers` for the rows row0 .. row1 - 1."""
     width = zbuf.shape[1]
+    # (the background in locals: read from an array, it could be the colour buffer itself as
+    # far as LLVM knows, and was loaded again for every pixel, in a loop it did not vectorise)
+    r = background[0]
+    g = background[1]
+    b = background[2]
     for row in range(row0, row1):
         lo = 0 if everything else max(dirty[row, 0], 0)
         hi = width if everything else min(dirty[row, 1], width)
         for x in range(np.uint64(lo), np.uint64(hi)):
             zbuf[row, x] = far_key
             face_id[row, x] = -1
-            color[row, x, 0] = background[0]
-            color[row, x, 1] = background[1]
-            color[row, x, 2] = background[2]
+        for x in range(np.uint64(lo), np.uint64(hi)):
+            color[row, x, 0] = r
+            color[row, x, 1] = g
+            color[row, x, 2] = b
         dirty[row, 0] = width
         dirty[row, 1] = 0
