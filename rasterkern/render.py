@@ -240,6 +240,25 @@ class Renderer:
             finally:
                 numba.set_num_threads(previous)
 
+    def _compile_vertex_shading(self, objects, packed_lights, view, camera_block,
+                                threads_for) -> None:
+        """Compile (or load) the built-in vertex shading as the Gouraud or auto objects among
+        ``objects`` will call it, on the threads it will run on, by calling it for no vertex
+        (argument types like the real call's: one compiled version serves both)."""
+        for obj in objects:
+            if ts.MODE_IDS[obj.shading] not in (ts.GOURAUD, ts.AUTO) \
+                    or _kernels_for(obj, ts.MODE_IDS[obj.shading]) is not _BuiltinKernels:
+                continue
+            threads_for("shade_vertices", len(obj.mesh.vertices))
+            none = np.zeros((0, 3), np.float32)
+            _BuiltinKernels.shade_vertices(none, none, np.float32(1.0), packed_lights,
+                                           pack_material(obj.material, 1.0), view,
+                                           camera_block,
+                                           self._ws.get("vertex_scratch",
+                                                        (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS,
+                                                         vertex.VERTEX_BLOCK), np.float32),
+                                           np.zeros((0, 3), np.float32))
+
     def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe, tau,
                 show_choice) -> Frame:
         fb = self.framebuffer
@@ -405,10 +424,14 @@ class Renderer:
             if pending_clear != raster.NO_CLEAR and not fills:
                 clear_now()
             pending_clear = raster.NO_CLEAR
-            threads_for("raster", pixels)
             # (a no-op unless a command-line run started compiling the raster kernels in the
-            # background, rasterkern.warmup)
-            warmup.wait_for_background_compile()
+            # background, rasterkern.warmup; while it runs, the vertex shading of a later
+            # object compiles here)
+            warmup.wait_for_background_compile(
+                meanwhile=lambda: self._compile_vertex_shading(scene.objects[index + 1:],
+                                                               packed_lights, view,
+                                                               camera_block, threads_for))
+            threads_for("raster", pixels)
             if fills:
                 # a wireframe's faces write depth only (write_color False: invisible occluders)
                 # and each band's edges are drawn after them

@@ -177,14 +177,21 @@ def start_background_compile(wireframe: bool = False) -> bool:
     return True
 
 
-def wait_for_background_compile() -> None:
+def wait_for_background_compile(meanwhile=None) -> None:
     """Wait (at most BACKGROUND_WAIT_S) for the background compile, if one is running; the
-    raster stage then loads its kernels from the cache (or, had it failed, compiles them)."""
+    raster stage then loads its kernels from the cache (or, had it failed, compiles them).
+
+    ``meanwhile``: called first if the background compile is still running, to compile in this
+    process what the frame needs later (the vertex shading of a later Gouraud object, say)
+    instead of waiting idle: a one-frame render of the built-in scene waited ~1.3 s here and
+    then compiled its floor's vertex shading for as long."""
     global _background
     proc = _background
     if proc is None:
         return
     _background = None
+    if meanwhile is not None and proc.poll() is None:
+        meanwhile()
     try:
         proc.wait(timeout=BACKGROUND_WAIT_S)
     except subprocess.TimeoutExpired:

@@ -2,14 +2,17 @@
 command-line run starts) are the very versions a render uses, and a cold run with the
 background compile renders the same image."""
 
+import importlib
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numba
 import numpy as np
 
-from rasterkern import warmup
+import rasterkern as rk
+from rasterkern import primitives, warmup
 
 _SAME_VERSIONS = r'''
 import importlib
@@ -58,6 +61,63 @@ def test_no_background_compile_when_cached_or_turned_off(monkeypatch):
     assert warmup.start_background_compile() is False
     assert warmup._background is None
     warmup.wait_for_background_compile()  # nothing to wait for
+
+
+class _StillRunning:
+    """Stands for a background compile that is still running."""
+
+    def __init__(self):
+        self.waited = 0
+
+    def poll(self):
+        return None
+
+    def wait(self, timeout=None):
+        self.waited += 1
+        return 0
+
+
+def test_while_the_background_compiles_a_later_objects_vertex_shading_compiles_here(monkeypatch):
+    """The first raster call, waiting for the background compile, first calls the vertex
+    shading of the later Gouraud object for no vertex (which compiles it with the real call's
+    types), on the threads the real call will run on; the raster still runs on the frame's
+    threads, and the image is the one drawn without a background compile."""
+    render_module = importlib.import_module("rasterkern.render")
+    shaded, fills = [], []
+    shade_vertices = render_module._BuiltinKernels.shade_vertices
+    fill_triangles = render_module._BuiltinKernels.fill_triangles
+
+    def record_shading(*args):
+        shaded.append((args[0].shape[0], numba.get_num_threads()))
+        return shade_vertices(*args)
+
+    def record_fill(*args):
+        fills.append(numba.get_num_threads())
+        return fill_triangles(*args)
+
+    monkeypatch.setattr(render_module._BuiltinKernels, "shade_vertices",
+                        staticmethod(record_shading))
+    monkeypatch.setattr(render_module._BuiltinKernels, "fill_triangles", staticmethod(record_fill))
+    ball = primitives.icosphere(subdivisions=2, radius=0.6)
+    floor = primitives.plane(size=4.0, segments=2, center=(0.0, -0.6, 0.0))
+    scene = rk.Scene(objects=[
+        rk.SceneObject(rk.Mesh(ball.vertices, ball.faces, normals=ball.normals), rk.Material(),
+                       "phong"),
+        rk.SceneObject(rk.Mesh(floor.vertices, floor.faces, normals=floor.normals),
+                       rk.Material(ks=0.0), "gouraud")],
+        camera=rk.Camera(eye=(0.0, 1.0, 3.0), width=160, height=120))  # (raster: every thread)
+    threads = min(2, numba.config.NUMBA_NUM_THREADS)
+    background = _StillRunning()
+    monkeypatch.setattr(warmup, "_background", background)
+    frame = rk.Renderer(160, 120).render(scene, threads=threads)
+    assert background.waited == 1 and warmup._background is None
+    # for no vertex, on one thread (nine vertices: render.SERIAL_BELOW), then for the floor's
+    assert shaded == [(0, 1), (9, 1)]
+    assert fills == [threads, threads]
+    again = rk.Renderer(160, 120).render(scene, threads=threads)  # (no background now)
+    assert len(shaded) == 3 and fills == [threads] * 4
+    assert np.array_equal(frame.color, again.color)
+    assert np.array_equal(frame.face_id, again.face_id)
 
 
 def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same(tmp_path):
