@@ -704,6 +704,8 @@ def edge_corners(e):
 def _sorted_edge_bits(edges, o0, o1, o2):
     """Re-express EDGE01/12/20 bits of corners in input order for the corners sorted by y;
     o0, o1, o2 are the input positions of the sorted corners."""
+    if edges == EDGE01 | EDGE12 | EDGE20:  # (every unclipped face: the same bits in any order)
+        return edges
     out = 0
     for e in range(3):
         bit, p, q = edge_corners(e)
