@@ -932,7 +932,7 @@ def _band_shift(band_height):
     """log2(band_height) when it is a power of two, else -1: a band is then found with a
     shift (two integer divisions a triangle were most of the binning passes' time)."""
     shift = 0
-    while (1 << shift) < band_height:
+    while shift < 62 and (1 << shift) < band_height:
         shift += 1
     return shift if (1 << shift) == band_height else -1
 
