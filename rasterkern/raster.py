@@ -18,7 +18,8 @@ centre exactly on a left or top edge is covered, one on a right or bottom edge i
 
 Shading algorithms (the reflection model itself is :func:`rasterkern.reflection.shade`):
     flat     one intensity per triangle, from setup.
-    gouraud  intensity·q stepped along the span, divided by q per pixel (ΔI).
+    gouraud  intensity·q stepped along the span, divided by q per pixel (ΔI); q is the
+             depth key itself under perspective-correct interpolation, else 1.
     phong    normal·q stepped (ΔN), the normal renormalised and the model evaluated per pixel
              at the surface point the pixel shows (found from its depth and its ray, see
              :func:`pack_unprojection`; under affine interpolation or an orthographic
@@ -315,27 +316,41 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                             color[row, x, 2] = b
                         key += dkey
                 elif tmode == GOURAUD:
-                    q = tri_planes[t, 1, 0] + tri_planes[t, 1, 1] * ddx + tri_planes[t, 1, 2] * ddy
-                    dq = tri_planes[t, 1, 1]
+                    # q is either the depth key itself (perspective-correct with a perspective
+                    # camera: setup copies the key's plane, so the two step through the same
+                    # values, bit for bit) or 1 (affine, or orthographic: its plane is
+                    # (1, 0, 0), 1 at every pixel), where I·q is I: neither is stepped
                     ir = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
                     ig = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
                     ib = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
                     dir_ = tri_planes[t, 2, 1]
                     dig = tri_planes[t, 3, 1]
                     dib = tri_planes[t, 4, 1]
-                    for x in range(np.uint64(xs), np.uint64(xe)):
-                        if key > zbuf[row, x]:
-                            zbuf[row, x] = key
-                            face_id[row, x] = fid
-                            iq = _ONE / q
-                            color[row, x, 0] = ir * iq
-                            color[row, x, 1] = ig * iq
-                            color[row, x, 2] = ib * iq
-                        key += dkey
-                        q += dq
-                        ir += dir_
-                        ig += dig
-                        ib += dib
+                    if store_p:
+                        for x in range(np.uint64(xs), np.uint64(xe)):
+                            if key > zbuf[row, x]:
+                                zbuf[row, x] = key
+                                face_id[row, x] = fid
+                                color[row, x, 0] = ir
+                                color[row, x, 1] = ig
+                                color[row, x, 2] = ib
+                            key += dkey
+                            ir += dir_
+                            ig += dig
+                            ib += dib
+                    else:
+                        for x in range(np.uint64(xs), np.uint64(xe)):
+                            if key > zbuf[row, x]:
+                                zbuf[row, x] = key
+                                face_id[row, x] = fid
+                                iq = _ONE / key
+                                color[row, x, 0] = ir * iq
+                                color[row, x, 1] = ig * iq
+                                color[row, x, 2] = ib * iq
+                            key += dkey
+                            ir += dir_
+                            ig += dig
+                            ib += dib
                 else:  # PHONG: step N·q (and q, P·q), store them for the pixels that pass
                     deferred = True
                     grow = row - band_lo
