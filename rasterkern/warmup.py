@@ -190,13 +190,15 @@ def wait_for_background_compile(meanwhile=None) -> None:
     if proc is None:
         return
     _background = None
-    if meanwhile is not None and proc.poll() is None:
-        meanwhile()
     try:
-        proc.wait(timeout=BACKGROUND_WAIT_S)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
+        if meanwhile is not None and proc.poll() is None:
+            meanwhile()
+    finally:  # (waited for even if meanwhile fails)
+        try:
+            proc.wait(timeout=BACKGROUND_WAIT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 if __name__ == "__main__":  # python -m rasterkern.warmup --raster [--wireframe]
