@@ -319,38 +319,25 @@ def fill_band(mode, write_color, cleared, bnd, band_height, band_start, bins,
                     # q is either the depth key itself (perspective-correct with a perspective
                     # camera: setup copies the key's plane, so the two step through the same
                     # values, bit for bit) or 1 (affine, or orthographic: its plane is
-                    # (1, 0, 0), 1 at every pixel), where I·q is I: neither is stepped
+                    # (1, 0, 0), 1 at every pixel, and I·1 is I exactly): q is not stepped
                     ir = tri_planes[t, 2, 0] + tri_planes[t, 2, 1] * ddx + tri_planes[t, 2, 2] * ddy
                     ig = tri_planes[t, 3, 0] + tri_planes[t, 3, 1] * ddx + tri_planes[t, 3, 2] * ddy
                     ib = tri_planes[t, 4, 0] + tri_planes[t, 4, 1] * ddx + tri_planes[t, 4, 2] * ddy
                     dir_ = tri_planes[t, 2, 1]
                     dig = tri_planes[t, 3, 1]
                     dib = tri_planes[t, 4, 1]
-                    if store_p:
-                        for x in range(np.uint64(xs), np.uint64(xe)):
-                            if key > zbuf[row, x]:
-                                zbuf[row, x] = key
-                                face_id[row, x] = fid
-                                color[row, x, 0] = ir
-                                color[row, x, 1] = ig
-                                color[row, x, 2] = ib
-                            key += dkey
-                            ir += dir_
-                            ig += dig
-                            ib += dib
-                    else:
-                        for x in range(np.uint64(xs), np.uint64(xe)):
-                            if key > zbuf[row, x]:
-                                zbuf[row, x] = key
-                                face_id[row, x] = fid
-                                iq = _ONE / key
-                                color[row, x, 0] = ir * iq
-                                color[row, x, 1] = ig * iq
-                                color[row, x, 2] = ib * iq
-                            key += dkey
-                            ir += dir_
-                            ig += dig
-                            ib += dib
+                    for x in range(np.uint64(xs), np.uint64(xe)):
+                        if key > zbuf[row, x]:
+                            zbuf[row, x] = key
+                            face_id[row, x] = fid
+                            iq = _ONE if store_p else _ONE / key
+                            color[row, x, 0] = ir * iq
+                            color[row, x, 1] = ig * iq
+                            color[row, x, 2] = ib * iq
+                        key += dkey
+                        ir += dir_
+                        ig += dig
+                        ib += dib
                 else:  # PHONG: step N·q (and q, P·q), store them for the pixels that pass
                     deferred = True
                     grow = row - band_lo
