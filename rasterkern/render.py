@@ -246,18 +246,21 @@ class Renderer:
         ``objects`` will call it, on the threads it will run on, by calling it for no vertex
         (argument types like the real call's: one compiled version serves both)."""
         for obj in objects:
-            if ts.MODE_IDS[obj.shading] not in (ts.GOURAUD, ts.AUTO) \
-                    or _kernels_for(obj, ts.MODE_IDS[obj.shading]) is not _BuiltinKernels:
+            mode = ts.MODE_IDS[obj.shading]
+            if mode not in (ts.GOURAUD, ts.AUTO) or _kernels_for(obj, mode) is not _BuiltinKernels:
                 continue
             threads_for("shade_vertices", len(obj.mesh.vertices))
             none = np.zeros((0, 3), np.float32)
             _BuiltinKernels.shade_vertices(none, none, np.float32(1.0), packed_lights,
                                            pack_material(obj.material, 1.0), view,
-                                           camera_block,
-                                           self._ws.get("vertex_scratch",
-                                                        (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS,
-                                                         vertex.VERTEX_BLOCK), np.float32),
+                                           camera_block, self._vertex_scratch(),
                                            np.zeros((0, 3), np.float32))
+
+    def _vertex_scratch(self) -> np.ndarray:
+        """The vertex shading's work space (:func:`rasterkern.vertex.shade_vertices`)."""
+        return self._ws.get("vertex_scratch",
+                            (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS, vertex.VERTEX_BLOCK),
+                            np.float32)
 
     def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe, tau,
                 show_choice) -> Frame:
@@ -323,9 +326,7 @@ class Renderer:
                 """Gouraud's (front, back) intensities of every vertex."""
                 threads_for("shade_vertices", nv)
                 front = ws.get("int_front", (nv, 3), np.float32)
-                vscratch = ws.get("vertex_scratch",
-                                  (vertex.VERTEX_GROUPS, ROW_SCRATCH_ROWS, vertex.VERTEX_BLOCK),
-                                  np.float32)
+                vscratch = self._vertex_scratch()
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, vscratch, front)
                 if obj_cull:
