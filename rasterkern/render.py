@@ -399,7 +399,7 @@ class Renderer:
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
                                    perspective_interp, packed_lights, material, view,
                                    ws.get("setup_scratch",
-                                          (ts.FACE_GROUPS, ROW_SCRATCH_ROWS, ts.FACE_BLOCK),
+                                          (ts.FACE_GROUPS, ts.SETUP_SCRATCH_ROWS, ts.FACE_BLOCK),
                                           np.float32),
                                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
             timings["setup"] += time.perf_counter() - t

@@ -49,7 +49,7 @@ from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, cli
                    outcode)
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_block, take_next
 from .prefetch import prefetch
-from .reflection import row_scratch, shade, shade_rows, view_vector
+from .reflection import ROW_SCRATCH_ROWS, row_scratch, shade, shade_rows, view_vector
 
 WIREFRAME = 0
 FLAT = 1
@@ -114,6 +114,9 @@ _MAX_PLANE = 1e30
 # blocks, CLASSIFY_BLOCK.)
 FACE_BLOCK = 256
 FACE_GROUPS = 64
+# Setup's scratch rows per copy: the row shading's (rasterkern.reflection.row_scratch) and one
+# for the slots of the block's flat faces.
+SETUP_SCRATCH_ROWS = ROW_SCRATCH_ROWS + 1
 # Pass 1 hands out faces in blocks of this many (claimed by the parts as they go).
 COUNT_BLOCK = 2048
 # How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
@@ -405,9 +408,10 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
         face_color: (3,) float32 colour for wireframe lines.
         ortho: the camera is orthographic.  perspective_interp: perspective-correct (else affine).
         lights, material, view: packed reflection-model inputs.
-        scratch: (FACE_GROUPS, ROW_SCRATCH_ROWS, FACE_BLOCK) float32 work space
-            (:func:`rasterkern.reflection.row_scratch`): flat shading evaluates the
-            model for a block's unclipped faces at once (:func:`rasterkern.reflection.shade_rows`).
+        scratch: (FACE_GROUPS, SETUP_SCRATCH_ROWS, FACE_BLOCK) float32 work space: flat
+            shading evaluates the model for a block's unclipped faces at once
+            (:func:`rasterkern.reflection.shade_rows`, on the first ROW_SCRATCH_ROWS rows,
+            :func:`rasterkern.reflection.row_scratch`), the last row holding their slots.
     Outputs (T = the sum of ``counts`` rows):
         tri_face: (T,) int32 source face.  tri_xy: (T, 6) float64 corners sorted by y.
         tri_rows: (T, 2) int32 first and one-past-last row (empty when equal).
@@ -443,20 +447,28 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
         return
     clip_copy = clip_work[part]
     points, work, colors = row_scratch(scratch[part])
+    flat_slot = scratch[part, ROW_SCRATCH_ROWS]
     while True:
         blk = take_next(next_block)
         if blk >= n_blocks:
             break
         f0 = np.uint64(blk * FACE_BLOCK)
         f1 = np.uint64(min(nf, blk * FACE_BLOCK + FACE_BLOCK))
+        # the block's unclipped flat faces are set up without their colour; their normals and
+        # centroids gather in ``points`` (their slots in ``flat_slot``), and once the block is
+        # done the model is evaluated for them all at once and the colours written
         k = 0
-        if mode == FLAT or mode == AUTO:
-            # the block's unclipped flat faces: the model at their centroids, all at once
-            for f in range(f0, f1):
-                _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
-                               world, normals, intensity_front)
-                facing = _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes,
-                                          cull)
+        slot = block_start[blk]
+        for f in range(f0, f1):
+            _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
+                           world, normals, intensity_front)
+            n = counts[f]
+            if n != 0:
+                facing = _setup_face(
+                    f, slot, mode, face_choice, faces, clip, screen, codes, world, normals,
+                    intensity_front, intensity_back, face_color, width, height, guard, cull,
+                    ortho, perspective_interp, lights, material, view, clip_copy,
+                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
                 if facing != 0:
                     a, b, c = _vertices(faces, f)
                     fnx, fny, fnz = _face_normal(world, a, b, c)
@@ -468,32 +480,20 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
                     points[3, k] = px
                     points[4, k] = py
                     points[5, k] = pz
-                    k += 1
-            if k > 0:
-                # int64 arguments, not the literal 0 or a k typed from one: Numba
-                # compiles a separate shade_rows for each literal (bench/NOTES.md)
-                shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work,
-                           colors)
-        k = 0
-        slot = block_start[blk]
-        for f in range(f0, f1):
-            if mode != FLAT and mode != AUTO:
-                _prefetch_face(f + _AHEAD, f1, mode, faces, counts, clip, screen,
-                               world, normals, intensity_front)
-            # colour k (k <= f - f0 < FACE_BLOCK) is the next face's the pre-pass shaded:
-            # _setup_face takes it exactly when f is such a face
-            n = counts[f]
-            if n != 0:
-                if _setup_face(
-                        f, slot, mode, face_choice, faces, clip, screen, codes, world,
-                        normals, intensity_front, intensity_back, face_color, width, height,
-                        guard, cull, ortho, perspective_interp, lights, material, view,
-                        clip_copy,
-                        (colors[0, k], colors[1, k], colors[2, k],
-                         points[0, k], points[1, k], points[2, k]),
-                        tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
+                    # (the offset from the block's first slot: exact in float32, a block's
+                    # faces make far fewer than 2**24 triangles)
+                    flat_slot[k] = np.float32(slot - block_start[blk])
                     k += 1
                 slot += n
+        if k > 0:
+            # int64 arguments, not the literal 0 or a k typed from one: Numba compiles a
+            # separate shade_rows for each literal (bench/NOTES.md)
+            shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work, colors)
+            for i in range(k):
+                t = block_start[blk] + np.int64(flat_slot[i])
+                tri_planes[t, 2, 0] = colors[0, i]
+                tri_planes[t, 3, 0] = colors[1, i]
+                tri_planes[t, 4, 0] = colors[2, i]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -521,35 +521,16 @@ def _prefetch_face(f, f_end, mode, faces, counts, clip, screen, world, normals, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _row_flat_facing(f, mode, face_choice, faces, counts, screen, codes, cull):
-    """For a drawn, unclipped face set up for flat shading: its facing (1 front, -1 back);
-    0 for any other face (its flat colour, if any, is computed on its own). The faces it
-    gives a facing are those :func:`_setup_face` takes a row-shaded colour for."""
-    if counts[f] == 0:
-        return 0
-    m = mode if mode != AUTO else np.int64(face_choice[f])
-    if m != FLAT:
-        return 0
-    a, b, c = _vertices(faces, f)
-    if ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0:
-        return 0
-    area2 = ((screen[b, 0] - screen[a, 0]) * (screen[c, 1] - screen[a, 1])
-             - (screen[c, 0] - screen[a, 0]) * (screen[b, 1] - screen[a, 1]))
-    return _facing(area2, cull)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def _setup_face(f, base, mode, face_choice, faces, clip, screen, codes, world, normals,
                 intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
-                perspective_interp, lights, material, view, clip_work, flat,
+                perspective_interp, lights, material, view, clip_work,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Set up the screen triangles of face f (which pass 1 counted as drawn), in the slots
-    from ``base`` on. ``flat`` is
-    (r, g, b, nx, ny, nz), the flat colour and the (facing-signed, float32) normal the block's
-    pre-pass computed for f if f is an unclipped, front- or back-facing flat face (see
-    :func:`_row_flat_facing`); returns whether it was used. ``clip_work``: one copy of
-    :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls with over 30
-    arguments compile to a form Numba cannot inline: keep below.)"""
+    from ``base`` on. An unclipped flat face that faces one way or the other is written without
+    its colour (zero in slots 2..4), which the caller evaluates with the block's others and
+    writes; for it the face's facing is returned (1 front, -1 back), else 0. ``clip_work``:
+    one copy of :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls
+    with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
     a, b, c = _vertices(faces, f)
     m = mode if mode != AUTO else np.int64(face_choice[f])
     clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
@@ -564,11 +545,9 @@ def _setup_face(f, base, mode, face_choice, faces, clip, screen, codes, world, n
         facing = _facing(area2, cull)
         row_shaded = m == FLAT and facing != 0
         if row_shaded:
-            fr, fg, fb = flat[0], flat[1], flat[2]
-            # the pre-pass's normal, flipped back: float32 of the face normal, which is all
-            # that _write_triangle keeps of it
-            sign = -1.0 if facing < 0 else 1.0
-            fnx, fny, fnz = sign * flat[3], sign * flat[4], sign * flat[5]
+            # (a flat triangle keeps nothing of its face normal but the colour)
+            fnx, fny, fnz = 0.0, 0.0, 0.0
+            fr, fg, fb = np.float32(0.0), np.float32(0.0), np.float32(0.0)
         else:
             if m == FLAT or m == PHONG:
                 fnx, fny, fnz = _face_normal(world, a, b, c)
@@ -587,13 +566,13 @@ def _setup_face(f, base, mode, face_choice, faces, clip, screen, codes, world, n
                         (width, height), ortho, perspective_interp, world, normals, intensity_front,
                         intensity_back, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                         tri_planes)
-        return row_shaded
+        return facing if row_shaded else 0
     fnx, fny, fnz = _face_normal(world, a, b, c)
     _setup_clipped(m, base, f, a, b, c, fnx, fny, fnz, clip, world, normals,
                    intensity_front, intensity_back, face_color, width, height, guard,
                    cull, ortho, perspective_interp, lights, material, view, clip_work,
                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
-    return False
+    return 0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
