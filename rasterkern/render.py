@@ -317,9 +317,13 @@ class Renderer:
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             threads_for("transform", nv)
             # (flat and wireframe triangles read no vertex normal)
-            vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix,
-                                      self.width, self.height, guard, world, normals, clip, screen,
-                                      codes, mode not in (ts.FLAT, ts.WIREFRAME))
+            # (inside: every vertex is inside the view volume, so no face needs clipping or is
+            # outside it, and the next passes need not read the codes)
+            inside = 0 == vertex.transform_vertices(
+                mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix, self.width,
+                self.height, guard, world, normals, clip, screen, codes,
+                mode not in (ts.FLAT, ts.WIREFRAME),
+                ws.get("code_union", (numba.config.NUMBA_NUM_THREADS,), np.int32))
             kernels = _kernels_for(obj, mode)
 
             def vertex_intensities():
@@ -347,7 +351,7 @@ class Renderer:
             threads_for("count", nf)
             # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
             ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
-                               obj_cull, mode != ts.WIREFRAME, counts)
+                               obj_cull, mode != ts.WIREFRAME, counts, inside)
             block_start = ws.get("block_start", (ts.face_blocks(nf),), np.int64)
             n_tri = ts.block_offsets(counts, block_start)
             choice_info = None
@@ -401,7 +405,8 @@ class Renderer:
                                    ws.get("setup_scratch",
                                           (ts.FACE_GROUPS, ts.SETUP_SCRATCH_ROWS, ts.FACE_BLOCK),
                                           np.float32),
-                                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+                                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes,
+                                   inside)
             timings["setup"] += time.perf_counter() - t
             # -- binning
             t = time.perf_counter()

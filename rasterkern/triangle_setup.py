@@ -122,6 +122,8 @@ COUNT_BLOCK = 2048
 # How many faces ahead the per-face passes ask for the vertices' data (see rasterkern.prefetch).
 VERTEX_PREFETCH = 8
 _AHEAD = np.uint64(VERTEX_PREFETCH)  # (for the unsigned face counters)
+# A face with a vertex of these codes (and not wholly outside one plane) is clipped.
+NEEDS_CLIPPING = NEAR | GUARD
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -269,7 +271,7 @@ def face_blocks(n_faces: int) -> int:
 
 
 def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop_uncovering,
-                    counts) -> None:
+                    counts, inside: bool = False) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
@@ -279,16 +281,19 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
         drop_uncovering: drop unclipped faces that hold no pixel centre (small ones by
             :func:`may_cover`); False for a wireframe, whose lines such faces still draw: then
             a face is kept when its box holds a row or a column of pixel centres.
+        inside: every vertex's code is 0 (the union :func:`rasterkern.vertex.transform_vertices`
+            returns): no face is outside the view volume or needs clipping, and the codes
+            are not read.
     Output:
         counts: (F,) int32.
     """
     run_claiming(_count_part, faces, clip, screen, codes, width, height, guard, cull,
-                 drop_uncovering, clip_scratch(numba.get_num_threads()), counts)
+                 drop_uncovering, bool(inside), clip_scratch(numba.get_num_threads()), counts)
 
 
 @njit(**KERNEL_OPTIONS)
 def _count_part(part, parts, next_block, faces, clip, screen, codes, width, height, guard, cull,
-                drop_uncovering, clip_work, counts):
+                drop_uncovering, inside, clip_work, counts):
     """:func:`count_triangles` for part ``part`` of ``parts``: the blocks of COUNT_BLOCK faces
     it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
@@ -297,12 +302,12 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
         if lo >= hi:
             break
         _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                     drop_uncovering, clip_work[part], counts)
+                     drop_uncovering, inside, clip_work[part], counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                 drop_uncovering, clip_copy, counts):
+                 drop_uncovering, inside, clip_copy, counts):
     """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`)."""
     nf = np.uint64(faces.shape[0])
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
@@ -310,19 +315,21 @@ def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
         if ahead < nf:
             for v in range(3):
                 p = np.int64(faces[ahead, v])
-                prefetch(codes, p)
+                if not inside:
+                    prefetch(codes, p)
                 prefetch(screen, 2 * p)
         a, b, c = _vertices(faces, f)
-        oa = codes[a]
-        ob = codes[b]
-        oc = codes[c]
-        if (oa & ob & oc & (NEAR | FAR | LEFT | RIGHT | BOTTOM | TOP)) != 0:
-            counts[f] = 0
-            continue
-        if ((oa | ob | oc) & (NEAR | GUARD)) != 0:
-            counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard, cull,
-                                       clip_copy)
-            continue
+        if not inside:
+            oa = codes[a]
+            ob = codes[b]
+            oc = codes[c]
+            if (oa & ob & oc & (NEAR | FAR | LEFT | RIGHT | BOTTOM | TOP)) != 0:
+                counts[f] = 0
+                continue
+            if ((oa | ob | oc) & NEEDS_CLIPPING) != 0:
+                counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard,
+                                           cull, clip_copy)
+                continue
         x0 = screen[a, 0]
         y0 = screen[a, 1]
         x1 = screen[b, 0]
@@ -393,7 +400,8 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull, work):
 def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen, codes, world,
                     normals, intensity_front, intensity_back, face_color, width, height, guard,
                     cull, ortho, perspective_interp, lights, material, view, scratch,
-                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes) -> None:
+                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes,
+                    inside: bool = False) -> None:
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
     Args:
@@ -419,20 +427,21 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
         flipped for back faces (written for Phong triangles only).
         tri_planes: (T, S, 3) float32 [value at the plane origin, d/dx, d/dy] (see
             :func:`plane_origin`).
+    inside: as for :func:`count_triangles` (no face is clipped; the codes are not read).
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in blocks they claim as they go (see :data:`FACE_BLOCK`).
     """
     run_claiming(_setup_part, mode, face_choice, faces, counts, block_start, clip, screen, codes,
-                 world, normals, intensity_front, intensity_back, face_color, width, height,
-                 guard, cull, ortho, perspective_interp, lights, material, view, scratch,
-                 clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows, tri_flags,
-                 tri_normal, tri_planes)
+                 bool(inside), world, normals, intensity_front, intensity_back, face_color,
+                 width, height, guard, cull, ortho, perspective_interp, lights, material, view,
+                 scratch, clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows,
+                 tri_flags, tri_normal, tri_planes)
 
 
 @njit(**KERNEL_OPTIONS)
 def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block_start, clip,
-                screen, codes, world, normals, intensity_front, intensity_back, face_color,
+                screen, codes, inside, world, normals, intensity_front, intensity_back, face_color,
                 width, height, guard, cull, ortho, perspective_interp, lights, material, view,
                 scratch, clip_work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                 tri_planes):
@@ -464,13 +473,15 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
                            world, normals, intensity_front)
             n = counts[f]
             if n != 0:
+                a, b, c = _vertices(faces, f)
+                clipped = (not inside
+                           and ((codes[a] | codes[b] | codes[c]) & NEEDS_CLIPPING) != 0)
                 facing = _setup_face(
-                    f, slot, mode, face_choice, faces, clip, screen, codes, world, normals,
+                    f, slot, mode, face_choice, faces, clip, screen, clipped, world, normals,
                     intensity_front, intensity_back, face_color, width, height, guard, cull,
                     ortho, perspective_interp, lights, material, view, clip_copy,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
                 if facing != 0:
-                    a, b, c = _vertices(faces, f)
                     fnx, fny, fnz = _face_normal(world, a, b, c)
                     nx, ny, nz, px, py, pz = _flat_point(world, a, b, c, fnx, fny, fnz,
                                                          facing)
@@ -521,19 +532,19 @@ def _prefetch_face(f, f_end, mode, faces, counts, clip, screen, world, normals, 
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _setup_face(f, base, mode, face_choice, faces, clip, screen, codes, world, normals,
+def _setup_face(f, base, mode, face_choice, faces, clip, screen, clipped, world, normals,
                 intensity_front, intensity_back, face_color, width, height, guard, cull, ortho,
                 perspective_interp, lights, material, view, clip_work,
                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes):
     """Set up the screen triangles of face f (which pass 1 counted as drawn), in the slots
-    from ``base`` on. An unclipped flat face that faces one way or the other is written without
+    from ``base`` on; ``clipped``: it needs clipping (a vertex code NEAR or GUARD). An
+    unclipped flat face that faces one way or the other is written without
     its colour (zero in slots 2..4), which the caller evaluates with the block's others and
     writes; for it the face's facing is returned (1 front, -1 back), else 0. ``clip_work``:
     one copy of :func:`rasterkern.clip.clip_scratch`, for a face that needs clipping. (Calls
     with over 30 arguments compile to a form Numba cannot inline: keep below.)"""
     a, b, c = _vertices(faces, f)
     m = mode if mode != AUTO else np.int64(face_choice[f])
-    clipped = ((codes[a] | codes[b] | codes[c]) & (NEAR | GUARD)) != 0
     if not clipped:
         xa = screen[a, 0]
         ya = screen[a, 1]

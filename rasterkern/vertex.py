@@ -6,6 +6,7 @@ triangle corner): the intensities the raster kernels interpolate.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 from numba import njit
 
@@ -46,7 +47,7 @@ def _affine_row(row, x, y, z):
 
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
                        world_out, normal_out, clip_out, screen_out, code_out,
-                       with_normals: bool = True) -> None:
+                       with_normals: bool = True, code_union=None) -> int:
     """Transform every vertex, and project it to the screen once for all the faces that share
     it (one kernel launch for both: a launch costs ~0.1 ms of waking the threads).
 
@@ -67,16 +68,23 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         screen_out: (V, 2) float64 screen position (pixels, row 0 at the top); meaningless for
             vertices outside the near plane or the guard band (their faces are clipped first).
         code_out: (V,) int32 clip-plane outcode (see :func:`rasterkern.clip.outcode`).
+        code_union: (T,) int32 scratch, T at least the number of threads (allocated here if
+            None): each part's union of the codes.
+    Returns the union of every vertex's code (0: the whole mesh lies inside the view volume).
     """
+    if code_union is None:
+        code_union = np.zeros(numba.get_num_threads(), np.int32)
+    code_union[:] = 0
     run_claiming(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
                  height, guard, bool(with_normals), world_out, normal_out, clip_out, screen_out,
-                 code_out)
+                 code_out, code_union)
+    return int(np.bitwise_or.reduce(code_union))
 
 
 @njit(**KERNEL_OPTIONS)
 def _transform_part(part, parts, next_block, positions, normals, model, normal_matrix,
                     clip_matrix, width, height, guard, with_normals, world_out, normal_out,
-                    clip_out, screen_out, code_out):
+                    clip_out, screen_out, code_out, code_union):
     """:func:`transform_vertices` for part ``part`` of ``parts``: the blocks of
     TRANSFORM_BLOCK vertices it claims from ``next_block``
     (:func:`rasterkern.parallel.take_next`)."""
@@ -88,6 +96,7 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
     n2 = (normal_matrix[2, 0], normal_matrix[2, 1], normal_matrix[2, 2])
     band = (guard[0], guard[1])
     nv = positions.shape[0]
+    union = np.int32(0)
     while True:
         lo, hi = take_block(next_block, TRANSFORM_BLOCK, nv)
         if lo >= hi:
@@ -110,7 +119,9 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
             clip_out[i, 1] = cy
             clip_out[i, 2] = cz
             clip_out[i, 3] = cw
-            code_out[i] = outcode(cx, cy, cz, cw, band)
+            code = outcode(cx, cy, cz, cw, band)
+            code_out[i] = code
+            union |= code
             if cw > 0.0:
                 inv = 1.0 / cw
                 screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
@@ -134,6 +145,7 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
             normal_out[i, 0] = mx
             normal_out[i, 1] = my
             normal_out[i, 2] = mz
+    code_union[part] = union
 
 
 def shade_vertices(world, normals, sign, lights, material, view, camera, scratch,

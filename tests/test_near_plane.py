@@ -214,3 +214,45 @@ def test_orthographic_camera_inside_a_sphere():
     assert frame.mask.all()
     check_against_reference([rk.SceneObject(mesh, rk.Material(), "gouraud")], cam, lights(), 0.2,
                             cull_backfaces=False, min_pixels=3000, what="ortho inside")
+
+
+def _transformed(mesh, cam):
+    """The vertex stage's outputs for ``mesh`` seen by ``cam`` (identity model), and the union
+    of the codes that transform_vertices returns."""
+    from rasterkern import vertex
+    from rasterkern.render import GUARD_MARGIN
+    nv = len(mesh.vertices)
+    guard = np.array([1.0 + 2.0 * GUARD_MARGIN / cam.width, 1.0 + 2.0 * GUARD_MARGIN / cam.height])
+    out = (np.empty((nv, 3), np.float32), np.empty((nv, 3), np.float32), np.empty((nv, 4)),
+           np.empty((nv, 2)), np.empty(nv, np.int32))
+    union = vertex.transform_vertices(mesh.vertices, mesh.normals, np.eye(4), np.eye(3),
+                                      cam.clip_matrix(), cam.width, cam.height, guard, *out)
+    return out, guard, union
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_code_union_says_whether_any_vertex_lies_outside(threads):
+    """transform_vertices returns the union of the vertices' codes (the renderer then skips
+    the codes in pass 1 and setup when it is 0): 0 for a mesh wholly in view, NEAR for the floor
+    that crosses the near plane, and whatever thread computed which block."""
+    import numba
+    from rasterkern import clip, triangle_setup as ts
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        sphere = icosphere_mesh(4)
+        cam = rk.Camera(eye=(0.0, 0.0, 4.0), width=64, height=48)
+        (world, normals, clip_xyzw, screen, codes), guard, union = _transformed(sphere, cam)
+        assert union == 0 and not codes.any()
+        # pass 1 told the mesh is inside counts what it counts reading the codes
+        counts = [np.zeros(len(sphere.faces), np.int32) for _ in range(2)]
+        for inside, out in zip((False, True), counts):
+            ts.count_triangles(sphere.faces, clip_xyzw, screen, codes, cam.width, cam.height,
+                               guard, True, True, out, inside)
+        np.testing.assert_array_equal(counts[0], counts[1])
+        assert counts[0].sum() > 0
+        floor = floor_mesh()
+        (_, _, _, _, codes), _, union = _transformed(floor, low_camera())
+        assert union == np.bitwise_or.reduce(codes) and union & clip.NEAR
+    finally:
+        numba.set_num_threads(previous)

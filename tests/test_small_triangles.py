@@ -114,8 +114,8 @@ def test_fine_mesh_renders_the_same_with_and_without_dropping(monkeypatch, shadi
     dropping = render()
     original = ts.count_triangles
 
-    def keep_all(faces, clip, screen, codes, width, height, guard, cull, drop, counts):
-        original(faces, clip, screen, codes, width, height, guard, cull, False, counts)
+    def keep_all(faces, clip, screen, codes, width, height, guard, cull, drop, counts, *rest):
+        original(faces, clip, screen, codes, width, height, guard, cull, False, counts, *rest)
 
     monkeypatch.setattr(ts, "count_triangles", keep_all)
     keeping = render()
