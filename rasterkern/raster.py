@@ -37,7 +37,7 @@ from numba import njit
 
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, take_next
 from .prefetch import prefetch
-from .reflection import shade_rows, view_vector
+from .reflection import padded_end, shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # True for the built-in model: deferred Phong pixels are shaded a row at a time by
 # reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
@@ -507,38 +507,42 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
                 end = lo + k
             else:
                 end = hi
-            gx = gb[0, lo:end]  # views from lo, indexed from 0: vectorisable (see shade_rows)
-            gy = gb[1, lo:end]
-            gz = gb[2, lo:end]
-            wx = gb[3, lo:end]
-            wy = gb[4, lo:end]
-            wz = gb[5, lo:end]
+            # the columns shaded: lo .. end - 1 and the few after them (within the row) that
+            # make their number a multiple of the vector loops' width; nothing takes their
+            # results (see reflection.padded_end)
+            end_pad = padded_end(lo, end, zrow.shape[0])
+            gx = gb[0, lo:end_pad]  # views from lo, indexed from 0: vectorisable (see shade_rows)
+            gy = gb[1, lo:end_pad]
+            gz = gb[2, lo:end_pad]
+            wx = gb[3, lo:end_pad]
+            wy = gb[4, lo:end_pad]
+            wz = gb[5, lo:end_pad]
             # q: row 6 where P is stored (and under a gather), else the depth key; 1/q goes to
             # a scratch row (a loop that wrote it over q, from the same array, would not
             # vectorise: LLVM runs its scalar version when the two overlap)
-            qs = gb[6, lo:end] if store_p or gather else zrow[lo:end]
-            iqs = rowwork[0, lo:end]
+            qs = gb[6, lo:end_pad] if store_p or gather else zrow[lo:end_pad]
+            iqs = rowwork[0, lo:end_pad]
             # (two loops: few enough views in each that LLVM's overlap checks stay cheap and
             # it vectorises them)
-            for x in range(end - lo):
+            for x in range(end_pad - lo):
                 iq = _ONE / qs[x]
                 iqs[x] = iq
                 gx[x], gy[x], gz[x] = _renormalised(gx[x] * iq, gy[x] * iq, gz[x] * iq)
             if store_p:
-                for x in range(end - lo):
+                for x in range(end_pad - lo):
                     wx[x] = wx[x] * iqs[x]
                     wy[x] = wy[x] * iqs[x]
                     wz[x] = wz[x] * iqs[x]
             elif gather:  # (the column the gather put in row 3)
-                for x in range(end - lo):
+                for x in range(end_pad - lo):
                     xn = unproject[13] + unproject[14] * wx[x]
                     wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, iqs[x], unproject)
             else:
-                for x in range(end - lo):
+                for x in range(end_pad - lo):
                     xn = unproject[13] + unproject[14] * np.float32(lo + x)
                     wx[x], wy[x], wz[x] = _surface_point(xn, yx, yy, yz, iqs[x], unproject)
             out = rowwork[10:13]
-            shade_rows(gb, np.int64(lo), np.int64(end), lights, material, view, rowwork[0:10],
+            shade_rows(gb, np.int64(lo), np.int64(end_pad), lights, material, view, rowwork[0:10],
                        out)  # (int64 like the other callers: one compiled version)
             if gather:
                 for d in range(lo, end):

@@ -233,6 +233,19 @@ def row_scratch(block):
     return block[0:6], block[6:16], block[16:19]
 
 
+# shade_rows' loops run 8 points at a time (float32, 256-bit vectors), and the points left
+# over, one at a time, cost ~100 ns each against ~16 ns in the vector loop (bench/NOTES.md):
+# a caller whose scratch has the room passes hi from padded_end, the extra points' results
+# unused.
+ROW_PAD = 8
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def padded_end(lo, hi, limit):
+    """hi moved up to make hi − lo a multiple of ROW_PAD, but not past ``limit``."""
+    return min(lo + (hi - lo + ROW_PAD - 1) // ROW_PAD * ROW_PAD, limit)
+
+
 @njit(cache=True, error_model="numpy")
 def shade_rows(g, lo, hi, lights, material, view, work, out):
     """:func:`shade` for the points ``lo:hi`` of a row at once (the same arithmetic, point by

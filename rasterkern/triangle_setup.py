@@ -49,7 +49,8 @@ from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, cli
                    outcode)
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_block, take_next
 from .prefetch import prefetch
-from .reflection import ROW_SCRATCH_ROWS, row_scratch, shade, shade_rows, view_vector
+from .reflection import (ROW_SCRATCH_ROWS, padded_end, row_scratch, shade, shade_rows,
+                         view_vector)
 
 WIREFRAME = 0
 FLAT = 1
@@ -499,7 +500,10 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
         if k > 0:
             # int64 arguments, not the literal 0 or a k typed from one: Numba compiles a
             # separate shade_rows for each literal (bench/NOTES.md)
-            shade_rows(points, np.int64(0), np.int64(k), lights, material, view, work, colors)
+            # (the few columns after k, up to a multiple of the vector loops' width, are
+            # shaded too, their results unused: see reflection.padded_end)
+            shade_rows(points, np.int64(0), np.int64(padded_end(0, k, points.shape[1])), lights,
+                       material, view, work, colors)
             for i in range(k):
                 t = block_start[blk] + np.int64(flat_slot[i])
                 tri_planes[t, 2, 0] = colors[0, i]
