@@ -131,6 +131,9 @@ CLASSIFY_BLOCK = 64
 # that the rows a loop writes never overlap those it reads (with a row stride known only at
 # run time it would not vectorise the loops).
 _B = CLASSIFY_BLOCK
+# The bound's loops run over a multiple of this many faces (see _classify_block): 4, the
+# float64 vector width, measured against 8 and 16 (bench/NOTES.md).
+_PAD = 4
 # The shape of the classifier's float64 work space: one block's scratch per part.
 CLASSIFY_SCRATCH_SHAPE = (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK)
 
@@ -387,12 +390,19 @@ def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
     ex = np.float64(view[0])
     ey = np.float64(view[1])
     ez = np.float64(view[2])
-    _block_geometry(s, k, ortho, ovx, ovy, ovz, ex, ey, ez)
+    # the bound's loops run over kp >= k columns, a multiple of _PAD (columns k.. hold copies
+    # of face 0, whose results nothing reads): their vector bodies then cover every face, and
+    # the scalar remainders, slower a face, do not run
+    kp = min((k + _PAD - 1) // _PAD * _PAD, _B)
+    for j in range(k, kp):
+        for row in range(_S_POS, _S_NRM + 9):
+            s[row * _B + j] = s[row * _B]
+    _block_geometry(s, kp, ortho, ovx, ovy, ovz, ex, ey, ez)
     for i in range(lights.shape[0]):
         point = lights[i, 0] == 0.0
         dlx, dly, dlz, _, _ = _unit(np.float64(lights[i, 1]), np.float64(lights[i, 2]),
                                     np.float64(lights[i, 3]))
-        _block_light(s, k, i == 0, point, np.float64(lights[i, 1]), np.float64(lights[i, 2]),
+        _block_light(s, kp, i == 0, point, np.float64(lights[i, 1]), np.float64(lights[i, 2]),
                      np.float64(lights[i, 3]), dlx, dly, dlz, np.float64(lights[i, 4]),
                      np.float64(lights[i, 5]), np.float64(lights[i, 6]), glossy, n_exp,
                      n_whole, use_pow, small, kdc_r, kdc_g, kdc_b, kss_r, kss_g, kss_b)
