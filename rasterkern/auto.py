@@ -71,7 +71,7 @@ import numpy as np
 from numba import njit
 
 from .parallel import KERNEL_OPTIONS, run_claiming, take_next
-from .reflection import _SQUARING_BITS
+from .reflection import _SQUARING_BITS, padded_end
 from .triangle_setup import FACE_GROUPS
 
 DEFAULT_TAU = 0.5 / 255.0
@@ -393,7 +393,7 @@ def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
     # the bound's loops run over kp >= k columns, a multiple of _PAD (columns k.. hold copies
     # of face 0, whose results nothing reads): their vector bodies then cover every face, and
     # the scalar remainders, slower a face, do not run
-    kp = min((k + _PAD - 1) // _PAD * _PAD, _B)
+    kp = padded_end(0, k, _B, _PAD)
     for j in range(k, kp):
         for row in range(_S_POS, _S_NRM + 9):
             s[row * _B + j] = s[row * _B]

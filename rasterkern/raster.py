@@ -37,7 +37,7 @@ from numba import njit
 
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, take_next
 from .prefetch import prefetch
-from .reflection import padded_end, shade_rows, view_vector
+from .reflection import ROW_PAD, padded_end, shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # True for the built-in model: deferred Phong pixels are shaded a row at a time by
 # reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
@@ -510,7 +510,7 @@ def _shade_deferred(band_lo, band_hi, compact, lights, material, view, camera, u
             # the columns shaded: lo .. end - 1 and the few after them (within the row) that
             # make their number a multiple of the vector loops' width; nothing takes their
             # results (see reflection.padded_end)
-            end_pad = padded_end(lo, end, zrow.shape[0])
+            end_pad = padded_end(lo, end, zrow.shape[0], ROW_PAD)
             gx = gb[0, lo:end_pad]  # views from lo, indexed from 0: vectorisable (see shade_rows)
             gy = gb[1, lo:end_pad]
             gz = gb[2, lo:end_pad]

@@ -235,15 +235,16 @@ def row_scratch(block):
 
 # shade_rows' loops run 8 points at a time (float32, 256-bit vectors), and the points left
 # over, one at a time, cost ~100 ns each against ~16 ns in the vector loop (bench/NOTES.md):
-# a caller whose scratch has the room passes hi from padded_end, the extra points' results
-# unused.
+# a caller whose scratch has the room passes hi from padded_end(lo, hi, limit, ROW_PAD),
+# the extra points' results unused.
 ROW_PAD = 8
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def padded_end(lo, hi, limit):
-    """hi moved up to make hi − lo a multiple of ROW_PAD, but not past ``limit``."""
-    return min(lo + (hi - lo + ROW_PAD - 1) // ROW_PAD * ROW_PAD, limit)
+def padded_end(lo, hi, limit, multiple):
+    """hi moved up to make hi − lo a multiple of ``multiple``, but not past ``limit``: the end
+    a vectorised loop over lo .. hi − 1 can run to without a one-at-a-time remainder."""
+    return min(lo + (hi - lo + multiple - 1) // multiple * multiple, limit)
 
 
 @njit(cache=True, error_model="numpy")

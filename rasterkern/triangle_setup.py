@@ -49,8 +49,8 @@ from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, cli
                    outcode)
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_block, take_next
 from .prefetch import prefetch
-from .reflection import (ROW_SCRATCH_ROWS, padded_end, row_scratch, shade, shade_rows,
-                         view_vector)
+from .reflection import (ROW_PAD, ROW_SCRATCH_ROWS, padded_end, row_scratch, shade,
+                         shade_rows, view_vector)
 
 WIREFRAME = 0
 FLAT = 1
@@ -502,8 +502,8 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
             # separate shade_rows for each literal (bench/NOTES.md)
             # (the few columns after k, up to a multiple of the vector loops' width, are
             # shaded too, their results unused: see reflection.padded_end)
-            shade_rows(points, np.int64(0), np.int64(padded_end(0, k, points.shape[1])), lights,
-                       material, view, work, colors)
+            end = padded_end(0, k, points.shape[1], ROW_PAD)
+            shade_rows(points, np.int64(0), np.int64(end), lights, material, view, work, colors)
             for i in range(k):
                 t = block_start[blk] + np.int64(flat_slot[i])
                 tri_planes[t, 2, 0] = colors[0, i]
