@@ -432,14 +432,10 @@ def _classify_block(s, k, lights, material, view, tau, glossy, use_pow, choice):
         limit = tau - (2.0 * FLOAT32_ALLOWANCE * max(1.0, top)
                        + POW_ALLOWANCE * n_exp * s[(_S_ACC + 15) * _B + j])
         gour = max(s[(_S_ACC + 12) * _B + j], max(s[(_S_ACC + 13) * _B + j], s[(_S_ACC + 14) * _B + j]))
-        if s[_S_BAD * _B + j] != 0.0:
-            choice[f] = CHOSE_PHONG
-        elif max(flat_r, max(flat_g, flat_b)) < limit:
-            choice[f] = CHOSE_FLAT
-        elif gour < limit:
-            choice[f] = CHOSE_GOURAUD
-        else:
-            choice[f] = CHOSE_PHONG
+        # selects, not branches: the choice changes from face to face unpredictably
+        c = np.int8(CHOSE_GOURAUD) if gour < limit else np.int8(CHOSE_PHONG)
+        c = np.int8(CHOSE_FLAT) if max(flat_r, max(flat_g, flat_b)) < limit else c
+        choice[f] = np.int8(CHOSE_PHONG) if s[_S_BAD * _B + j] != 0.0 else c
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
