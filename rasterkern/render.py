@@ -20,8 +20,8 @@ from .framebuffer import Framebuffer
 from .output import save_image
 from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view
 from .shaders import pack_camera
-from .scene import (Material, Scene, SceneObject, camera_for, check_interpolation, check_shading,
-                    default_lights_for, iter_lights)
+from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimesh,
+                    check_interpolation, check_shading, default_lights_for, iter_lights)
 from .auto import DEFAULT_TAU
 from .validate import MAX_MAGNITUDE, positive_int, positive_number, rgb
 
@@ -181,8 +181,9 @@ class Renderer:
         trimesh.Scene or a (vertices, faces) pair).
 
         Args:
-            camera: overrides the scene's camera; for a bare mesh defaults to one framing it,
-                resized to this renderer's size.
+            camera: overrides the scene's camera; a trimesh.Scene's own camera (if it holds
+                one) is used at this renderer's size; otherwise defaults to one framing the
+                scene, at this renderer's size.
             lights: list of lights (for a bare mesh; overrides a scene's). None gives two
                 default lights framing the scene when the scene has none.
             material: material for a bare mesh (default ``Material()``).
@@ -204,7 +205,7 @@ class Renderer:
         """
         tau = positive_number(tau, "tau")
         scene = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
-                          shading=shading, shader=shader)
+                          shading=shading, shader=shader, size=(self.width, self.height))
         check_interpolation(interpolation)
         if wireframe not in WIREFRAME_STYLES:
             raise ValueError(f"wireframe must be one of {', '.join(WIREFRAME_STYLES)}; got {wireframe!r}")
@@ -315,6 +316,10 @@ class Renderer:
             codes = ws.get("codes", (nv,), np.int32)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
+            # a mirroring transform (negative determinant) turns the faces' winding over: they
+            # are drawn wound the other way, so that front faces stay front faces (trimesh's
+            # apply_transform and glTF do the same)
+            faces = mesh.faces if np.linalg.det(model[:3, :3]) > 0.0 else mesh.faces_reversed
             threads_for("transform", nv)
             # (flat and wireframe triangles read no vertex normal)
             # (inside: every vertex is inside the view volume, so no face needs clipping or is
@@ -350,7 +355,7 @@ class Renderer:
             counts = ws.get("counts", (nf,), np.int32)
             threads_for("count", nf)
             # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
-            ts.count_triangles(mesh.faces, clip, screen, codes, self.width, self.height, guard,
+            ts.count_triangles(faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, mode != ts.WIREFRAME, counts, inside)
             block_start = ws.get("block_start", (ts.face_blocks(nf),), np.int64)
             n_tri = ts.block_offsets(counts, block_start)
@@ -358,7 +363,7 @@ class Renderer:
             threads_for("setup", nf)
             if mode == ts.AUTO:
                 face_choice = ws.get("face_choice", (nf,), np.int8)
-                auto.classify_faces(mesh.faces, counts, world, normals, packed_lights, material,
+                auto.classify_faces(faces, counts, world, normals, packed_lights, material,
                                     view, np.float64(tau),
                                     ws.get("classify_scratch", auto.CLASSIFY_SCRATCH_SHAPE,
                                            np.float64),
@@ -397,7 +402,7 @@ class Renderer:
             tri_normal = ws.get("tri_normal", (n_tri, 3), np.float32)
             tri_planes = ws.get(f"tri_planes{slots}", (n_tri, slots, 3), np.float32)
             if n_tri:
-                ts.setup_triangles(mode, face_choice, mesh.faces, counts, block_start, clip, screen,
+                ts.setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
                                    codes, world, normals, front, back,
                                    np.asarray(obj.material.color, dtype=np.float32),
                                    self.width, self.height, guard, obj_cull, cam.orthographic,
@@ -579,21 +584,28 @@ def _kernels_for(obj: SceneObject, mode: int):
     return kernels_for(shader)
 
 
-def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None) -> Scene:
-    """Wrap whatever ``render`` was given in a Scene, applying the overrides."""
+def _is_trimesh_scene(obj) -> bool:
+    # an object can only be a trimesh.Scene if trimesh is imported already: don't import it
+    trimesh = sys.modules.get("trimesh")
+    return trimesh is not None and isinstance(obj, trimesh.Scene)
+
+
+def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None,
+              size=None) -> Scene:
+    """Wrap whatever ``render`` was given in a Scene, applying the overrides; ``size``
+    (width, height) is the image's, for the camera a trimesh.Scene holds (default its
+    resolution)."""
     if shading is not None:
         check_shading(shading)
     if material is not None and not isinstance(material, Material):
         raise TypeError(f"material must be an rk.Material, got {material!r}")
-    # an object can only be a trimesh.Scene if trimesh is imported already: don't import it
-    trimesh = sys.modules.get("trimesh")
-    is_tscene = trimesh is not None and isinstance(scene, trimesh.Scene)
+    is_tscene = _is_trimesh_scene(scene)
     if shader is not None:
         from dataclasses import replace
         from .shader_kernels import check_shader
         shader = check_shader(shader)
         base = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
-                         shading=shading)
+                         shading=shading, size=size)
         base.objects = [SceneObject(o.mesh, replace(o.material, shader=shader), o.shading,
                                     o.transform, o.name) for o in base.objects]
         return base
@@ -607,6 +619,8 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None)
                      camera=camera if camera is not None else scene.camera, background=scene.background)
     if is_tscene:
         base = Scene.from_trimesh_scene(scene, material=material, shading=shading or "phong")
+        if camera is None:
+            camera = camera_from_trimesh(scene, *(size or (None, None)))
         return Scene(objects=base.objects, ambient=1.0 if ambient is None else ambient, camera=camera)
     obj = SceneObject(scene, material or Material(), shading or "phong")
     return Scene(objects=[obj], ambient=1.0 if ambient is None else ambient, camera=camera)
@@ -619,10 +633,16 @@ def render(scene, camera=None, *, lights=None, material: Material | None = None,
            show_choice: bool = False) -> Frame:
     """Render one frame; see :meth:`Renderer.render` for the arguments.
 
-    The image size comes from the camera (the scene's, or ``camera``); without any camera a
-    640x480 perspective camera framing the scene is used. The returned frame owns its arrays.
+    The image size comes from the camera (``camera``, the scene's, or a trimesh.Scene's at its
+    resolution); without any camera a 640x480 perspective camera framing the scene is used. The returned frame owns its arrays.
     """
-    cam = camera if camera is not None else getattr(scene, "camera", None)
+    if camera is not None:
+        cam = camera
+    elif _is_trimesh_scene(scene):
+        cam = camera_from_trimesh(scene)
+        camera = cam  # (made once: the renderer then uses it as given)
+    else:
+        cam = getattr(scene, "camera", None)
     if cam is None:
         width, height = 640, 480
     elif isinstance(cam, (Camera, OrthographicCamera)):

@@ -233,6 +233,17 @@ class Mesh:
             self._bounds = cached
         return cached.copy()
 
+    @property
+    def faces_reversed(self) -> np.ndarray:
+        """(F, 3) int32 read-only: the faces wound the other way round, (a, c, b) for (a, b, c)
+        (made once): what is drawn under a mirroring transform (a negative determinant), which
+        turns counter-clockwise faces clockwise."""
+        cached = self.__dict__.get("_faces_reversed")
+        if cached is None:
+            cached = _frozen(np.ascontiguousarray(self.faces[:, [0, 2, 1]]))
+            self._faces_reversed = cached
+        return cached
+
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
 
@@ -403,6 +414,28 @@ class Scene:
         if not objects:
             raise ValueError("trimesh scene holds no triangle meshes")
         return cls(objects=objects, **kwargs)
+
+
+def camera_from_trimesh(tscene, width: int | None = None,
+                        height: int | None = None) -> Camera | None:
+    """The camera a ``trimesh.Scene`` holds (a glTF file's, or one set with ``set_camera``) as
+    an :class:`rk.Camera`, or None if it holds none (its ``camera`` attribute is not read then:
+    trimesh would make one up and keep it). Pose from the scene's ``camera_transform`` (the
+    camera looks down its −Z axis, +Y up: OpenGL's convention, as here), the vertical field of
+    view and the near and far distances from its camera; the size is ``width`` × ``height``,
+    default the camera's resolution."""
+    if not tscene.has_camera:
+        return None
+    cam = tscene.camera
+    pose = np.asarray(tscene.camera_transform, dtype=np.float64)
+    if pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
+        raise ValueError("trimesh scene camera: its transform is not a finite 4x4 matrix")
+    eye = pose[:3, 3]
+    if width is None or height is None:
+        width, height = (int(v) for v in cam.resolution)
+    return Camera(eye=tuple(eye), target=tuple(eye - pose[:3, 2]), up=tuple(pose[:3, 1]),
+                  fov_y=float(cam.fov[1]), width=width, height=height,
+                  near=float(cam.z_near), far=float(cam.z_far))
 
 
 def default_lights_for(bounds: np.ndarray) -> list:
