@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import os
+import struct
 from pathlib import Path
 
 import numpy as np
@@ -63,8 +64,48 @@ def encode_image(color: np.ndarray, ext: str) -> bytes:
         buf = io.BytesIO()
         Image.fromarray(to_uint8(color)).save(buf, format=_PILLOW_FORMATS[ext])
         return buf.getvalue()
-    import imageio.v3 as iio
-    return iio.imwrite("<bytes>", np.asarray(color, dtype=np.float32), extension=ext)
+    if ext == ".exr":
+        return encode_exr(color)
+    raise ValueError(f"unknown image format {ext!r} (use one of {', '.join(FORMATS)})")
+
+
+def _exr_attribute(name: str, kind: str, value: bytes) -> bytes:
+    return (name.encode() + b"\0" + kind.encode() + b"\0"
+            + struct.pack("<i", len(value)) + value)
+
+
+def encode_exr(color: np.ndarray) -> bytes:
+    """The bytes of an OpenEXR file holding the (H, W, 3) colour as 32-bit float channels R, G,
+    B: a single-part scanline image, uncompressed, one scanline per block, written here (no
+    EXR library is needed; any OpenEXR reader opens it)."""
+    rgb = np.asarray(color, dtype=np.float32)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] == 0 or rgb.shape[1] == 0:
+        raise ValueError(f"an EXR image needs (H, W, 3) colour, got shape {rgb.shape}")
+    height, width = rgb.shape[:2]
+    # channels in the file's (alphabetical) order, each FLOAT (2), linear 0, sampling 1 x 1
+    names = (b"B", b"G", b"R")
+    chlist = b"".join(n + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in names) + b"\0"
+    window = struct.pack("<iiii", 0, 0, width - 1, height - 1)
+    header = (struct.pack("<ii", 20000630, 2)
+              + _exr_attribute("channels", "chlist", chlist)
+              + _exr_attribute("compression", "compression", b"\0")  # none
+              + _exr_attribute("dataWindow", "box2i", window)
+              + _exr_attribute("displayWindow", "box2i", window)
+              + _exr_attribute("lineOrder", "lineOrder", b"\0")  # increasing y
+              + _exr_attribute("pixelAspectRatio", "float", struct.pack("<f", 1.0))
+              + _exr_attribute("screenWindowCenter", "v2f", struct.pack("<ff", 0.0, 0.0))
+              + _exr_attribute("screenWindowWidth", "float", struct.pack("<f", 1.0))
+              + b"\0")
+    line_bytes = 3 * 4 * width
+    block = 8 + line_bytes  # y, the data's size, then the line's B, G and R values
+    first = len(header) + 8 * height
+    offsets = first + block * np.arange(height, dtype="<u8")
+    lines = np.empty((height, block), dtype=np.uint8)
+    lines[:, 0:4] = np.arange(height, dtype="<i4").view(np.uint8).reshape(height, 4)
+    lines[:, 4:8] = np.frombuffer(struct.pack("<i", line_bytes), np.uint8)
+    planar = np.ascontiguousarray(rgb[:, :, ::-1].transpose(0, 2, 1), dtype="<f4")
+    lines[:, 8:] = planar.reshape(height, 3 * width).view(np.uint8)
+    return header + offsets.tobytes() + lines.tobytes()
 
 
 def check_output_path(path) -> Path:

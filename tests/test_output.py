@@ -60,3 +60,19 @@ def test_float_formats_keep_float32(tmp_path):
     back = np.load(path)
     assert back.dtype == np.float32
     np.testing.assert_array_equal(back, color.astype(np.float32))
+
+
+@pytest.mark.parametrize("shape", [(9, 8), (1, 1), (3, 130)])
+def test_exr_keeps_float32_bit_for_bit(tmp_path, shape):
+    """The EXR file is written here without an EXR library; the OpenEXR project's own reader
+    gets the same float32 values back, bit for bit (signed zeros, subnormals, inf too)."""
+    import OpenEXR  # (the test extra has it)
+    rng = np.random.default_rng(shape[1])
+    color = (rng.standard_normal(shape + (3,)) * 2.0).astype(np.float32)
+    color.flat[:3] = (-0.0, 1e-40, np.inf)
+    path = save_image(tmp_path / "f.exr", color)
+    with OpenEXR.File(str(path)) as f:
+        assert f.header()["compression"] == OpenEXR.NO_COMPRESSION
+        rgb = np.array(f.channels()["RGB"].pixels)
+    assert rgb.dtype == np.float32 and rgb.shape == color.shape
+    np.testing.assert_array_equal(rgb.view(np.uint32), color.view(np.uint32))
