@@ -62,27 +62,42 @@ class Frame:
         info: per-frame facts: triangle counts per object and stage timings in seconds.
 
     Frames from :func:`render` own their arrays. Frames from :meth:`Renderer.render` are
-    read-only views of the renderer's buffers, valid until its next render (reading ``depth``
-    of a stale frame raises); :meth:`copy` keeps one.
+    read-only views of the renderer's buffers, valid until its next render: reading
+    ``color``, ``depth``, ``face_id`` or ``mask`` of a stale frame raises RuntimeError (an
+    array read before stays a view of buffers the later frame has written); :meth:`copy`
+    keeps one.
     """
 
     def __init__(self, color: np.ndarray, face_id: np.ndarray, info: dict | None = None,
                  depth: np.ndarray | None = None, *, resolve_depth=None, renderer=None,
                  serial: int = 0) -> None:
-        self.color = color
-        self.face_id = face_id
+        self._color = color
+        self._face_id = face_id
         self.info = {} if info is None else info
         self._depth = depth
         self._resolve_depth = resolve_depth
         self._renderer = renderer
         self._serial = serial
 
+    def _check_current(self) -> None:
+        if self._renderer is not None and self._renderer._serial != self._serial:
+            raise RuntimeError("this frame's buffers were reused by a later render of its "
+                               "Renderer; keep frames with frame.copy()")
+
+    @property
+    def color(self) -> np.ndarray:
+        self._check_current()
+        return self._color
+
+    @property
+    def face_id(self) -> np.ndarray:
+        self._check_current()
+        return self._face_id
+
     @property
     def depth(self) -> np.ndarray:
+        self._check_current()
         if self._depth is None:
-            if self._renderer is not None and self._renderer._serial != self._serial:
-                raise RuntimeError("this frame's buffers were reused by a later render of its "
-                                   "Renderer; keep frames with frame.copy()")
             self._depth = self._resolve_depth()
         return self._depth
 
@@ -92,11 +107,11 @@ class Frame:
 
     @property
     def width(self) -> int:
-        return self.color.shape[1]
+        return self._color.shape[1]
 
     @property
     def height(self) -> int:
-        return self.color.shape[0]
+        return self._color.shape[0]
 
     def copy(self) -> "Frame":
         """A frame that owns (writable) copies of every array."""
@@ -107,6 +122,8 @@ class Frame:
         save_image(path, self.color)
 
     def __repr__(self) -> str:
+        if self._renderer is not None and self._renderer._serial != self._serial:
+            return f"Frame({self._color.shape[1]}x{self._color.shape[0]}, stale)"
         return (f"Frame({self.width}x{self.height}, {int(self.mask.sum())} pixels covered, "
                 f"{self.info.get('triangles', '?')} triangles)")
 

@@ -349,8 +349,16 @@ def test_renderer_frames_share_buffers_until_copied():
     a, b = _frames_to_render()[:2]
     first = renderer.render(a["scene"], a["camera"], shading=a["shading"], lights=a["lights"])
     kept = first.copy()
+    early_ids = first.face_id  # a view, read while current
     renderer.render(b["scene"], b["camera"], shading=b["shading"], lights=b["lights"])
-    assert not np.array_equal(first.face_id, kept.face_id), "frame should share the renderer's buffers"
+    assert not np.array_equal(early_ids, kept.face_id), "frame should share the renderer's buffers"
+    # every array of the stale frame refuses to be read, read before or not
+    for name in ("color", "depth", "face_id", "mask"):
+        with pytest.raises(RuntimeError, match="reused by a later render"):
+            getattr(first, name)
+    with pytest.raises(RuntimeError, match="reused by a later render"):
+        first.copy()
+    assert "stale" in repr(first) and (first.width, first.height) == (80, 64)
     _assert_same(kept, rk.render(**a), "copied frame")
 
 
