@@ -699,7 +699,7 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     sc = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
                    shading=shading)
     cam = sc.camera if sc.camera is not None else camera_for(sc.bounds, 640, 480)
-    scene_lights = sc.lights if sc.lights else default_lights_for(sc.bounds)
+    scene_lights = sc.lights if sc.lights is not None else default_lights_for(sc.bounds)
     if lights is not None:
         scene_lights = iter_lights(lights)
     packed_lights = pack_lights(scene_lights)

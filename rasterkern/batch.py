@@ -802,7 +802,7 @@ def _turntable_lights(view, frame, scene):
     from .scene import DirectionalLight, PointLight
     bounds = np.asarray(scene.bounds, dtype=np.float64)
     center, axis, _, theta = _turntable_pose(view, frame, bounds.mean(axis=0))
-    lights = scene.lights if scene.lights else default_lights_for(bounds)
+    lights = scene.lights if scene.lights is not None else default_lights_for(bounds)
     out = []
     for light in lights:
         if isinstance(light, PointLight):

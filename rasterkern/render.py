@@ -201,8 +201,9 @@ class Renderer:
             camera: overrides the scene's camera; a trimesh.Scene's own camera (if it holds
                 one) is used at this renderer's size; otherwise defaults to one framing the
                 scene, at this renderer's size.
-            lights: list of lights (for a bare mesh; overrides a scene's). None gives two
-                default lights framing the scene when the scene has none.
+            lights: a list of lights, or one light (for a bare mesh; overrides a scene's);
+                ``[]`` for none. None: the scene's own, and for a bare mesh (or a scene whose
+                lights are None) two default lights framing the scene.
             material: material for a bare mesh (default ``Material()``).
             ambient: Ia, scalar or RGB (default: the scene's, or 1.0).
             shading: "wireframe", "flat", "gouraud" or "phong" — for a bare mesh, or to override
@@ -244,7 +245,8 @@ class Renderer:
         if lights is not None:
             scene_lights = iter_lights(lights)
         else:
-            scene_lights = scene.lights if scene.lights else default_lights_for(scene.bounds)
+            scene_lights = (scene.lights if scene.lights is not None
+                            else default_lights_for(scene.bounds))
         for obj, name, box in zip(scene.objects, names, boxes):
             _check_ranges(obj, name, box, cam, scene_lights, scene.ambient,
                           interpolation == "perspective")

@@ -359,14 +359,16 @@ class Scene:
 
     Args:
         objects: the :class:`SceneObject` list, rendered in order (ties in depth keep the earlier).
-        lights: any number of :class:`PointLight` / :class:`DirectionalLight`.
+        lights: any number of :class:`PointLight` / :class:`DirectionalLight`; None (the
+            default) for two lights framing the scene (:func:`default_lights_for`), ``[]``
+            for none (ambient light only).
         ambient: Ia, scalar or RGB, >= 0.
         camera: a :class:`Camera` or :class:`OrthographicCamera` (``render`` may override it).
         background: RGB written where no surface is (default black, 0).
     """
 
     objects: list = field(default_factory=list)
-    lights: list = field(default_factory=list)
+    lights: list | None = None
     ambient: object = 1.0
     camera: object = None
     background: object = (0.0, 0.0, 0.0)
@@ -376,10 +378,8 @@ class Scene:
         for i, obj in enumerate(self.objects):
             if not isinstance(obj, SceneObject):
                 raise TypeError(f"scene object {i} must be an rk.SceneObject, got {type(obj).__name__}")
-        self.lights = list(self.lights)
-        for i, light in enumerate(self.lights):
-            if not isinstance(light, (PointLight, DirectionalLight)):
-                raise TypeError(f"scene light {i} must be a PointLight or DirectionalLight, got {light!r}")
+        if self.lights is not None:
+            self.lights = _light_list(self.lights, "scene lights", "scene light")
         self.ambient = tuple(rgb(self.ambient, "scene ambient"))
         self.background = tuple(rgb(self.background, "scene background"))
         if self.camera is not None and not isinstance(self.camera, (Camera, OrthographicCamera)):
@@ -459,9 +459,19 @@ def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: f
                   width=width, height=height, near=max(dist - radius * 2.0, dist * 1e-3), far=dist + radius * 2.0)
 
 
-def iter_lights(lights: Iterable) -> list:
+def _light_list(lights, what: str, each: str) -> list:
+    """``lights`` as a list, each checked; a single light is taken as a list of one."""
+    if isinstance(lights, (PointLight, DirectionalLight)):
+        return [lights]
+    if isinstance(lights, (str, bytes)) or not isinstance(lights, Iterable):
+        raise TypeError(f"{what} must be a list of PointLight / DirectionalLight, got {lights!r}")
     out = list(lights)
     for i, light in enumerate(out):
         if not isinstance(light, (PointLight, DirectionalLight)):
-            raise TypeError(f"light {i} must be a PointLight or DirectionalLight, got {light!r}")
+            raise TypeError(f"{each} {i} must be a PointLight or DirectionalLight, got {light!r}")
     return out
+
+
+def iter_lights(lights: Iterable) -> list:
+    """The ``lights`` argument as a list of lights (one light alone is a list of one)."""
+    return _light_list(lights, "lights", "light")

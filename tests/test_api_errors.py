@@ -412,3 +412,28 @@ def test_a_mesh_holds_read_only_copies_of_what_it_validated():
             arr[0, 0] = -1
     assert v.flags.writeable and f.flags.writeable
     assert not np.shares_memory(mesh.vertices, v) and not np.shares_memory(mesh.faces, f)
+
+
+def test_lights_none_gives_the_default_lights_and_an_empty_list_none():
+    """Scene(lights=[]) is ambient light only, as render(mesh, lights=[]) and a scene file's
+    "lights": [] are; lights left out (None) are the two default lights; one light alone is
+    taken as a list of one."""
+    mesh = icosphere_mesh(2)
+    cam = framing_camera((0, 0, 0), 1.0, (0.3, 0.4, 1.0), width=48, height=40)
+    mat = rk.Material(ka=0.2, kd=0.7, ks=0.0)
+    obj = rk.SceneObject(mesh, mat, "flat")
+    ambient_only = rk.render(rk.Scene(objects=[obj], lights=[], camera=cam, ambient=1.0))
+    assert ambient_only.mask.sum() > 300
+    np.testing.assert_allclose(ambient_only.color[ambient_only.mask], 0.2, rtol=1e-6)
+    assert np.array_equal(ambient_only.color, rk.render(mesh, camera=cam, lights=[], material=mat,
+                                                        shading="flat").color)
+    lit = rk.render(rk.Scene(objects=[obj], camera=cam, ambient=1.0))
+    defaults = rk.render(rk.Scene(objects=[obj], camera=cam, ambient=1.0,
+                                  lights=rk.scene.default_lights_for(mesh.bounds)))
+    assert np.array_equal(lit.color, defaults.color) and lit.color.max() > 0.5
+    one = rk.PointLight((2.0, 2.0, 3.0), 0.8)
+    assert np.array_equal(rk.render(mesh, camera=cam, lights=one).color,
+                          rk.render(mesh, camera=cam, lights=[one]).color)
+    assert rk.Scene(objects=[obj], lights=one).lights == [one]
+    with pytest.raises(TypeError, match="lights must be a list"):
+        rk.render(mesh, camera=cam, lights=3.0)
