@@ -23,7 +23,7 @@ from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimesh,
                     check_interpolation, check_shading, default_lights_for, iter_lights)
 from .auto import DEFAULT_TAU
-from .validate import MAX_MAGNITUDE, positive_int, positive_number, rgb
+from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, rgb
 
 # Rows per band owned by one thread. 32, not 8: a bunny triangle at 1080p spans ~3 rows, and
 # in bands of 8 it was binned to 1.52 bands on average (1.13 in bands of 32), each bin entry
@@ -222,6 +222,8 @@ class Renderer:
                 shaded intensity) — to see what "auto" chose.
         """
         tau = positive_number(tau, "tau")
+        cull_backfaces = flag(cull_backfaces, "cull_backfaces")
+        show_choice = flag(show_choice, "show_choice")
         scene = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
                           shading=shading, shader=shader, size=(self.width, self.height))
         check_interpolation(interpolation)
@@ -255,8 +257,8 @@ class Renderer:
             if threads is not None:
                 numba.set_num_threads(threads)
             try:
-                return self._render(scene, cam, scene_lights, interpolation, bool(cull_backfaces),
-                                    wireframe, tau, bool(show_choice))
+                return self._render(scene, cam, scene_lights, interpolation, cull_backfaces,
+                                    wireframe, tau, show_choice)
             finally:
                 numba.set_num_threads(previous)
 

@@ -260,10 +260,19 @@ def _held_vertex_normals(mesh):
 
 
 def _as_array(value, dtype, name: str) -> np.ndarray:
+    """``value`` as an array of real numbers (``dtype``, or its own; None: faces, whose
+    float-valued indices the caller checks); raises ValueError for
+    anything else — complex numbers (whose imaginary part a cast would drop), strings,
+    objects."""
     try:
-        return np.asarray(value, dtype=dtype)
+        raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} could not be read as an array: {exc}") from None
+    if raw.dtype == np.bool_ or not (np.issubdtype(raw.dtype, np.integer)
+                                     or np.issubdtype(raw.dtype, np.floating)):
+        what = "integer indices" if dtype is None else "real numbers"
+        raise ValueError(f"{name} must be {what}, got an array of dtype {raw.dtype}")
+    return raw if dtype is None else raw.astype(dtype, copy=False)
 
 
 def _unit_or_zero(vectors: np.ndarray) -> np.ndarray:

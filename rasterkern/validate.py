@@ -43,6 +43,14 @@ def nonnegative_number(value, name: str) -> float:
     return v
 
 
+def flag(value, name: str) -> bool:
+    """``value`` as a bool; raises TypeError unless it is True or False (a numpy bool too):
+    a string such as "no" would otherwise count as True."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True or False, got {value!r}")
+    return bool(value)
+
+
 def positive_int(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {value!r}")

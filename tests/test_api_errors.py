@@ -437,3 +437,21 @@ def test_lights_none_gives_the_default_lights_and_an_empty_list_none():
     assert rk.Scene(objects=[obj], lights=one).lights == [one]
     with pytest.raises(TypeError, match="lights must be a list"):
         rk.render(mesh, camera=cam, lights=3.0)
+
+
+@pytest.mark.parametrize("label, call, exc, words", [
+    ("complex vertices", lambda: rk.Mesh(V.astype(complex) + 1j, F), ValueError,
+     ["mesh vertices", "complex"]),
+    ("string vertices", lambda: rk.Mesh(V.astype(str), F), ValueError, ["mesh vertices", "dtype"]),
+    ("complex normals", lambda: rk.Mesh(V, F, normals=N.astype(complex)), ValueError,
+     ["mesh normals"]),
+    ("cull_backfaces a string", lambda: rk.render((V, F), camera=CAM, cull_backfaces="no"),
+     TypeError, ["cull_backfaces", "True or False"]),
+    ("show_choice a number", lambda: rk.render((V, F), camera=CAM, show_choice=1), TypeError,
+     ["show_choice"]),
+])
+def test_values_that_a_cast_would_change_are_refused(label, call, exc, words):
+    with pytest.raises(exc) as info:
+        call()
+    for w in words:
+        assert w in str(info.value), (label, str(info.value))
