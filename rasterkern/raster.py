@@ -591,12 +591,22 @@ def draw_edges(band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_row
                tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty) -> None:
     """Draw the mesh edges of every binned triangle as one-pixel lines in the triangle's colour
     (plane slots 2..4), depth-tested against what ``zbuf`` holds with a relative tolerance so a
-    line on its own surface is visible. Lines do not write depth.
+    line on its own surface is visible. A line pixel's depth key is its triangle's plane at
+    the pixel centre (the value the surface itself has there), but no nearer than the key of
+    the triangle's nearest corner (plane slot 1): the centre may lie off the triangle, and
+    there the plane of a triangle seen almost edge-on (gradients of its whole depth range per
+    pixel fraction) would put the line far nearer than any point of it. (A key farther than
+    the triangle's farthest corner is left as it is: raised to it, it would show lines behind
+    nearer surfaces that the plane hides.) Where the key is nearer than ``zbuf``'s, the line
+    writes it: later objects are depth-tested against the lines, and the frame's depth there
+    is the line's.
 
     A line steps along its major axis one pixel at a time: for a steep edge, the pixel whose
     column holds the edge's x at each row centre; for a shallow one, the pixel whose row holds
-    the edge's y at each column centre. An edge shared by two triangles is drawn twice with the
-    same pixels and values, so the result does not depend on order.
+    the edge's y at each column centre. An edge shared by two triangles is drawn twice, with
+    the same pixels and nearly the same keys; each band's triangles are drawn in submission
+    order by the one thread that owns the band, so which of the two a pixel names is the same
+    whatever the number of threads.
     """
     run_parts(_edges_part, band_height, n_bands, band_start, bins, tri_face, tri_xy, tri_rows,
               tri_flags, tri_planes, face_offset, depth_tolerance, color, zbuf, face_id, dirty)
@@ -630,6 +640,9 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
         planes = tri_planes[t]
         fid = np.int32(tri_face[t] + face_offset)
         ox, oy = plane_origin(tri_xy[t, 0], tri_xy[t, 1], width, height)
+        # the nearest a line of the triangle may be (see draw_edges; setup writes it in the
+        # slot q has in other modes)
+        key_hi = planes[1, 0]
         for e in range(3):
             bit, ia, ib = edge_corners(e)
             if (flags & bit) == 0:
@@ -638,7 +651,7 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
             ya = tri_xy[t, 2 * ia + 1]
             xb = tri_xy[t, 2 * ib]
             yb = tri_xy[t, 2 * ib + 1]
-            _draw_line(xa, ya, xb, yb, ox, oy, planes, fid,
+            _draw_line(xa, ya, xb, yb, ox, oy, planes, key_hi, fid,
                        band_lo, band_hi, width, depth_tolerance, color, zbuf, face_id,
                        dirty)
 
@@ -651,7 +664,7 @@ def edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags, 
 # made the wireframe 40 % slower). Only for helpers that allocate nothing (bench/NOTES.md,
 # "Compile time: helpers inlined by LLVM").
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _draw_line(xa, ya, xb, yb, ox, oy, planes, fid, band_lo, band_hi, width, tol,
+def _draw_line(xa, ya, xb, yb, ox, oy, planes, key_hi, fid, band_lo, band_hi, width, tol,
                color, zbuf, face_id, dirty):
     dx = xb - xa
     dy = yb - ya
@@ -672,8 +685,8 @@ def _draw_line(xa, ya, xb, yb, ox, oy, planes, fid, band_lo, band_hi, width, tol
             col = int(math.floor(x))
             if col < 0 or col >= width:
                 continue
-            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, fid, r, g, b, tol, color, zbuf,
-                  face_id, dirty)
+            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, key_hi, fid, r, g, b,
+                  tol, color, zbuf, face_id, dirty)
     else:
         if xa > xb:
             xa, ya, xb, yb = xb, yb, xa, ya
@@ -687,17 +700,22 @@ def _draw_line(xa, ya, xb, yb, ox, oy, planes, fid, band_lo, band_hi, width, tol
             row = int(math.floor(y))
             if row < band_lo or row >= band_hi:
                 continue
-            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, fid, r, g, b, tol, color, zbuf,
-                  face_id, dirty)
+            _plot(np.uint64(row), np.uint64(col), ox, oy, planes, key_hi, fid, r, g, b,
+                  tol, color, zbuf, face_id, dirty)
 
 
 @njit(cache=True, error_model="numpy", forceinline=True, _nrt=False)
-def _plot(row, col, ox, oy, planes, fid, r, g, b, tol, color, zbuf, face_id, dirty):
+def _plot(row, col, ox, oy, planes, key_hi, fid, r, g, b, tol, color, zbuf, face_id, dirty):
     # the depth of the triangle's plane (origin ox, oy) at the pixel centre: the same value its
-    # own surface wrote there, so a visible edge passes however steeply the surface recedes
-    key = (planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - ox)
-           + planes[0, 2] * np.float32(row + 0.5 - oy))
-    if key + tol * abs(key) >= zbuf[row, col]:
+    # own surface wrote there, so a visible edge passes however steeply the surface recedes;
+    # no nearer than the triangle's nearest corner (see draw_edges)
+    key = min(planes[0, 0] + planes[0, 1] * np.float32(col + 0.5 - ox)
+              + planes[0, 2] * np.float32(row + 0.5 - oy), key_hi)
+    z = zbuf[row, col]
+    if key + tol * abs(key) >= z:
+        # (a store either way: on its own surface the line's key is as often above the
+        # surface's as below, and a branch on that mispredicts)
+        zbuf[row, col] = max(key, z)
         color[row, col, 0] = r
         color[row, col, 1] = g
         color[row, col, 2] = b

@@ -23,7 +23,9 @@ value would be the difference of terms that large, with their float32 rounding).
 Interpolated quantities (slot: meaning):
     0: depth key — 1/w for a perspective camera (larger is nearer), −z_ndc for orthographic;
        both are affine in screen space.
-    1: q — 1/w for perspective-correct interpolation, 1 for affine (screen-linear).
+    1: q — 1/w for perspective-correct interpolation, 1 for affine (screen-linear); for a
+       wireframe triangle instead the largest depth key of its corners (no gradient), the
+       nearest its lines may be drawn.
     2..: attribute·q per shading mode: flat — colour (constant, no gradient);
        gouraud — intensity RGB; phong — normal xyz, then world position xyz where it is
        interpolated (see :func:`positions_interpolated`).
@@ -788,10 +790,17 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     # to compile now that this function is compiled once, not copied into setup's parallel
     # loop (bench/NOTES.md). Slot 0, the depth key; slot 1, q (see the module doc).
     if ortho:
-        ok = _plane(pl, _SLOT_KEY, -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3], geom)
+        k0, k1, k2 = -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3]
     else:
-        ok = _plane(pl, _SLOT_KEY, 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3], geom)
-    if perspective_q:  # q is 1/w, the key's very values: its plane is the key's, bit for bit
+        k0, k1, k2 = 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3]
+    ok = _plane(pl, _SLOT_KEY, k0, k1, k2, geom)
+    if mode == WIREFRAME:
+        # no q (nothing is interpolated along a line): its slot holds the corners' largest key,
+        # the nearest a line pixel of the triangle may be (see rasterkern.raster.draw_edges)
+        pl[_SLOT_Q, 0] = max(k0, max(k1, k2))
+        pl[_SLOT_Q, 1] = 0.0
+        pl[_SLOT_Q, 2] = 0.0
+    elif perspective_q:  # q is 1/w, the key's very values: its plane is the key's, bit for bit
         pl[_SLOT_Q, 0] = pl[_SLOT_KEY, 0]
         pl[_SLOT_Q, 1] = pl[_SLOT_KEY, 1]
         pl[_SLOT_Q, 2] = pl[_SLOT_KEY, 2]
