@@ -140,8 +140,9 @@ class Mesh:
     Args:
         vertices: (V, 3) positions, finite.
         faces: (F, 3) vertex indices, 0 <= index < V; counter-clockwise seen from the front.
-        normals: (V, 3) vertex normals, used as given (renormalised); if None they are computed
-            by angle-weighted averaging of face normals (trimesh's method).
+        normals: (V, 3) vertex normals, used as given (renormalised; a zero one, which has no
+            direction, is replaced by the computed one); if None they are computed by
+            angle-weighted averaging of face normals (trimesh's method).
         crease_angle: degrees; if given (and ``normals`` is None), edges whose faces meet at a
             larger angle stay hard: the vertices along them are split so each side has its own
             normal. Faces keep their order.
@@ -186,6 +187,12 @@ class Mesh:
             if not np.all(np.isfinite(n)):
                 bad = int(np.argwhere(~np.isfinite(n).all(axis=1))[0, 0])
                 raise ValueError(f"mesh normal {bad} is not finite: {n[bad].tolist()}")
+            # a zero normal has no direction to light: it takes the computed one (else Gouraud
+            # lit its vertex with ambient light only, while flat and Phong fell back to faces')
+            no_direction = ~(np.linalg.norm(n, axis=1) > 0.0)
+            if no_direction.any():
+                from .normals import vertex_normals
+                n = np.where(no_direction[:, None], vertex_normals(v, f), n)
         elif crease_angle is not None:
             angle = finite_number(crease_angle, "mesh crease_angle")
             if not 0.0 <= angle <= 180.0:

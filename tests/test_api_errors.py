@@ -455,3 +455,19 @@ def test_values_that_a_cast_would_change_are_refused(label, call, exc, words):
         call()
     for w in words:
         assert w in str(info.value), (label, str(info.value))
+
+
+def test_supplied_zero_normals_take_the_computed_ones():
+    """A zero normal has no direction: each is replaced by the angle-weighted one, so every
+    algorithm lights the vertex as if no normal had been given for it."""
+    zero = np.array(N, dtype=np.float64)
+    zero[::3] = 0.0
+    computed = rk.Mesh(V, F).normals
+    got = rk.Mesh(V, F, normals=zero).normals
+    np.testing.assert_array_equal(got[::3], computed[::3])
+    np.testing.assert_allclose(got[1::3], N[1::3] / np.linalg.norm(N[1::3], axis=1)[:, None])
+    cam = framing_camera((0, 0, 0), 1.0, (0.3, 0.4, 1.0), width=48, height=40)
+    for mode in ("gouraud", "phong"):
+        a = rk.render(rk.Mesh(V, F, normals=np.zeros_like(N)), camera=cam, shading=mode)
+        b = rk.render(rk.Mesh(V, F), camera=cam, shading=mode)
+        assert np.array_equal(a.color, b.color), mode
