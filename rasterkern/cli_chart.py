@@ -108,9 +108,6 @@ def _check_names(names, known, what) -> None:
 
 def run(args) -> int:
     from .cli import UserError
-    if args.threads:
-        # must be set before Numba starts its thread pool
-        os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
     try:
         import matplotlib  # noqa: F401
     except ImportError:

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import gc
-import os
 import re
 import sys
 import time
@@ -86,6 +85,12 @@ def load_shader(spec: str):
         mod = importlib.import_module(module)
     except ImportError as exc:
         raise ValueError(f"--shader {spec}: cannot import module {module!r}: {exc}") from None
+    except Exception as exc:  # the module's own code failed (a syntax error, a raise)
+        where = ""
+        if isinstance(exc, SyntaxError) and exc.lineno:
+            where = f" (line {exc.lineno})"
+        raise ValueError(f"--shader {spec}: importing module {module!r} failed{where}: "
+                         f"{type(exc).__name__}: {exc}") from None
     fn = getattr(mod, func, None)
     if fn is None:
         raise ValueError(f"--shader {spec}: module {module!r} has no function {func!r}")
@@ -106,9 +111,6 @@ def run(args) -> int:
 
 
 def _render_and_save(args) -> int:
-    if args.threads:
-        # must be set before Numba starts its thread pool
-        os.environ["NUMBA_NUM_THREADS"] = str(args.threads)
     from .output import check_output_path
     check_output_path(args.output)
     t0 = time.perf_counter()
@@ -127,7 +129,7 @@ def _render_and_save(args) -> int:
     extra = {} if args.tau is None else {"tau": args.tau}
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,
                       cull_backfaces=not args.no_cull, wireframe=args.wireframe, shader=shader,
-                      show_choice=args.show_choice, **extra)
+                      show_choice=args.show_choice, threads=args.threads, **extra)
     t2 = time.perf_counter()
     frame.save(args.output)
     t3 = time.perf_counter()
