@@ -23,6 +23,27 @@ import numpy as np
 _OTHER_LINE = re.compile(rb"^[ \t\r\f\v]*(?!v |f |#|o |g |s |usemtl|mtllib)\S", re.M)
 _VERTEX_LINE = re.compile(rb"^[ \t\r\f\v]*v (.*)$", re.M)
 _FACE_LINE = re.compile(rb"^[ \t\r\f\v]*f (.*)$", re.M)
+# An index 0 on an "f" line (of a vertex, texture coordinate or normal): OBJ counts from 1, and
+# trimesh reads 0 as an index all the same (the face then names some other vertex).
+_ZERO_INDEX = re.compile(rb"^[ \t]*f[ \t](?:[^\n]*?[ \t/])?0(?=[ \t/\r\n]|\Z)", re.M)
+
+
+def _refuse_zero_index(is_zero: np.ndarray) -> None:
+    """Raise ValueError naming the first face (counted from 1) whose ``is_zero`` row holds a
+    True: it has the index 0."""
+    if is_zero.any():
+        face = int(np.argwhere(is_zero.any(axis=1))[0, 0]) + 1
+        raise ValueError(f"face {face} has the index 0 (OBJ indices count from 1)")
+
+
+def check_indices(path) -> None:
+    """Raise ValueError if an OBJ file's face lines hold the index 0 (for files
+    :func:`read_simple_obj` leaves to trimesh, which would read it as a vertex)."""
+    data = Path(path).read_bytes()
+    match = _ZERO_INDEX.search(data)
+    if match:
+        line = data.count(b"\n", 0, match.start()) + 1
+        raise ValueError(f"line {line}: a face has the index 0 (OBJ indices count from 1)")
 
 
 def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
@@ -54,9 +75,11 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
     if vertices is None or faces is None:
         return None  # vertex colours / w, polygons, "1/2", or not a number at all
     vertices = vertices.reshape(-1, 3)
-    faces = faces.reshape(-1, 3) - 1
+    faces = faces.reshape(-1, 3)
+    _refuse_zero_index(faces == 0)
+    faces = faces - 1
     if faces.min() < 0 or faces.max() >= len(vertices):
-        return None  # a negative (relative) index, 0, or past the end
+        return None  # a negative (relative) index, or past the end
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
     if not used.all():

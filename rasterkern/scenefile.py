@@ -66,7 +66,7 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene") -> Scene:
     ctx = _Context(source, Path(base_dir))
     ctx.check_keys(data, _TOP_KEYS, "")
     objects_data = data.get("objects")
-    if objects_data is None:
+    if objects_data is None or (isinstance(objects_data, list) and not objects_data):
         raise SceneError(f"{source}: no [[objects]]: a scene needs at least one object")
     objects = []
     for i, od in enumerate(ctx.table_list(objects_data, "objects")):
@@ -284,6 +284,8 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         if simple is not None:  # positions and triangles only: no need for trimesh
             v, f = simple
             return [(ctx.call(lambda: Mesh(v, f, crease_angle=crease), key), np.eye(4), "")]
+        from .objfile import check_indices
+        ctx.call(lambda: check_indices(path), key)
     import trimesh
     try:
         loaded = trimesh.load(str(path), process=False)

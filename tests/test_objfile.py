@@ -52,7 +52,6 @@ def test_richer_files_are_left_to_trimesh(tmp_path):
         "colours": "v 0 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n",
         "line": "v 0 0 0\nv 1 0 0\nl 1 2\n",
         "out_of_range": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
-        "zero_index": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n",
         "no_faces": "v 0 0 0\nv 1 0 0\n",
         "not_a_number": "v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
     }
@@ -60,6 +59,25 @@ def test_richer_files_are_left_to_trimesh(tmp_path):
         path = tmp_path / f"{name}.obj"
         path.write_text(text)
         assert read_simple_obj(path) is None, name
+
+
+def test_an_index_0_is_refused(tmp_path):
+    """OBJ counts from 1: a face with the index 0 is an error (trimesh would read it as a
+    vertex), in the simple files read here and in those left to trimesh alike."""
+    from rasterkern.objfile import check_indices
+    path = tmp_path / "zero.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 0 1 2\n")
+    with pytest.raises(ValueError, match="face 2 has the index 0"):
+        read_simple_obj(path)
+    for text, line in [("vn 0 0 1\nf 1//1 2//1 3//0\n", 5), ("vt 0 0\nf 1/1 2/0 3/1\n", 5),
+                       ("vn 0 0 1\nf 1//1 2//1 3//1\nf 0//1 2//1 3//1\n", 6)]:
+        path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
+        with pytest.raises(ValueError, match=f"line {line}: a face has the index 0"):
+            check_indices(path)
+    for text in ["vn 0 0 1\nf 1//1 2//1 3//1\n", "v 0 0 10\nf 1 2 3 4\n", "f -3 -2 -1\n",
+                 "vt 0.0 0\nf 1/1 2/1 3/1\n"]:
+        path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
+        check_indices(path)
 
 
 def test_comments_groups_and_unused_vertices(tmp_path):
