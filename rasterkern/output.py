@@ -114,6 +114,8 @@ def check_output_path(path) -> Path:
         raise ValueError(f"output {str(p)!r}: unknown format {p.suffix!r} (use one of {', '.join(FORMATS)})")
     if p.parent != Path("") and not p.parent.is_dir():
         raise ValueError(f"output {str(p)!r}: folder {str(p.parent)!r} does not exist")
+    if p.is_dir():
+        raise ValueError(f"output {str(p)!r} is a folder")
     return p
 
 
@@ -128,9 +130,12 @@ def save_image(path, color: np.ndarray) -> Path:
     tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp{ext}")
     try:
         data = encode_image(color, ext)
-        with open(tmp, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, p)
+        try:
+            with open(tmp, "wb") as fh:
+                fh.write(data)
+            os.replace(tmp, p)
+        except OSError as exc:  # (named after the output, not the temporary file)
+            raise OSError(f"output {str(p)!r} cannot be written: {exc.strerror or exc}") from None
     finally:
         if tmp.exists():
             tmp.unlink()

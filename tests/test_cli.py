@@ -177,6 +177,15 @@ def test_cli_options_shading_size_and_formats(tmp_path):
     assert iio.imread(out_bmp).shape == (48, 64, 3)
 
 
+def test_threads_option_sets_the_kernel_threads(tmp_path, capsys):
+    path = write_scene(tmp_path)
+    for n in (1, 2):
+        assert cli_main(["render", str(path), "-o", str(tmp_path / f"t{n}.npy"), "--threads", str(n),
+                         "--stats"]) == 0
+        assert f"{n} threads" in capsys.readouterr().err
+    np.testing.assert_array_equal(np.load(tmp_path / "t1.npy"), np.load(tmp_path / "t2.npy"))
+
+
 # ------------------------------------------------------------------------------ bad input
 BAD_SCENES = {
     "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
@@ -207,6 +216,7 @@ BAD_SCENES = {
     "unknown light type": (dict(lights=LIGHTS.replace('type = "point"', 'type = "spot"')), ["lights[0].type", "spot"]),
     "zero scale": (dict(objects=OBJECTS.replace("scale = 0.6", "scale = 0.0")), ["objects[0].transform", "scale"]),
     "no objects": (dict(objects=""), ["objects"]),
+    "empty objects list": (dict(top="objects = []\n", objects=""), ["objects", "at least one"]),
     "mesh and primitive": (dict(objects=OBJECTS.replace('primitive = "icosphere"',
                                                         'primitive = "icosphere"\nmesh = "meshes/oct.obj"')),
                            ["objects[1]", "mesh", "primitive"]),
@@ -264,6 +274,33 @@ def test_bad_paths_give_one_line(args, needles, tmp_path, capsys, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert cli_main(["render", *args]) == 2
     _one_error_line(capsys.readouterr().err, needles)
+
+
+def test_more_bad_inputs_give_one_line(tmp_path, capsys, monkeypatch):
+    """An output that is a folder (refused before rendering), an OBJ face with the index 0 (OBJ
+    counts from 1; trimesh would take it as a vertex), and a shader module whose own code fails
+    on import."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "out.png").mkdir()
+    tri = "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\n"
+    (tmp_path / "zero.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 1 2 0\n")
+    (tmp_path / "zero_vn.obj").write_text(tri + "f 1//1 2//1 3//0\n")
+    (tmp_path / "ok.obj").write_text(tri + "f 1//1 2//1 3//1\n")
+    (tmp_path / "raising.py").write_text("raise RuntimeError('boom at import')\n")
+    (tmp_path / "broken.py").write_text("def f(:\n")
+    cases = [
+        (["ok.obj", "-o", "out.png"], ["out.png", "is a folder"]),
+        (["zero.obj", "-o", "z.png"], ["zero.obj", "face 2", "index 0"]),
+        (["zero_vn.obj", "-o", "z.png"], ["zero_vn.obj", "line 5", "index 0"]),
+        (["ok.obj", "--shader", "raising:f", "-o", "z.png"], ["raising", "RuntimeError", "boom"]),
+        (["ok.obj", "--shader", "broken:f", "-o", "z.png"], ["broken", "SyntaxError", "line 1"]),
+    ]
+    for args, needles in cases:
+        capsys.readouterr()
+        assert cli_main(["render", *args]) == 2, args
+        _one_error_line(capsys.readouterr().err, needles)
+    assert not (tmp_path / "z.png").exists()
+    assert cli_main(["render", "ok.obj", "--size", "16x16", "-o", "z.png"]) == 0
 
 
 def test_errors_in_a_subprocess_and_debug_traceback(tmp_path):
