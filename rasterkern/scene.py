@@ -466,7 +466,11 @@ def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: f
                direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
     """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it."""
     center = bounds.mean(axis=0)
-    radius = max(float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0, 1e-6)
+    # the bounding sphere's radius, however small the scene (a floor at 1e-6 framed a mesh of
+    # 1e-8 as a speck); a single point gets one relative to its distance from the origin
+    radius = float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0
+    if not radius > 0.0:
+        radius = max(float(np.linalg.norm(center)), 1.0) * 1e-6
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     dist = radius / math.sin(math.radians(fov_y) / 2.0) * 1.05

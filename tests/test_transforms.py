@@ -86,3 +86,15 @@ def test_trimesh_scene_camera_is_used():
     assert np.array_equal(big.color, want_big.color)
     # an explicit camera still overrides it
     assert rk.render(tscene, camera=CAM, lights=LIGHTS).color.shape == (48, 64, 3)
+
+
+@pytest.mark.parametrize("scale", [1e-20, 1e-8, 1e-2, 1e6], ids=str)
+def test_the_default_camera_frames_a_mesh_of_any_size(scale):
+    """The framing camera fits the scene's bounding sphere however small it is (a floor on its
+    radius once framed a mesh of 1e-8 as a speck): the same pixels at every scale."""
+    v = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]])
+    f = np.array([[0, 1, 2]])
+    want = rk.render((v, f), lights=LIGHTS)
+    got = rk.render((v * scale, f), lights=LIGHTS)
+    assert want.mask.sum() > 1000
+    assert abs(int(got.mask.sum()) - int(want.mask.sum())) <= 0.01 * want.mask.sum()
