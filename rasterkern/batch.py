@@ -65,6 +65,9 @@ DEFAULT_ANIMATION = "{input}_{camera}_{override}"
 DEFAULT_SHEET = "{input}_{camera}_sheet"
 DEFAULT_FPS = 24.0
 MAX_SHEET_CELLS = 400
+# A job of more frames is refused before any is listed (each frame's spec is held in memory,
+# ~1 KB; a typing slip such as frames = 100000000 would fill the memory before failing)
+MAX_JOB_FRAMES = 1_000_000
 SCENE_CACHE = 4      # loaded inputs kept per worker (frames are ordered input by input)
 RENDERER_CACHE = 8   # renderers (one per image size) kept per worker
 
@@ -224,6 +227,10 @@ def job_from_dict(data: dict, base_dir=".", source: str = "job") -> Job:
 def _expand(job: Job, forced_size=None) -> Job:
     ctx = _JobContext(job.source, job.base_dir)
     ext = Path(job.output).suffix.lower()
+    total = len(job.inputs) * len(job.overrides) * sum(cam["frames"] for cam in job.cameras)
+    if total > MAX_JOB_FRAMES:
+        ctx.fail("cameras", f"the job makes {total:,} frames (inputs x overrides x camera "
+                            f"frames), more than {MAX_JOB_FRAMES:,}")
     specs, seen = [], {}
     for inp in job.inputs:
         for oname, oparams in job.overrides:

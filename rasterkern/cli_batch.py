@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 from pathlib import Path
 
 from .cli_render import parse_size, positive_int
@@ -28,7 +29,8 @@ def add_arguments(p) -> None:
     p.add_argument("--fps", type=float, metavar="FPS", help="frames per second of GIF/MP4 (default: the job's, or 24)")
     p.add_argument("--contact-sheet", action="store_true",
                    help="write a labelled grid of the frames (one per input and camera by default)")
-    p.add_argument("-q", "--quiet", action="store_true", help="no progress output (failures are still reported)")
+    p.add_argument("-q", "--quiet", action="store_true",
+                   help="no progress output: only failures and the summary")
 
 
 def run(args) -> int:
@@ -51,6 +53,8 @@ def run(args) -> int:
     summary = batch.run(job, args.output, workers=args.workers, dask=args.dask, threads=args.threads,
                         force=args.force, progress="quiet" if args.quiet else "auto", gif=args.gif,
                         mp4=args.mp4, fps=args.fps, contact_sheet=args.contact_sheet)
+    if args.quiet and summary.ok:  # (-q: the failures and the summary; run prints a failed one)
+        print(summary.text(), file=sys.stderr)
     if summary.interrupted is not None:
         return 128 + int(summary.interrupted)
     return 1 if summary.failed else 0

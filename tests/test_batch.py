@@ -123,6 +123,8 @@ def obj_files(folder: Path) -> None:
     ("output = '{input}_{frame}.txt'\n[[inputs]]\nprimitive = 'icosphere'\n", "output"),
     ("[[inputs]]\nmesh = 'meshes/*.obj'\nname = 'one'\n", "inputs[0].name"),
     ("frames = 3\n[[inputs]]\nprimitive = 'icosphere'\n", "frames"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\nframes = 100000000\n",
+     "cameras"),
 ])
 def test_bad_job_names_the_key(tmp_path, text, key):
     obj_files(tmp_path / "meshes")
@@ -140,6 +142,15 @@ def test_cli_bad_job_is_one_line_exit_2(tmp_path):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("rasterkern: error: ") and "inputs[0].mesh" in lines[0]
+
+
+def test_cli_quiet_prints_the_summary_only(tmp_path, capsys):
+    from rasterkern.cli import main as cli_main
+    path = write_job(tmp_path, "size = [16, 12]\n[[inputs]]\nprimitive = 'icosphere'\n")
+    assert cli_main(["batch", str(path), "-o", str(tmp_path / "out"), "-q"]) == 0
+    captured = capsys.readouterr()
+    lines = [line for line in (captured.out + captured.err).splitlines() if line.strip()]
+    assert len(lines) == 1 and "1 rendered, 0 already complete, 0 failed of 1 frames" in lines[0]
 
 
 # ---------------------------------------------------------------------------- frame expansion
