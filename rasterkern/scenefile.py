@@ -301,6 +301,12 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
                               str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
     elif isinstance(loaded, trimesh.Trimesh):
         parts.append((loaded, np.eye(4), ""))
+    if path.suffix.lower() == ".stl":
+        # STL stores each triangle's corners apart: joined at equal positions, so that the
+        # vertex normals are smooth across the faces as in every other format (trimesh's own
+        # default on loading)
+        for geom, _, _ in parts:
+            geom.merge_vertices()
     if not parts:
         ctx.fail(key, f"mesh file {str(path)!r} holds no triangles")
     return [(ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key), t, n) for g, t, n in parts]

@@ -162,6 +162,23 @@ def test_a_mesh_file_renders_as_a_scene_of_that_mesh(tmp_path, capsys):
     assert not (tmp_path / "bad.png").exists()
 
 
+def test_mesh_formats_render_alike(tmp_path):
+    """The same mesh as OBJ, PLY, OFF, GLB and STL gives the same smooth Phong frame (STL keeps
+    each triangle's corners apart: they are joined on loading)."""
+    import trimesh
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    frames = {}
+    for ext in ("obj", "ply", "off", "glb", "stl"):
+        path = tmp_path / f"ball.{ext}"
+        ball.export(path)
+        scene = rk.load_scene(path)
+        assert len(scene.objects[0].mesh.vertices) == len(ball.vertices), ext
+        scene.camera = scene.camera.with_size(48, 40)
+        frames[ext] = rk.render(scene, shading="phong").color
+    for ext, color in frames.items():
+        np.testing.assert_allclose(color, frames["obj"], atol=2e-5, err_msg=ext)
+
+
 def test_cli_options_shading_size_and_formats(tmp_path):
     path = write_scene(tmp_path)
     out = tmp_path / "wire.npy"
