@@ -89,10 +89,20 @@ class Frame:
         self._check_current()
         return self._color
 
+    @color.setter
+    def color(self, value: np.ndarray) -> None:  # (``frame.color *= 2`` on a frame it owns)
+        self._check_current()
+        self._color = value
+
     @property
     def face_id(self) -> np.ndarray:
         self._check_current()
         return self._face_id
+
+    @face_id.setter
+    def face_id(self, value: np.ndarray) -> None:
+        self._check_current()
+        self._face_id = value
 
     @property
     def depth(self) -> np.ndarray:
