@@ -15,7 +15,8 @@ from typing import Iterable, Sequence, Union
 import numpy as np
 
 from .camera import Camera, OrthographicCamera
-from .validate import at_most, coordinate, finite_number, finite_vector, nonnegative_number, rgb
+from .validate import (MAX_MAGNITUDE, at_most, coordinate, finite_number, finite_vector,
+                       nonnegative_number, rgb)
 
 SHADING_MODES = ("wireframe", "flat", "gouraud", "phong", "auto")
 INTERPOLATIONS = ("perspective", "affine")
@@ -173,6 +174,12 @@ class Mesh:
         if not np.all(np.isfinite(v)):
             bad = int(np.argwhere(~np.isfinite(v).all(axis=1))[0, 0])
             raise ValueError(f"mesh vertex {bad} is not finite: {v[bad].tolist()}")
+        if np.abs(v).max() > MAX_MAGNITUDE:
+            # (the kernels work in float32; checked here, it is the vertex that is named, not
+            # the lights or camera framed around it)
+            bad = int(np.argwhere((np.abs(v) > MAX_MAGNITUDE).any(axis=1))[0, 0])
+            raise ValueError(f"mesh vertex {bad} must lie within ±{MAX_MAGNITUDE:g} (the kernels "
+                             f"compute in float32), got {v[bad].tolist()}")
         fmin, fmax = int(f.min()), int(f.max())
         if fmin < 0 or fmax >= len(v):
             bad_face = int(np.argwhere(((f < 0) | (f >= len(v))).any(axis=1))[0, 0])

@@ -31,6 +31,7 @@ def with_value(a, index, value):
 # (label, call, exception type, substrings the message must contain)
 BAD_INPUT = [
     ("nan vertex", lambda: rk.Mesh(with_value(V, (3, 1), np.nan), F), ValueError, ["vertex 3", "finite"]),
+    ("huge vertex", lambda: rk.Mesh(with_value(V, (4, 0), 1e39), F), ValueError, ["vertex 4", "1e+30"]),
     ("inf vertex", lambda: rk.Mesh(with_value(V, (5, 0), np.inf), F), ValueError, ["vertex 5", "finite"]),
     ("nan vertex via render", lambda: rk.render((with_value(V, (7, 2), np.nan), F), camera=CAM),
      ValueError, ["vertex 7"]),

@@ -143,7 +143,7 @@ BAD = [
      lambda: rk.render(rk.Scene([rk.SceneObject((V * 1e20, F), transform=rk.transform_matrix(scale=1e11))]),
                        camera=CAM), ["world coordinates reach", "float32"]),
     ("unreferenced vertex beyond float32", lambda: rk.render((np.vstack([V, [[1e31, 0, 0]]]), F), camera=CAM),
-     ["world coordinates reach 1e+31"]),
+     ["mesh vertex", "±1e+30", "float32"]),
     ("near below 1e-30", lambda: rk.Camera(near=1e-31), ["near must be at least 1e-30"]),
     ("far above 1e30", lambda: rk.Camera(far=1e31), ["far must be at most 1e+30"]),
     ("eye beyond float32", lambda: rk.Camera(eye=(0, 0, 1e31)), ["camera eye", "±1e+30"]),
