@@ -155,7 +155,10 @@ class _Context:
 def _camera(ctx: _Context, cd, key: str, scene: Scene):
     ctx.check_keys(cd, _CAMERA_KEYS, key)
     kind = ctx.string(cd, "type", key, "perspective", ("perspective", "orthographic"))
-    framing = camera_for(scene.bounds)
+    fov_y = ctx.number(cd, "fov_y", key, 40.0) if kind == "perspective" else 40.0
+    # the eye a camera without one gets frames the scene at the field of view given (a bad one
+    # is refused by the Camera below)
+    framing = camera_for(scene.bounds, fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
     kwargs = {
         "eye": ctx.vector(cd, "eye", key, framing.eye),
         "target": ctx.vector(cd, "target", key, framing.target),
@@ -172,7 +175,7 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene):
     if kind == "perspective":
         if "view_height" in cd:
             ctx.fail(f"{key}.view_height", "is for orthographic cameras (type = \"orthographic\")")
-        kwargs["fov_y"] = ctx.number(cd, "fov_y", key, 40.0)
+        kwargs["fov_y"] = fov_y
         return ctx.call(lambda: Camera(**kwargs), key)
     if "fov_y" in cd:
         ctx.fail(f"{key}.fov_y", "is for perspective cameras")

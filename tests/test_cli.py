@@ -203,6 +203,20 @@ def test_threads_option_sets_the_kernel_threads(tmp_path, capsys):
     np.testing.assert_array_equal(np.load(tmp_path / "t1.npy"), np.load(tmp_path / "t2.npy"))
 
 
+def test_a_camera_without_an_eye_frames_the_scene_at_its_field_of_view(tmp_path):
+    """[camera] giving only fov_y: the eye is placed to frame the scene at that field of view
+    (it was placed for 40 degrees, and at 10 the object overflowed the image): the object is
+    whole in the image and no speck."""
+    for fov in (10.0, 40.0, 90.0):
+        path = tmp_path / f"fov{int(fov)}.toml"
+        path.write_text(f"[camera]\nfov_y = {fov}\nwidth = 64\nheight = 48\n"
+                        "[[objects]]\nprimitive = \"icosphere\"\n")
+        mask = rk.render(rk.load_scene(path)).mask
+        border = mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any()
+        rows = np.nonzero(mask.any(axis=1))[0]
+        assert not border and rows.size >= 0.25 * mask.shape[0], (fov, rows.size)
+
+
 # ------------------------------------------------------------------------------ bad input
 BAD_SCENES = {
     "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
