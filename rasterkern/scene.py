@@ -469,18 +469,29 @@ def default_lights_for(bounds: np.ndarray) -> list:
             DirectionalLight(direction=(0.5, -0.3, -1.0), intensity=0.3)]
 
 
+def framing_radius(bounds: np.ndarray) -> float:
+    """The radius of the sphere about the centre of ``bounds`` ((2, 3) corners) that a framing
+    camera fits in the image: half the box's diagonal, however small (a floor at 1e-6 framed a
+    mesh of 1e-8 as a speck); a single point gets one relative to its distance from the
+    origin."""
+    radius = float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0
+    if not radius > 0.0:
+        radius = max(float(np.linalg.norm(bounds.mean(axis=0))), 1.0) * 1e-6
+    return radius
+
+
+# A framing camera leaves this much room around the scene's sphere (its view is 5 % wider).
+FRAMING_MARGIN = 1.05
+
+
 def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: float = 40.0,
                direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
     """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it."""
     center = bounds.mean(axis=0)
-    # the bounding sphere's radius, however small the scene (a floor at 1e-6 framed a mesh of
-    # 1e-8 as a speck); a single point gets one relative to its distance from the origin
-    radius = float(np.linalg.norm(bounds[1] - bounds[0])) / 2.0
-    if not radius > 0.0:
-        radius = max(float(np.linalg.norm(center)), 1.0) * 1e-6
+    radius = framing_radius(bounds)
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
-    dist = radius / math.sin(math.radians(fov_y) / 2.0) * 1.05
+    dist = radius / math.sin(math.radians(fov_y) / 2.0) * FRAMING_MARGIN
     eye = center + d * dist
     return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
                   width=width, height=height, near=max(dist - radius * 2.0, dist * 1e-3), far=dist + radius * 2.0)

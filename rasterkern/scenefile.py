@@ -15,8 +15,9 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera, OrthographicCamera
-from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene, SceneObject,
-                    camera_for, default_lights_for, transform_matrix)
+from .scene import (FRAMING_MARGIN, SHADING_MODES, DirectionalLight, Material, Mesh, PointLight,
+                    Scene, SceneObject, camera_for, default_lights_for, framing_radius,
+                    transform_matrix)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -179,7 +180,9 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene):
         return ctx.call(lambda: Camera(**kwargs), key)
     if "fov_y" in cd:
         ctx.fail(f"{key}.fov_y", "is for perspective cameras")
-    kwargs["view_height"] = ctx.number(cd, "view_height", key, 2.0)
+    # (the default frames the scene's sphere, as the eye does)
+    kwargs["view_height"] = ctx.number(cd, "view_height", key,
+                                       2.0 * FRAMING_MARGIN * framing_radius(scene.bounds))
     return ctx.call(lambda: OrthographicCamera(**kwargs), key)
 
 

@@ -217,6 +217,21 @@ def test_a_camera_without_an_eye_frames_the_scene_at_its_field_of_view(tmp_path)
         assert not border and rows.size >= 0.25 * mask.shape[0], (fov, rows.size)
 
 
+def test_an_orthographic_camera_without_a_view_height_frames_the_scene(tmp_path):
+    """[camera] type = "orthographic" without view_height: the view is sized to the scene (it
+    was 2 units: a sphere of radius 50 filled the image, one of 0.01 was not drawn at all)."""
+    covered = []
+    for scale in (0.01, 1.0, 50.0):
+        path = tmp_path / "ortho.toml"
+        path.write_text("[camera]\ntype = \"orthographic\"\nwidth = 64\nheight = 48\n"
+                        f"[[objects]]\nprimitive = \"icosphere\"\ntransform = {{ scale = {scale} }}\n")
+        scene = rk.load_scene(path)
+        radius = float(np.linalg.norm(scene.bounds[1] - scene.bounds[0])) / 2.0
+        assert scene.camera.view_height == pytest.approx(2.1 * radius)
+        covered.append(int(rk.render(scene).mask.sum()))
+    assert covered[0] == covered[1] == covered[2] and 300 < covered[0] < 64 * 48 // 2, covered
+
+
 # ------------------------------------------------------------------------------ bad input
 BAD_SCENES = {
     "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
