@@ -43,9 +43,9 @@ def nonnegative_int(text: str) -> int:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scene", nargs="?",
-                   help="TOML scene file, or a mesh file (.obj .ply .stl .off .glb .gltf .dae "
-                        ".3mf: that mesh, default material, lights and camera); default: the "
-                        "built-in scene")
+                   help="TOML scene file, or a mesh file (.obj .ply .stl .off .glb .gltf, and "
+                        ".dae .3mf with pycollada / networkx and lxml installed: that mesh, "
+                        "default material, lights and camera); default: the built-in scene")
     p.add_argument("-o", "--output", default="out.png",
                    help="output image; format from the extension: .png .jpg .bmp .tif (8-bit), "
                         ".npy .exr (float32) (default: out.png)")
