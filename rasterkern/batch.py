@@ -575,6 +575,10 @@ def _camera_desc(ctx, t, key, index) -> dict:
         times = [k["frame"] for k in out]
         if any(b <= a for a, b in zip(times, times[1:])):
             ctx.fail(f"{key}.keyframes", f"frame numbers must increase, got {times!r}")
+        if times[0] < 0 or times[-1] > d["frames"] - 1:
+            # (a keyframe past the last frame is a part of the path that is never rendered)
+            ctx.fail(f"{key}.keyframes", f"frame numbers must lie in 0..{d['frames'] - 1} (the "
+                                         f"camera's frames), got {times!r}")
     d["keyframes"] = out
     return d
 

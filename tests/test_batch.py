@@ -125,6 +125,8 @@ def obj_files(folder: Path) -> None:
     ("frames = 3\n[[inputs]]\nprimitive = 'icosphere'\n", "frames"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\nframes = 100000000\n",
      "cameras"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\n"
+     "keyframes = [{ eye = [0, 0, 4], frame = 0 }, { eye = [4, 0, 0], frame = 10 }]\n", "cameras[0].keyframes"),
 ])
 def test_bad_job_names_the_key(tmp_path, text, key):
     obj_files(tmp_path / "meshes")
