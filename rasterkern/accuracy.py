@@ -740,7 +740,8 @@ def precision_study(surface="sphere", *, levels: int | Sequence[int] | None = 5,
     """float32 kernel error against tessellation error (see :class:`PrecisionRow`).
 
     The float64 reference loops over triangles in Python: its time grows with the triangle
-    count (about 10 s for 80k triangles), hence the default of the first 5 levels.
+    count (about 10 s for 80k triangles), hence the default of the first 5 levels. It has
+    flat, Gouraud and Phong: other algorithms (auto) are left out of this study.
     """
     import rasterkern as rk
     from .metrics import compare
@@ -756,6 +757,8 @@ def precision_study(surface="sphere", *, levels: int | Sequence[int] | None = 5,
         mesh = _mesh(case, level)
         for a in algorithms:
             alg = _algorithm(a)
+            if alg.shading not in ("flat", "gouraud", "phong"):
+                continue  # (no float64 reference of it)
             cam = case.camera(w, h)
             scene = alg.scene(mesh, material(shininess), cam, lights(), AMBIENT)
             frame = alg.render(renderer, scene, threads)

@@ -296,9 +296,10 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
     try:
         loaded = trimesh.load(str(path), process=False)
     except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
+        module = repr(exc.name) if exc.name else f"({exc})"
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs the "
-                      f"module {exc.name!r}, which is not installed (a damaged file can also "
-                      "send it to such a reader)")
+                      f"module {module}, which is not installed (a damaged file can also send "
+                      "it to such a reader)")
     except Exception as exc:  # trimesh raises many kinds
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: {exc}")
     parts = []

@@ -117,6 +117,14 @@ def test_sphere_psnr_floor_512(algorithm, level):
 
 # --------------------------------------------------------------- float32, interpolation
 
+def test_precision_study_leaves_out_what_has_no_float64_reference():
+    """The float64 reference has flat, Gouraud and Phong: auto is left out of the precision
+    study (chart --algorithms auto,... failed with "unknown shading mode 'auto'")."""
+    rows = acc.precision_study("sphere", levels=1, algorithms=["auto", "phong"], size=48,
+                               cache=CACHE)
+    assert [r.algorithm for r in rows] == ["phong"]
+
+
 @pytest.mark.parametrize("surface", ["sphere", "torus"])
 def test_float32_error_far_below_tessellation_error(surface):
     rows = acc.precision_study(surface, levels=3, algorithms=ALGORITHMS, shininess=32.0, size=96,
