@@ -177,12 +177,14 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene):
         if "view_height" in cd:
             ctx.fail(f"{key}.view_height", "is for orthographic cameras (type = \"orthographic\")")
         kwargs["fov_y"] = fov_y
+        ctx.call(lambda: Camera(fov_y=fov_y), f"{key}.fov_y")  # (named by its own key)
         return ctx.call(lambda: Camera(**kwargs), key)
     if "fov_y" in cd:
         ctx.fail(f"{key}.fov_y", "is for perspective cameras")
     # (the default frames the scene's sphere, as the eye does)
     kwargs["view_height"] = ctx.number(cd, "view_height", key,
                                        2.0 * FRAMING_MARGIN * framing_radius(scene.bounds))
+    ctx.call(lambda: OrthographicCamera(view_height=kwargs["view_height"]), f"{key}.view_height")
     return ctx.call(lambda: OrthographicCamera(**kwargs), key)
 
 
@@ -233,6 +235,11 @@ def _material(ctx: _Context, md, key: str) -> Material:
                 or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in v)):
             ctx.fail(f"{key}.shader_params", f"must be a list of up to 8 numbers, got {v!r}")
         kwargs["shader_params"] = tuple(float(x) for x in v)
+    # each value alone first, so that a value out of range is named by its own key
+    # (objects[0].material.ks: material ks must be >= 0, ...)
+    for k, v in kwargs.items():
+        if k != "normalize":
+            ctx.call(lambda: Material(**{k: v}), f"{key}.{k}")
     return ctx.call(lambda: Material(**kwargs), key)
 
 
