@@ -119,6 +119,10 @@ def _render_and_save(args) -> int:
     scene = load_scene(args.scene if args.scene else default_scene_path())
     if args.size:
         scene.camera = scene.camera.with_size(*args.size)
+    if args.tau is not None and args.shading != "auto" and not any(
+            obj.shading == "auto" for obj in scene.objects):
+        print("rasterkern: note: --tau is for automatic shading (--shading auto, or objects "
+              "with shading = \"auto\"); this scene has none", file=sys.stderr)
     shader = load_shader(args.shader) if args.shader else None
     if shader is None:
         # with an empty kernel cache, the raster kernels compile in a second process meanwhile

@@ -493,3 +493,8 @@ def test_cli_show_choice_and_stats(tmp_path, capsys):
     assert np.mean(nearest < 0.08) > 0.97   # covered pixels are flat blue, Gouraud green, Phong red
     for k in range(3):
         assert np.any(np.abs(hue - colours[k]).max(axis=1) < 0.08)
+    assert "note" not in err
+    # --tau where nothing is shaded automatically: the image as without it, and a note
+    assert cli_main(["render", "--size", "32x24", "--tau", "0.01", "-o", str(tmp_path / "a.npy")]) == 0
+    err = capsys.readouterr().err
+    assert "rasterkern: note: --tau is for automatic shading" in err
