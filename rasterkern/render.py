@@ -330,6 +330,7 @@ class Renderer:
         perspective_interp = interpolation == "perspective"
         unproject = raster.pack_unprojection(cam, perspective_interp)
         objects_info = []
+        user_shaded = []  # (first face id, end, shader) of the objects a user's shader shades
         face_offset = 0
         for index, obj in enumerate(scene.objects):
             mesh = obj.mesh
@@ -361,6 +362,7 @@ class Renderer:
                 mode not in (ts.FLAT, ts.WIREFRAME),
                 ws.get("code_union", (numba.config.NUMBA_NUM_THREADS,), np.int32))
             kernels = _kernels_for(obj, mode)
+            user_shader = _user_shader(obj, mode)
 
             def vertex_intensities():
                 """Gouraud's (front, back) intensities of every vertex."""
@@ -369,11 +371,15 @@ class Renderer:
                 vscratch = self._vertex_scratch()
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, vscratch, front)
+                if user_shader:
+                    _check_vertex_shading(front, obj.material.shader)
                 if obj_cull:
                     return front, front
                 back = ws.get("int_back", (nv, 3), np.float32)
                 kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
                                        material, view, camera_block, vscratch, back)
+                if user_shader:
+                    _check_vertex_shading(back, obj.material.shader)
                 return front, back
 
             # (auto shades its vertices once it knows some face is Gouraud, after classifying)
@@ -494,11 +500,15 @@ class Renderer:
             timings["raster"] += time.perf_counter() - t
             objects_info.append({"name": obj.name or f"object{index}", "shading": obj.shading,
                                  "faces": nf, "triangles": n_tri, "bin_entries": n_entries})
+            if user_shader:
+                user_shaded.append((face_offset, face_offset + nf, obj.material.shader))
             if choice_info is not None:
                 objects_info[-1]["auto"] = choice_info
             face_offset += nf
         if pending_clear != raster.NO_CLEAR:  # no object at all
             clear_now()
+        if user_shaded:
+            _check_shader_output(fb.color, fb.face_id, user_shaded)
         info = {"objects": objects_info, "timings": timings,
                 "triangles": sum(o["triangles"] for o in objects_info),
                 "faces": face_offset, "threads": frame_threads,
@@ -601,6 +611,46 @@ class _BuiltinKernels:
     """The built-in reflection model's kernels (what a shader's generated module also offers)."""
     fill_triangles = staticmethod(raster.fill_triangles)
     shade_vertices = staticmethod(vertex.shade_vertices)
+
+
+def _user_shader(obj: SceneObject, mode: int) -> bool:
+    """Whether ``obj`` is shaded by a shader of the user's (not a built-in one)."""
+    shader = obj.material.shader
+    if shader is None or mode == ts.WIREFRAME:
+        return False
+    from .shaders import BUILTIN
+    return not any(shader is f for f in BUILTIN.values())
+
+
+def _check_shader_output(color: np.ndarray, face_id: np.ndarray, user_shaded: list) -> None:
+    """Raise ShaderError if a user's shader gave a pixel a colour that is not finite (NaN or
+    inf), naming the shader (a NaN would otherwise pass silently into the image: saved 8-bit,
+    it comes out as some arbitrary level). ``user_shaded``: (first face id, end, shader) of each
+    object so shaded. The check reads the whole colour buffer (a few ms at 1920x1080)."""
+    finite = np.isfinite(color).all(axis=2)
+    if finite.all():
+        return
+    rows, cols = np.nonzero(~finite)
+    ids = face_id[rows, cols]
+    for lo, hi, shader in user_shaded:
+        hit = (ids >= lo) & (ids < hi)
+        if hit.any():
+            from .shader_kernels import ShaderError, shader_name
+            k = int(np.argmax(hit))
+            raise ShaderError(f"shader {shader_name(shader)!r} returned a colour that is not "
+                              f"finite (NaN or inf) at {int(hit.sum())} pixels, e.g. row "
+                              f"{int(rows[k])}, column {int(cols[k])}")
+
+
+def _check_vertex_shading(intensity: np.ndarray, shader) -> None:
+    """Raise ShaderError if a user's shader gave a vertex an intensity that is not finite
+    (Gouraud: setup would drop every triangle of such a vertex, leaving a hole)."""
+    finite = np.isfinite(intensity).all(axis=1)
+    if not finite.all():
+        from .shader_kernels import ShaderError, shader_name
+        bad = np.nonzero(~finite)[0]
+        raise ShaderError(f"shader {shader_name(shader)!r} returned an intensity that is not "
+                          f"finite (NaN or inf) at {bad.size} vertices, e.g. vertex {int(bad[0])}")
 
 
 def _kernels_for(obj: SceneObject, mode: int):

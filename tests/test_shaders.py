@@ -499,6 +499,37 @@ def test_exception_raised_by_a_shader_names_it(mode):
     assert rk.render(mesh, cam, shading=mode, shader=shader).mask.any()
 
 
+def _nan_shader():
+    """NaN in red where the normal points to +x (material p0 = 1), else the squared normal."""
+    @rk.shader
+    def nan_where_x(n, p, v, lights, material, camera):
+        if material[14] == _1 and n[0] > np.float32(0.0):
+            return np.float32(np.nan), n[1], n[2]
+        return n[0] * n[0], n[1] * n[1], n[2] * n[2]
+    return nan_where_x
+
+
+@pytest.mark.parametrize("mode", ["phong", "gouraud"])
+def test_a_shader_returning_nan_is_named(mode):
+    """A NaN (or inf) a user's shader returns is a ShaderError naming it: in a Phong pixel it
+    would pass into the image, at a Gouraud vertex setup would drop its triangles (a hole).
+    The renderer's next frame is the one a fresh renderer draws."""
+    shader = _nan_shader()
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
+    where = "pixels, e.g. row" if mode == "phong" else "vertices, e.g. vertex"
+    renderer = rk.Renderer(32, 32)
+    with pytest.raises(rk.ShaderError, match=rf"shader '_nan_shader.<locals>.nan_where_x' returned "
+                                             rf".* not finite \(NaN or inf\) at \d+ {where}"):
+        renderer.render(mesh, cam, shading=mode,
+                        material=rk.Material(shader=shader, shader_params=(1.0,)))
+    good = renderer.render(mesh, cam, shading=mode, material=rk.Material(shader=shader))
+    fresh = rk.render(mesh, cam, shading=mode, material=rk.Material(shader=shader))
+    assert good.mask.sum() > 300 and np.isfinite(good.color).all()
+    np.testing.assert_array_equal(good.color, fresh.color)
+    np.testing.assert_array_equal(good.face_id, fresh.face_id)
+
+
 def test_a_shader_that_may_raise_is_called_and_the_kernels_stay_parallel(tmp_path, monkeypatch):
     """Inlined into a parallel loop, a raise or assert makes Numba run that loop on one thread;
     such a shader is called through a wrapper instead (everything else is inlined)."""
