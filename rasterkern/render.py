@@ -127,6 +127,12 @@ class Frame:
         """A frame that owns (writable) copies of every array."""
         return Frame(self.color.copy(), self.face_id.copy(), dict(self.info), self.depth.copy())
 
+    def __reduce__(self):
+        # pickled (and deep-copied) as a frame that owns its arrays: depth resolved, no tie to
+        # a renderer (a stale frame raises, as reading it does)
+        return (Frame, (np.array(self.color), np.array(self.face_id), dict(self.info),
+                        np.array(self.depth)))
+
     def save(self, path) -> None:
         """Write the colour: PNG/JPEG/… 8-bit clamped (no gamma); .npy and .exr keep float32."""
         save_image(path, self.color)
