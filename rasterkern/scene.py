@@ -15,8 +15,8 @@ from typing import Iterable, Sequence, Union
 import numpy as np
 
 from .camera import Camera, OrthographicCamera
-from .validate import (MAX_MAGNITUDE, at_most, coordinate, finite_number, finite_vector,
-                       nonnegative_number, rgb)
+from .validate import (MAX_MAGNITUDE, MIN_NEAR, at_most, coordinate, finite_number,
+                       finite_vector, nonnegative_number, rgb)
 
 SHADING_MODES = ("wireframe", "flat", "gouraud", "phong", "auto")
 INTERPOLATIONS = ("perspective", "affine")
@@ -196,7 +196,7 @@ class Mesh:
                 raise ValueError(f"mesh normal {bad} is not finite: {n[bad].tolist()}")
             # a zero normal has no direction to light: it takes the computed one (else Gouraud
             # lit its vertex with ambient light only, while flat and Phong fell back to faces')
-            no_direction = ~(np.linalg.norm(n, axis=1) > 0.0)
+            no_direction = ~(np.abs(n).max(axis=1) > 0.0)
             if no_direction.any():
                 from .normals import vertex_normals
                 n = np.where(no_direction[:, None], vertex_normals(v, f), n)
@@ -282,17 +282,22 @@ def _as_array(value, dtype, name: str) -> np.ndarray:
         raw = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} could not be read as an array: {exc}") from None
-    if raw.dtype == np.bool_ or not (np.issubdtype(raw.dtype, np.integer)
-                                     or np.issubdtype(raw.dtype, np.floating)):
+    if raw.dtype.kind not in "iuf":  # (not bool, complex, timedelta, datetime, str, object)
         what = "integer indices" if dtype is None else "real numbers"
         raise ValueError(f"{name} must be {what}, got an array of dtype {raw.dtype}")
     return raw if dtype is None else raw.astype(dtype, copy=False)
 
 
 def _unit_or_zero(vectors: np.ndarray) -> np.ndarray:
-    length = np.linalg.norm(vectors, axis=1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        unit = np.where(length > 0.0, vectors / np.where(length > 0.0, length, 1.0), 0.0)
+    """Each row divided by its length, zero rows left zero. Rows are scaled by their largest
+    component first, so that lengths past the float64 range (1e200) or below it (1e-170,
+    whose square is 0) still give their direction."""
+    vectors = np.asarray(vectors, dtype=np.float64)
+    scale = np.abs(vectors).max(axis=1, keepdims=True) if len(vectors) else np.ones((0, 1))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        scaled = np.where(scale > 0.0, vectors / np.where(scale > 0.0, scale, 1.0), 0.0)
+        length = np.linalg.norm(scaled, axis=1, keepdims=True)
+        unit = np.where(length > 0.0, scaled / np.where(length > 0.0, length, 1.0), 0.0)
     return np.ascontiguousarray(unit, dtype=np.float64)
 
 
@@ -492,6 +497,10 @@ def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: f
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     dist = radius / math.sin(math.radians(fov_y) / 2.0) * FRAMING_MARGIN
+    if not max(dist - radius * 2.0, dist * 1e-3) >= MIN_NEAR:
+        raise ValueError(f"the scene is too small to frame: its bounding sphere's radius is "
+                         f"{radius:.3g}, and a camera framing it would need its near distance "
+                         f"below {MIN_NEAR:g} (give a camera, or scale the scene up)")
     eye = center + d * dist
     return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
                   width=width, height=height, near=max(dist - radius * 2.0, dist * 1e-3), far=dist + radius * 2.0)
