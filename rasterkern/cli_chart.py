@@ -123,7 +123,8 @@ def run(args) -> int:
         value = getattr(args, key)
         if value is not None:
             cfg[key] = value
-    algorithms = args.algorithms or acc.DEFAULT_ALGORITHMS
+    # (each once, in the order given: "auto,auto" would measure and chart auto twice)
+    algorithms = list(dict.fromkeys(args.algorithms or acc.DEFAULT_ALGORITHMS))
     _check_names(cfg["surfaces"], list(acc.SURFACES), "surface")
     _check_names(algorithms, list(acc.ALGORITHMS), "algorithm")
     out = args.out

@@ -304,6 +304,11 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         loaded = trimesh.load(str(path), process=False)
     except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
         module = repr(exc.name) if exc.name else f"({exc})"
+        if path.suffix.lower() == ".stl":
+            # trimesh reads an STL that is not a whole binary one as text
+            ctx.fail(key, f"cannot load mesh file {str(path)!r}: it is not a complete binary STL "
+                          f"(truncated or damaged?), and reading it as a text STL needs the "
+                          f"module {module}, which is not installed")
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs the "
                       f"module {module}, which is not installed (a damaged file can also send "
                       "it to such a reader)")

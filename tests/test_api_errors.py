@@ -444,6 +444,8 @@ def test_lights_none_gives_the_default_lights_and_an_empty_list_none():
     ("complex vertices", lambda: rk.Mesh(V.astype(complex) + 1j, F), ValueError,
      ["mesh vertices", "complex"]),
     ("string vertices", lambda: rk.Mesh(V.astype(str), F), ValueError, ["mesh vertices", "dtype"]),
+    ("timedelta vertices", lambda: rk.Mesh(np.zeros(V.shape, "m8[s]"), F), ValueError,
+     ["mesh vertices", "timedelta"]),
     ("complex normals", lambda: rk.Mesh(V, F, normals=N.astype(complex)), ValueError,
      ["mesh normals"]),
     ("cull_backfaces a string", lambda: rk.render((V, F), camera=CAM, cull_backfaces="no"),
@@ -472,3 +474,34 @@ def test_supplied_zero_normals_take_the_computed_ones():
         a = rk.render(rk.Mesh(V, F, normals=np.zeros_like(N)), camera=cam, shading=mode)
         b = rk.render(rk.Mesh(V, F), camera=cam, shading=mode)
         assert np.array_equal(a.color, b.color), mode
+
+
+def test_normals_of_any_length_keep_their_direction():
+    """A supplied normal is renormalised however long or short it is: lengths whose square
+    overflows (1e200) or underflows (1e-170) in float64 kept no direction before."""
+    n = np.array(N, dtype=np.float64)
+    n[0] *= 1e200
+    n[1] *= 1e-170
+    n[2] *= -1e160
+    got = rk.Mesh(V, F, normals=n).normals
+    want = N / np.linalg.norm(N, axis=1)[:, None]
+    np.testing.assert_allclose(got[:2], want[:2], rtol=1e-12)
+    np.testing.assert_allclose(got[2], -want[2], rtol=1e-12)
+
+
+def test_frames_pickle_and_deep_copy_as_frames_that_own_their_arrays():
+    import copy
+    import pickle
+    mesh = icosphere_mesh(1)
+    cam = framing_camera((0, 0, 0), 1.0, (0.3, 0.4, 1.0), width=24, height=20)
+    owned = rk.render(mesh, camera=cam)
+    renderer = rk.Renderer(24, 20)
+    shared = renderer.render(mesh, camera=cam)
+    for frame in (owned, shared):
+        for twin in (pickle.loads(pickle.dumps(frame)), copy.deepcopy(frame)):
+            for name in ("color", "depth", "face_id", "mask"):
+                np.testing.assert_array_equal(getattr(twin, name), getattr(frame, name))
+            assert twin.info == frame.info and twin.color.flags.writeable
+    renderer.render(mesh, camera=cam)
+    with pytest.raises(RuntimeError, match="reused by a later render"):
+        pickle.dumps(shared)

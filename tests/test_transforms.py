@@ -98,3 +98,9 @@ def test_the_default_camera_frames_a_mesh_of_any_size(scale):
     got = rk.render((v * scale, f), lights=LIGHTS)
     assert want.mask.sum() > 1000
     assert abs(int(got.mask.sum()) - int(want.mask.sum())) <= 0.01 * want.mask.sum()
+
+
+def test_a_scene_too_small_to_frame_is_refused_naming_its_size():
+    v = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]]) * 1e-30
+    with pytest.raises(ValueError, match="too small to frame: its bounding sphere's radius is 7.07e-31"):
+        rk.render((v, np.array([[0, 1, 2]])), lights=LIGHTS)
