@@ -354,10 +354,7 @@ class Renderer:
             codes = ws.get("codes", (nv,), np.int32)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
-            # a mirroring transform (negative determinant) turns the faces' winding over: they
-            # are drawn wound the other way, so that front faces stay front faces (trimesh's
-            # apply_transform and glTF do the same)
-            faces = mesh.faces if np.linalg.det(model[:3, :3]) > 0.0 else mesh.faces_reversed
+            faces = obj.drawn_faces  # (wound the other way under a mirroring transform)
             threads_for("transform", nv)
             # (flat and wireframe triangles read no vertex normal)
             # (inside: every vertex is inside the view volume, so no face needs clipping or is

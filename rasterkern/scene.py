@@ -380,6 +380,16 @@ class SceneObject:
         self.transform = np.eye(4) if self.transform is None else check_matrix(
             self.transform, f"object {self.name!r} transform")
 
+    @property
+    def drawn_faces(self) -> np.ndarray:
+        """(F, 3) int32: the mesh's faces as the transform leaves them wound: as given, or
+        (a, c, b) under a mirroring transform (a negative determinant), which turns
+        counter-clockwise faces clockwise; so front faces stay front faces (trimesh's
+        apply_transform and glTF do the same)."""
+        if np.linalg.det(self.transform[:3, :3]) > 0.0:
+            return self.mesh.faces
+        return self.mesh.faces_reversed
+
 
 @dataclass
 class Scene:

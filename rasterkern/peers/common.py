@@ -31,9 +31,7 @@ def peer_inputs(obj, camera, lights, ambient) -> dict:
     n = obj.mesh.normals @ nm.T
     length = np.linalg.norm(n, axis=1, keepdims=True)
     n = np.divide(n, length, out=np.zeros_like(n), where=length > 0)
-    # a mirroring transform turns the winding over (as the renderer has it)
-    faces = obj.mesh.faces if np.linalg.det(m[:3, :3]) > 0.0 else obj.mesh.faces_reversed
-    return {"vertices": v, "faces": faces.astype(np.int64), "normals": n,
+    return {"vertices": v, "faces": obj.drawn_faces.astype(np.int64), "normals": n,
             "view": camera.view_matrix, "proj": camera.projection_matrix(),
             "lights": light_tuples(lights), "ambient": np.asarray(ambient, float),
             "material": material_dict(obj.material), "ortho": camera.orthographic}
