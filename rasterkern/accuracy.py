@@ -182,6 +182,12 @@ def _algorithm(a) -> Algorithm:
     return ALGORITHMS[a]
 
 
+def has_float64_reference(a) -> bool:
+    """Whether algorithm ``a`` (a name or an Algorithm) takes part in :func:`precision_study`:
+    its float64 reference has flat, Gouraud and Phong (not auto)."""
+    return _algorithm(a).shading in ("flat", "gouraud", "phong")
+
+
 # -------------------------------------------------------------------------------- surfaces
 
 @dataclass(frozen=True)
@@ -756,9 +762,9 @@ def precision_study(surface="sphere", *, levels: int | Sequence[int] | None = 5,
     for level in _levels(case, levels):
         mesh = _mesh(case, level)
         for a in algorithms:
+            if not has_float64_reference(a):
+                continue
             alg = _algorithm(a)
-            if alg.shading not in ("flat", "gouraud", "phong"):
-                continue  # (no float64 reference of it)
             cam = case.camera(w, h)
             scene = alg.scene(mesh, material(shininess), cam, lights(), AMBIENT)
             frame = alg.render(renderer, scene, threads)

@@ -185,9 +185,7 @@ def run(args) -> int:
         say(acc.format_conclusions(acc.conclusions(points, surface, main_n, largest)))
 
     precision = []
-    if cfg["precision_levels"] and any(
-            acc._algorithm(a).shading in ("flat", "gouraud", "phong") for a in algorithms):
-        # (the precision study has flat, Gouraud and Phong: auto alone has none)
+    if cfg["precision_levels"] and any(acc.has_float64_reference(a) for a in algorithms):
         # the float64 reference is slow: its smallest study size, at most 256x256
         psize = min(min(cfg["sizes"], key=lambda s: s[0] * s[1]), (256, 256), key=lambda s: s[0] * s[1])
         t1 = time.perf_counter()
