@@ -79,8 +79,12 @@ class Frame:
         self._renderer = renderer
         self._serial = serial
 
+    @property
+    def _stale(self) -> bool:
+        return self._renderer is not None and self._renderer._serial != self._serial
+
     def _check_current(self) -> None:
-        if self._renderer is not None and self._renderer._serial != self._serial:
+        if self._stale:
             raise RuntimeError("this frame's buffers were reused by a later render of its "
                                "Renderer; keep frames with frame.copy()")
 
@@ -138,8 +142,8 @@ class Frame:
         save_image(path, self.color)
 
     def __repr__(self) -> str:
-        if self._renderer is not None and self._renderer._serial != self._serial:
-            return f"Frame({self._color.shape[1]}x{self._color.shape[0]}, stale)"
+        if self._stale:
+            return f"Frame({self.width}x{self.height}, stale)"
         return (f"Frame({self.width}x{self.height}, {int(self.mask.sum())} pixels covered, "
                 f"{self.info.get('triangles', '?')} triangles)")
 
@@ -718,7 +722,8 @@ def render(scene, camera=None, *, lights=None, material: Material | None = None,
     """Render one frame; see :meth:`Renderer.render` for the arguments.
 
     The image size comes from the camera (``camera``, the scene's, or a trimesh.Scene's at its
-    resolution); without any camera a 640x480 perspective camera framing the scene is used. The returned frame owns its arrays.
+    resolution); without any camera a 640x480 perspective camera framing the scene is used.
+    The returned frame owns its arrays.
     """
     if camera is not None:
         cam = camera

@@ -507,13 +507,14 @@ def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: f
     d = np.asarray(direction, dtype=np.float64)
     d = d / np.linalg.norm(d)
     dist = radius / math.sin(math.radians(fov_y) / 2.0) * FRAMING_MARGIN
-    if not max(dist - radius * 2.0, dist * 1e-3) >= MIN_NEAR:
+    near = max(dist - radius * 2.0, dist * 1e-3)
+    if not near >= MIN_NEAR:
         raise ValueError(f"the scene is too small to frame: its bounding sphere's radius is "
                          f"{radius:.3g}, and a camera framing it would need its near distance "
                          f"below {MIN_NEAR:g} (give a camera, or scale the scene up)")
     eye = center + d * dist
     return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
-                  width=width, height=height, near=max(dist - radius * 2.0, dist * 1e-3), far=dist + radius * 2.0)
+                  width=width, height=height, near=near, far=dist + radius * 2.0)
 
 
 def _light_list(lights, what: str, each: str) -> list:
