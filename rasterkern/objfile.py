@@ -36,10 +36,9 @@ def _refuse_zero_index(is_zero: np.ndarray) -> None:
         raise ValueError(f"face {face} has the index 0 (OBJ indices count from 1)")
 
 
-def check_indices(path) -> None:
-    """Raise ValueError if an OBJ file's face lines hold the index 0 (for files
-    :func:`read_simple_obj` leaves to trimesh, which would read it as a vertex)."""
-    data = Path(path).read_bytes()
+def _refuse_zero_index_line(data: bytes) -> None:
+    """Raise ValueError naming the first line whose face holds the index 0 (for a file left
+    to trimesh, which would read it as a vertex)."""
     match = _ZERO_INDEX.search(data)
     if match:
         line = data.count(b"\n", 0, match.start()) + 1
@@ -50,12 +49,22 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
     """``(vertices (V, 3) float64, faces (F, 3) int64)`` of a positions-and-triangles OBJ file,
     indices 0-based, vertices that no face uses left out; None when the file holds anything
     else (see the module docstring) or a face refers to a vertex the file does not have
-    (trimesh then reads it, or says what is wrong).
+    (trimesh then reads it, or says what is wrong). Raises ValueError for a face with the
+    index 0, in any OBJ file (OBJ counts from 1).
 
     The lines are sorted by their first two bytes with numpy and their numbers parsed by
     numpy, all in C (a Python loop over the bunny's lines took half of its 0.12 s); a file
     with indented lines is sorted by regular expressions instead."""
     data = Path(path).read_bytes()
+    mesh = _read_simple(data)
+    if mesh is None:  # (left to trimesh: its faces are checked here, from the bytes read)
+        _refuse_zero_index_line(data)
+    return mesh
+
+
+def _read_simple(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`read_simple_obj` of the file's bytes, before the check of a file it leaves to
+    trimesh."""
     lines = _classify_lines(data)
     if lines is None:  # (indented lines)
         if _OTHER_LINE.search(data):

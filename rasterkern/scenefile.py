@@ -297,14 +297,13 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         if simple is not None:  # positions and triangles only: no need for trimesh
             v, f = simple
             return [(ctx.call(lambda: Mesh(v, f, crease_angle=crease), key), np.eye(4), "")]
-        from .objfile import check_indices
-        ctx.call(lambda: check_indices(path), key)
     import trimesh
+    is_stl = path.suffix.lower() == ".stl"
     try:
         loaded = trimesh.load(str(path), process=False)
     except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
         module = repr(exc.name) if exc.name else f"({exc})"
-        if path.suffix.lower() == ".stl":
+        if is_stl:
             # trimesh reads an STL that is not a whole binary one as text
             ctx.fail(key, f"cannot load mesh file {str(path)!r}: it is not a complete binary STL "
                           f"(truncated or damaged?), and reading it as a text STL needs the "
@@ -324,7 +323,7 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
                               str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
     elif isinstance(loaded, trimesh.Trimesh):
         parts.append((loaded, np.eye(4), ""))
-    if path.suffix.lower() == ".stl":
+    if is_stl:
         # STL stores each triangle's corners apart: joined at equal positions, so that the
         # vertex normals are smooth across the faces as in every other format (trimesh's own
         # default on loading)

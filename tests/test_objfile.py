@@ -64,7 +64,6 @@ def test_richer_files_are_left_to_trimesh(tmp_path):
 def test_an_index_0_is_refused(tmp_path):
     """OBJ counts from 1: a face with the index 0 is an error (trimesh would read it as a
     vertex), in the simple files read here and in those left to trimesh alike."""
-    from rasterkern.objfile import check_indices
     path = tmp_path / "zero.obj"
     path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\nf 0 1 2\n")
     with pytest.raises(ValueError, match="face 2 has the index 0"):
@@ -73,11 +72,11 @@ def test_an_index_0_is_refused(tmp_path):
                        ("vn 0 0 1\nf 1//1 2//1 3//1\nf 0//1 2//1 3//1\n", 6)]:
         path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
         with pytest.raises(ValueError, match=f"line {line}: a face has the index 0"):
-            check_indices(path)
+            read_simple_obj(path)
     for text in ["vn 0 0 1\nf 1//1 2//1 3//1\n", "v 0 0 10\nf 1 2 3 4\n", "f -3 -2 -1\n",
                  "vt 0.0 0\nf 1/1 2/1 3/1\n"]:
         path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
-        check_indices(path)
+        assert read_simple_obj(path) is None  # (left to trimesh, and no error)
 
 
 def test_comments_groups_and_unused_vertices(tmp_path):
