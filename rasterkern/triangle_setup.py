@@ -149,6 +149,12 @@ def _to_screen(c, width, height):
 # of values below 2**20 (every unclipped corner lies within the guard band), so off by under
 # 1e-9 pixels. Pass 1 tests pixel centres against triangles with this much slack (may_cover).
 COVER_SLACK = 1e-6
+# A pixel centre within EDGE_TIE pixels of an edge (at its row's centre) counts as lying on it,
+# so the fill rule's ties hold where the edge's x rounds: on a slanted edge through a centre
+# (corners on a pixel lattice), x0 + (y - y0)·(dx/dy) with the slope rounded lands a few float64
+# ulps either side of the centre, and a plain ceil(x - 1/2) then gave it to the triangle on the
+# wrong side. Far above those roundings (under 1e-9, see COVER_SLACK), far below COVER_SLACK.
+EDGE_TIE = 1e-8
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -201,7 +207,8 @@ def edge_slopes(x0, y0, x1, y1, x2, y2):
 def row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width):
     """The pixels [xs, xe) of scanline ``row`` (its centre at y = row + 0.5) inside the
     triangle of :func:`edge_slopes`: those whose centre x + 0.5 lies in [x_left, x_right)
-    (the top-left rule along x), clipped to [0, width); empty when xs >= xe. The raster's
+    (the top-left rule along x; a centre within EDGE_TIE of an edge counts as on it), clipped
+    to [0, width); empty when xs >= xe. The raster's
     fill calls it for every row of every triangle."""
     yc = row + 0.5
     xlong = x0 + (yc - y0) * s02
@@ -209,12 +216,13 @@ def row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, width):
         xshort = x0 + (yc - y0) * s01
     else:
         xshort = x1 + (yc - y1) * s12
+    # (ceil(x - 1/2 - EDGE_TIE): a centre on a left edge is in, on a right edge out)
     if long_left:
-        xs = _ceil_int(xlong - 0.5)
-        xe = _ceil_int(xshort - 0.5)
+        xs = _ceil_int(xlong - (0.5 + EDGE_TIE))
+        xe = _ceil_int(xshort - (0.5 + EDGE_TIE))
     else:
-        xs = _ceil_int(xshort - 0.5)
-        xe = _ceil_int(xlong - 0.5)
+        xs = _ceil_int(xshort - (0.5 + EDGE_TIE))
+        xe = _ceil_int(xlong - (0.5 + EDGE_TIE))
     return max(xs, 0), min(xe, width)
 
 

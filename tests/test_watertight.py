@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 import rasterkern as rk
+from rasterkern import triangle_setup as ts
 
 from conftest import (DEFAULT_MATERIAL, bounds_sphere, framing_camera, front_facing, icosphere_mesh,
                       load_mesh, project, random_direction, render_references, to_view)
@@ -205,14 +206,60 @@ def test_horizontal_edge_through_centres_goes_to_the_lower_triangle():
                                  ((4.5, 2.5), (14.5, 22.5)),      # dx/dy = 1/2
                                  ((2.5, 4.5), (42.5, 24.5)),      # dx/dy = 2
                                  ((40.5, 3.5), (20.5, 23.5)),     # slope -1
-                                 ((5.5, 3.5), (11.5, 30.5))])     # dx/dy = 2/9 (inexact)
+                                 ((5.5, 3.5), (11.5, 30.5)),      # dx/dy = 2/9 (inexact)
+                                 # dx/dy = 29/14 and -15/11: the rounded slope put a centre
+                                 # on the edge a few ulps to its right, or left
+                                 ((2.5, 3.5), (60.5, 31.5)),
+                                 ((50.5, 2.5), (5.5, 35.5))])
 def test_diagonal_edge_through_centres_is_covered_once(a, b):
+    check_shared_edge_ties(a, b)
+
+
+def _span_of(tri, row):
+    """The raster's columns [xs, xe) on ``row`` of the screen triangle ``tri`` (corners sorted
+    by y as setup sorts them, the spans from its own helpers)."""
+    (x0, y0), (x1, y1), (x2, y2) = sorted(tri, key=lambda p: p[1])
+    s02, s01, s12, long_left = ts.edge_slopes(x0, y0, x1, y1, x2, y2)
+    return ts.row_span(row, x0, y0, x1, y1, s02, s01, s12, long_left, 1 << 14)
+
+
+def test_random_lattice_edges_give_their_centres_to_the_right_triangle():
+    """Edges between random pixel centres whose slopes dx/dy are not whole numbers (so the
+    edge's x at a row is rounded): every centre exactly on one is in the span of the
+    triangle to its right (a left edge covers it) and not of the one to its left."""
+    rng = np.random.default_rng(11)
+    ties = 0
+    for _ in range(3000):
+        q = int(rng.integers(2, 40))
+        p = int(rng.integers(-3 * q, 3 * q + 1))
+        if np.gcd(p, q) != 1 or p % q == 0:
+            continue
+        k = int(rng.integers(2, 6))
+        a = rng.integers(600, 4000, 2) + 0.5
+        b = a + k * np.array([p, q])
+        for m in range(1, k):  # the centres on the edge, strictly between its ends
+            cx, cy = a + m * np.array([p, q])
+            row, col = int(cy - 0.5), int(cx - 0.5)
+            right = [tuple(a), tuple(b), (max(a[0], b[0]) + 5.0, (a[1] + b[1]) / 2)]
+            left = [tuple(a), tuple(b), (min(a[0], b[0]) - 5.0, (a[1] + b[1]) / 2)]
+            xs, xe = _span_of(right, row)
+            assert xs <= col < xe, f"centre {(cx, cy)} on the edge {tuple(a)}-{tuple(b)} not " \
+                                   f"in the span [{xs}, {xe}) of the triangle right of it"
+            xs, xe = _span_of(left, row)
+            assert not xs <= col < xe, f"centre {(cx, cy)} in the left triangle's [{xs}, {xe})"
+            ties += 1
+    assert ties > 3000
+
+
+def check_shared_edge_ties(a, b, spread=9.0):
+    """Two triangles sharing the edge a-b (pixel centres): no pixel covered twice, each
+    centre exactly on the edge covered once, by the triangle to its right. Returns 1."""
     a, b = np.array(a), np.array(b)
     d = b - a
     normal = np.array([d[1], -d[0]]) / np.linalg.norm(d)
     mid = (a + b) / 2
-    side1 = [tuple(a), tuple(b), tuple(mid + 9.3 * normal)]
-    side2 = [tuple(a), tuple(b), tuple(mid - 8.7 * normal)]
+    side1 = [tuple(a), tuple(b), tuple(np.clip(mid + (spread + 0.3) * normal, 0.2, W - 0.2))]
+    side2 = [tuple(a), tuple(b), tuple(np.clip(mid - (spread - 0.3) * normal, 0.2, W - 0.2))]
     count, (m1, m2) = per_triangle_coverage([side1, side2])
     assert count.max() == 1, "a pixel covered twice"
     # pixel centres exactly on the edge, strictly between its end points
@@ -222,12 +269,14 @@ def test_diagonal_edge_through_centres_is_covered_once(a, b):
             p = np.array([j + 0.5, i + 0.5]) - a
             if p[0] * d[1] - p[1] * d[0] == 0.0 and 0.0 < (p @ d) < (d @ d):
                 on_edge.append((i, j))
-    assert len(on_edge) >= 2
+    assert on_edge
     for i, j in on_edge:
         assert count[i, j] == 1, f"pixel {(i, j)} on the shared edge covered {count[i, j]} times"
     # left edge rule: the triangle lying to the right of the edge (larger x) takes the centres
-    right = m1 if mid[0] + 9.3 * normal[0] > mid[0] else m2
-    assert all(right[i, j] for i, j in on_edge)
+    right = m1 if normal[0] > 0 else m2
+    for i, j in on_edge:
+        assert right[i, j], f"pixel {(i, j)} on the edge {a}-{b} went to the left triangle"
+    return 1
 
 
 def test_fan_around_a_pixel_centre_vertex():
