@@ -14,7 +14,8 @@ increments to one span's worth of float32 additions.
 
 Fill rule: a pixel is covered when its centre (j + 0.5, i + 0.5) lies inside the triangle; a
 centre exactly on a left or top edge is covered, one on a right or bottom edge is not. Rows are
-[ceil(y_top − ½), ceil(y_bottom − ½)), columns [ceil(x_left − ½), ceil(x_right − ½)).
+[ceil(y_top − ½), ceil(y_bottom − ½)), columns [ceil(x_left − ½ − ε), ceil(x_right − ½ − ε)), a
+centre within ε = EDGE_TIE (1e-8 px) of a slanted edge counting as on it (triangle_setup.row_span).
 
 Shading algorithms (the reflection model itself is :func:`rasterkern.reflection.shade`):
     flat     one intensity per triangle, from setup.
