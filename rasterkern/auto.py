@@ -692,7 +692,7 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     from . import vertex
     from .reflection import pack_lights, pack_material, pack_view
     from .render import _as_scene
-    from .scene import camera_for, default_lights_for, iter_lights
+    from .scene import camera_for, check_shader_mode, default_lights_for, iter_lights
     from .validate import positive_number
 
     tau = positive_number(tau, "tau")
@@ -706,16 +706,13 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     view = pack_view(cam)
     clip_matrix = cam.clip_matrix()
     choices = []
-    for obj in sc.objects:
+    for index, obj in enumerate(sc.objects):
         mesh = obj.mesh
         mode = ts.MODE_IDS[obj.shading]
         nv, nf = len(mesh.vertices), len(mesh.faces)
         choice = np.zeros(nf, np.int8)
         if mode == ts.AUTO:
-            if obj.material.shader is not None:
-                raise ValueError(f"object {obj.name or ''!r}: a shader runs per pixel "
-                                 "(shading='phong') or per vertex (shading='gouraud'), not with "
-                                 "shading='auto'")
+            check_shader_mode(obj, obj.name or f"object{index}")
             world = np.empty((nv, 3), np.float32)
             normals = np.empty((nv, 3), np.float32)
             clip = np.empty((nv, 4), np.float64)

@@ -21,7 +21,8 @@ from .output import save_image
 from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view
 from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimesh,
-                    check_interpolation, check_shading, default_lights_for, iter_lights)
+                    check_interpolation, check_shader_mode, check_shading, default_lights_for,
+                    iter_lights)
 from .auto import DEFAULT_TAU
 from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, rgb
 
@@ -35,6 +36,12 @@ BIN_CHUNKS = 64        # triangle chunks for the parallel binning passes (any va
 GUARD_MARGIN = 8192.0  # guard band, in pixels beyond each side of the image
 WIRE_DEPTH_TOLERANCE = 1e-4  # relative depth-key slack that lets a line show on its own surface
 WIREFRAME_STYLES = ("hidden", "all")
+# The largest Gouraud intensity·q a scene may give a vertex: a triangle's intensity gradient is
+# its change over the triangle's thickness, and setup drops a triangle whose plane passes
+# triangle_setup._MAX_PLANE (1e30), so values near 1e30 left holes at silhouettes, where the
+# intensity falls to 0 across thin triangles. 1e-6 of that leaves room for gradients a million
+# times the values (triangles down to ~1e-6 pixel thick).
+GOURAUD_MAX = MAX_MAGNITUDE * 1e-6
 # Below these sizes a stage runs on one thread: waking the other threads for a kernel launch
 # costs ~0.1 ms, more than they save on little work (measured per stage; bench/NOTES.md "Small
 # stages on one thread"). The images are the same either way.
@@ -65,12 +72,20 @@ class Frame:
     read-only views of the renderer's buffers, valid until its next render: reading
     ``color``, ``depth``, ``face_id`` or ``mask`` of a stale frame raises RuntimeError (an
     array read before stays a view of buffers the later frame has written); :meth:`copy`
-    keeps one.
+    keeps one. A frame built directly, ``Frame(color, face_id[, info, depth])``, has the
+    arrays it is given (its ``depth`` raises ValueError if it was given none).
     """
 
     def __init__(self, color: np.ndarray, face_id: np.ndarray, info: dict | None = None,
                  depth: np.ndarray | None = None, *, resolve_depth=None, renderer=None,
                  serial: int = 0) -> None:
+        shape = getattr(color, "shape", None)
+        if shape is None or len(shape) != 3 or shape[2] != 3:
+            raise ValueError(f"Frame: color must be an (H, W, 3) array, got shape {shape}")
+        for name, a in (("face_id", face_id), ("depth", depth)):
+            if a is not None and getattr(a, "shape", None) != shape[:2]:
+                raise ValueError(f"Frame: {name} must be an (H, W) = {shape[:2]} array, got "
+                                 f"shape {getattr(a, 'shape', None)}")
         self._color = color
         self._face_id = face_id
         self.info = {} if info is None else info
@@ -112,8 +127,13 @@ class Frame:
     def depth(self) -> np.ndarray:
         self._check_current()
         if self._depth is None:
+            if self._resolve_depth is None:
+                raise ValueError("this Frame was built without a depth array")
             self._depth = self._resolve_depth()
         return self._depth
+
+    def _depth_if_any(self) -> np.ndarray | None:
+        return None if self._depth is None and self._resolve_depth is None else self.depth
 
     @property
     def mask(self) -> np.ndarray:
@@ -129,13 +149,16 @@ class Frame:
 
     def copy(self) -> "Frame":
         """A frame that owns (writable) copies of every array."""
-        return Frame(self.color.copy(), self.face_id.copy(), dict(self.info), self.depth.copy())
+        depth = self._depth_if_any()
+        return Frame(self.color.copy(), self.face_id.copy(), dict(self.info),
+                     None if depth is None else depth.copy())
 
     def __reduce__(self):
         # pickled (and deep-copied) as a frame that owns its arrays: depth resolved, no tie to
         # a renderer (a stale frame raises, as reading it does)
+        depth = self._depth_if_any()
         return (Frame, (np.array(self.color), np.array(self.face_id), dict(self.info),
-                        np.array(self.depth)))
+                        None if depth is None else np.array(depth)))
 
     def save(self, path) -> None:
         """Write the colour: PNG/JPEG/… 8-bit clamped (no gamma); .npy and .exr keep float32."""
@@ -270,6 +293,7 @@ class Renderer:
             scene_lights = (scene.lights if scene.lights is not None
                             else default_lights_for(scene.bounds))
         for obj, name, box in zip(scene.objects, names, boxes):
+            check_shader_mode(obj, name)
             _check_ranges(obj, name, box, cam, scene_lights, scene.ambient,
                           interpolation == "perspective")
         with self._lock:
@@ -590,10 +614,11 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
         if float(value.max()) > MAX_MAGNITUDE:
             raise ValueError(f"object {name!r}: {label} can reach {float(value.max()):.3g}, beyond "
                              f"the float32 range the kernels compute in (at most {MAX_MAGNITUDE:g})")
-    if obj.shading == "gouraud" and float(bound.max()) * q_max > MAX_MAGNITUDE:
+    if obj.shading in ("gouraud", "auto") and float(bound.max()) * q_max > GOURAUD_MAX:
         raise ValueError(f"object {name!r}: Gouraud intensities up to {float(bound.max()):.3g} seen "
-                         f"from as near as {1.0 / q_max:.3g} overflow float32 in perspective-correct "
-                         "interpolation (intensity/w); lower the intensities or raise camera near")
+                         f"from as near as {1.0 / q_max:.3g} leave too little of the float32 range "
+                         f"for their interpolation (intensity/w at most {GOURAUD_MAX:g}); lower the "
+                         "intensities or raise camera near")
 
 
 # show_choice colours, by algorithm id (wireframe, flat, Gouraud, Phong)
@@ -661,13 +686,11 @@ def _check_vertex_shading(intensity: np.ndarray, shader) -> None:
 
 
 def _kernels_for(obj: SceneObject, mode: int):
-    """The kernels that shade ``obj``: the built-in ones, or those compiled for its shader."""
+    """The kernels that shade ``obj``: the built-in ones, or those compiled for its shader
+    (checked first by :func:`rasterkern.scene.check_shader_mode`)."""
     shader = obj.material.shader
     if shader is None or mode in (ts.WIREFRAME,):
         return _BuiltinKernels
-    if mode in (ts.FLAT, ts.AUTO):
-        raise ValueError(f"object {obj.name or ''!r}: a shader runs per pixel (shading='phong') or per "
-                         f"vertex (shading='gouraud'), not with shading={obj.shading!r}")
     from .shader_kernels import kernels_for
     return kernels_for(shader)
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from .camera import Camera, OrthographicCamera
 from .validate import (MAX_MAGNITUDE, MIN_NEAR, at_most, coordinate, finite_number,
-                       finite_vector, nonnegative_number, rgb)
+                       finite_vector, nonnegative_number, positive_int, positive_number, rgb)
 
 SHADING_MODES = ("wireframe", "flat", "gouraud", "phong", "auto")
 INTERPOLATIONS = ("perspective", "affine")
@@ -60,10 +60,10 @@ class DirectionalLight:
 
     def __post_init__(self) -> None:
         d = finite_vector(self.direction, "directional light direction")
-        length = float(np.linalg.norm(d))
-        if not length > 0.0:
+        unit = _unit_or_zero(d[None, :])[0]  # (any finite length: 1e200 or 1e-300 alike)
+        if not np.any(unit != 0.0):
             raise ValueError(f"directional light direction must not be zero, got {self.direction!r}")
-        object.__setattr__(self, "direction", tuple(d / length))
+        object.__setattr__(self, "direction", tuple(float(x) for x in unit))
         object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "directional light intensity")))
 
 
@@ -118,8 +118,16 @@ class Material:
         object.__setattr__(self, "specular_color", tuple(rgb(self.specular_color, "material specular_color")))
         from .shader_kernels import check_shader
         object.__setattr__(self, "shader", check_shader(self.shader))
-        params = tuple(finite_number(v, f"material shader_params[{i}]")
-                       for i, v in enumerate(self.shader_params))
+        raw = self.shader_params
+        if isinstance(raw, (str, bytes)) or not isinstance(raw, Iterable):
+            raise TypeError(f"material shader_params must be a sequence of up to 8 numbers, "
+                            f"got {raw!r}")
+        params = []
+        for i, v in enumerate(raw):
+            value = finite_number(v, f"material shader_params[{i}]")
+            at_most(abs(value), f"material shader_params[{i}] (in magnitude)")
+            params.append(value)
+        params = tuple(params)
         if len(params) > 8:
             raise ValueError(f"material shader_params holds at most 8 numbers, got {len(params)}")
         object.__setattr__(self, "shader_params", params)
@@ -168,6 +176,12 @@ class Mesh:
             raise ValueError("mesh has too many vertices or faces (at most 2**31 - 1)")
         if not np.issubdtype(f.dtype, np.integer):
             if np.issubdtype(f.dtype, np.floating) and np.all(np.isfinite(f)) and np.all(f == np.round(f)):
+                # (out of range as floats: named before a cast could wrap them)
+                wild = (f < 0) | (f >= len(v))
+                if wild.any():
+                    bad_face = int(np.argwhere(wild.any(axis=1))[0, 0])
+                    raise ValueError(f"mesh face {bad_face} has index out of range "
+                                     f"{f[bad_face].tolist()} (valid: 0..{len(v) - 1})")
                 f = f.astype(np.int64)
             else:
                 raise ValueError(f"mesh faces must be integer indices, got dtype {f.dtype}")
@@ -220,7 +234,12 @@ class Mesh:
         """A :class:`Mesh` from a ``trimesh.Trimesh``: its vertices, faces and vertex normals —
         the ones the mesh holds (loaded from the file or assigned), else computed here by
         angle-weighted averaging (trimesh's method, :func:`rasterkern.normals.vertex_normals`;
-        trimesh's own computation wants scipy, and without it takes a loop over the vertices)."""
+        trimesh's own computation wants scipy, and without it takes a loop over the vertices).
+
+        Colour comes from the object's :class:`Material`: the mesh's visuals (vertex or face
+        colours, textures, its file's materials) are not read; vertex or face colours, which a
+        user set or a file held, draw a warning saying so."""
+        _warn_unused_colours(mesh)
         if crease_angle is not None:
             return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), crease_angle=crease_angle)
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
@@ -286,6 +305,17 @@ def _as_array(value, dtype, name: str) -> np.ndarray:
         what = "integer indices" if dtype is None else "real numbers"
         raise ValueError(f"{name} must be {what}, got an array of dtype {raw.dtype}")
     return raw if dtype is None else raw.astype(dtype, copy=False)
+
+
+def _warn_unused_colours(mesh) -> None:
+    """Warn that a trimesh mesh's vertex or face colours are not used (once a process, as
+    Python shows a warning once for each place that raises it)."""
+    visual = getattr(mesh, "visual", None)
+    kind = getattr(visual, "kind", None) if visual is not None else None
+    if kind in ("vertex", "face"):
+        import warnings
+        warnings.warn(f"rasterkern shades with the material's colour: this mesh's {kind} "
+                      "colours are not used", UserWarning, stacklevel=2)
 
 
 def _unit_or_zero(vectors: np.ndarray) -> np.ndarray:
@@ -374,11 +404,12 @@ class SceneObject:
 
     def __post_init__(self) -> None:
         self.mesh = as_mesh(self.mesh)
+        label = f"object {self.name!r}" if self.name else "object (unnamed)"
         if not isinstance(self.material, Material):
-            raise TypeError(f"object {self.name!r}: material must be an rk.Material")
+            raise TypeError(f"{label}: material must be an rk.Material")
         check_shading(self.shading)
         self.transform = np.eye(4) if self.transform is None else check_matrix(
-            self.transform, f"object {self.name!r} transform")
+            self.transform, f"{label} transform")
 
     @property
     def drawn_faces(self) -> np.ndarray:
@@ -412,6 +443,11 @@ class Scene:
     background: object = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        if isinstance(self.objects, SceneObject):  # (one object: a scene of one)
+            self.objects = [self.objects]
+        if isinstance(self.objects, (str, bytes)) or not isinstance(self.objects, Iterable):
+            raise TypeError(f"scene objects must be a list of rk.SceneObject, got "
+                            f"{type(self.objects).__name__}")
         self.objects = list(self.objects)
         for i, obj in enumerate(self.objects):
             if not isinstance(obj, SceneObject):
@@ -480,7 +516,12 @@ def default_lights_for(bounds: np.ndarray) -> list:
     """Two lights framing a bounding box: a key light above-right-front and a dimmer fill."""
     center = bounds.mean(axis=0)
     size = float(np.linalg.norm(bounds[1] - bounds[0])) or 1.0
-    return [PointLight(position=tuple(center + size * np.array([1.0, 1.5, 2.0])), intensity=0.8),
+    key = center + size * np.array([1.0, 1.5, 2.0])
+    if not np.all(np.abs(key) <= MAX_MAGNITUDE):
+        raise ValueError(f"the default lights cannot be placed for a scene this large (its "
+                         f"bounds span {size:.3g}; the key light would lie beyond ±{MAX_MAGNITUDE:g}): "
+                         "give the lights, or scale the scene down")
+    return [PointLight(position=tuple(key), intensity=0.8),
             DirectionalLight(direction=(0.5, -0.3, -1.0), intensity=0.3)]
 
 
@@ -499,13 +540,27 @@ def framing_radius(bounds: np.ndarray) -> float:
 FRAMING_MARGIN = 1.05
 
 
-def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: float = 40.0,
+def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
                direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
-    """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it."""
+    """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it.
+
+    Args:
+        bounds: (2, 3) world-space [min corner, max corner], or anything with such a
+            ``bounds`` attribute (an ``rk.Mesh``, ``rk.Scene``, ``trimesh.Trimesh``).
+        width, height: image size in pixels.  fov_y: vertical field of view, degrees in
+            (0, 180).  direction: (3,) from the centre towards the eye, any non-zero length.
+    """
+    bounds = _framing_bounds(bounds)
+    width = positive_int(width, "camera_for width")
+    height = positive_int(height, "camera_for height")
+    fov_y = positive_number(fov_y, "camera_for fov_y")
+    if not fov_y < 180.0:
+        raise ValueError(f"camera_for: fov_y must be below 180 degrees, got {fov_y}")
+    d = _unit_or_zero(finite_vector(direction, "camera_for direction")[None, :])[0]
+    if not np.any(d != 0.0):
+        raise ValueError(f"camera_for direction must not be zero, got {direction!r}")
     center = bounds.mean(axis=0)
     radius = framing_radius(bounds)
-    d = np.asarray(direction, dtype=np.float64)
-    d = d / np.linalg.norm(d)
     dist = radius / math.sin(math.radians(fov_y) / 2.0) * FRAMING_MARGIN
     near = max(dist - radius * 2.0, dist * 1e-3)
     if not near >= MIN_NEAR:
@@ -515,6 +570,33 @@ def camera_for(bounds: np.ndarray, width: int = 640, height: int = 480, fov_y: f
     eye = center + d * dist
     return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
                   width=width, height=height, near=near, far=dist + radius * 2.0)
+
+
+def _framing_bounds(bounds) -> np.ndarray:
+    """camera_for's ``bounds`` as a finite (2, 3) float64 array, min corner first."""
+    if not isinstance(bounds, np.ndarray) and hasattr(bounds, "bounds"):
+        bounds = bounds.bounds
+    try:
+        b = np.array(bounds, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise TypeError(f"camera_for: bounds must be a (2, 3) array of [min, max] corners or "
+                        f"a mesh or scene with bounds, got {type(bounds).__name__}") from None
+    if b.shape != (2, 3):
+        raise ValueError(f"camera_for: bounds must have shape (2, 3) ([min corner, max corner]), "
+                         f"got shape {b.shape}")
+    if not np.all(np.isfinite(b)) or np.any(np.abs(b) > MAX_MAGNITUDE):
+        raise ValueError(f"camera_for: bounds must be finite, within ±{MAX_MAGNITUDE:g}")
+    if np.any(b[0] > b[1]):
+        raise ValueError("camera_for: bounds[0] (the min corner) must not exceed bounds[1]")
+    return b
+
+
+def check_shader_mode(obj: SceneObject, name: str) -> None:
+    """Refuse an object whose shading function its algorithm cannot call (``name``: how
+    errors call the object)."""
+    if obj.material.shader is not None and obj.shading in ("flat", "auto"):
+        raise ValueError(f"object {name!r}: a shader runs per pixel (shading='phong') or per "
+                         f"vertex (shading='gouraud'), not with shading={obj.shading!r}")
 
 
 def _light_list(lights, what: str, each: str) -> list:

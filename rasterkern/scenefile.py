@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 import sys
 from pathlib import Path
 
@@ -47,7 +48,11 @@ MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf", ".dae", ".3mf"
 def load_scene(path) -> Scene:
     """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file.
     A mesh file (see MESH_SUFFIXES) gives a scene of that one mesh, default everything else."""
+    if not isinstance(path, (str, os.PathLike)):
+        raise TypeError(f"load_scene takes a file path, got {type(path).__name__}")
     p = Path(path)
+    if p.is_dir():
+        raise SceneError(f"scene file {str(p)!r} is a folder, not a file")
     if not p.is_file():
         raise SceneError(f"scene file {str(p)!r} not found")
     if p.suffix.lower() in MESH_SUFFIXES:

@@ -115,6 +115,39 @@ BAD_INPUT = [
      ["PointCloud"]),
     ("scene object not SceneObject", lambda: rk.Scene(objects=[(V, F)]), TypeError, ["object 0"]),
     ("bad output extension", lambda: rk.render((V, F), camera=CAM).save("frame.abc"), ValueError, [".abc"]),
+    ("camera_for zero fov", lambda: rk.camera_for(np.array([[-1.0] * 3, [1.0] * 3]), fov_y=0),
+     ValueError, ["fov_y", "> 0"]),
+    ("camera_for negative fov", lambda: rk.camera_for(np.array([[-1.0] * 3, [1.0] * 3]), fov_y=-40),
+     ValueError, ["fov_y"]),
+    ("camera_for zero direction", lambda: rk.camera_for(np.array([[-1.0] * 3, [1.0] * 3]),
+                                                        direction=(0, 0, 0)),
+     ValueError, ["direction", "zero"]),
+    ("camera_for two-number direction", lambda: rk.camera_for(np.array([[-1.0] * 3, [1.0] * 3]),
+                                                              direction=(0, 1)),
+     ValueError, ["direction", "3 components"]),
+    ("camera_for (3, 3) bounds", lambda: rk.camera_for(np.zeros((3, 3))), ValueError, ["(2, 3)"]),
+    ("camera_for text bounds", lambda: rk.camera_for("bunny"), TypeError, ["bounds", "str"]),
+    ("camera_for min above max", lambda: rk.camera_for(np.array([[1.0] * 3, [-1.0] * 3])),
+     ValueError, ["min corner"]),
+    ("frame built without depth", lambda: rk.Frame(np.zeros((2, 3, 3), np.float32),
+                                                   np.full((2, 3), -1, np.int32)).depth,
+     ValueError, ["without a depth"]),
+    ("frame colour not (H, W, 3)", lambda: rk.Frame(np.zeros((2, 3)), np.zeros((2, 3))), ValueError,
+     ["(H, W, 3)"]),
+    ("frame face_id of another size", lambda: rk.Frame(np.zeros((2, 3, 3)), np.zeros((3, 2))),
+     ValueError, ["face_id", "(2, 3)"]),
+    ("shader_params a number", lambda: rk.Material(shader_params=3), TypeError, ["shader_params"]),
+    ("shader_params beyond float32", lambda: rk.Material(shader_params=(1.0, -1e300)), ValueError,
+     ["shader_params[1]", "1e+30"]),
+    ("scene objects a number", lambda: rk.Scene(objects=5), TypeError, ["scene objects", "int"]),
+    ("load_scene(None)", lambda: rk.load_scene(None), TypeError, ["file path", "NoneType"]),
+    ("load_scene of a folder", lambda: rk.load_scene("."), ValueError, ["folder"]),
+    ("float face index 1e300", lambda: rk.Mesh(V, np.vstack([F, [[0.0, 1.0, 1e300]]])), ValueError,
+     ["face 80", "out of range", "1e+300"]),
+    ("default lights beyond float32",
+     lambda: rk.render((np.array([[-1, -1, 0], [1, -1, 0], [0, 1, 0]]) * 4e29, [[0, 1, 2]]),
+                       rk.Camera(eye=(0, 0, 7.5e29), near=1e28, far=9e29, width=8, height=6)),
+     ValueError, ["default lights", "give the lights"]),
 ]
 
 
@@ -505,3 +538,53 @@ def test_frames_pickle_and_deep_copy_as_frames_that_own_their_arrays():
     renderer.render(mesh, camera=cam)
     with pytest.raises(RuntimeError, match="reused by a later render"):
         pickle.dumps(shared)
+
+
+def test_camera_for_takes_meshes_scenes_and_lists_as_their_bounds():
+    import trimesh
+    t = trimesh.creation.icosphere()
+    ref = rk.camera_for(t.bounds, 64, 48)
+    for given in (t, rk.as_mesh(t), rk.Scene([rk.SceneObject(t)]), t.bounds.tolist()):
+        cam = rk.camera_for(given, 64, 48)
+        assert (cam.eye, cam.target, cam.near, cam.far) == (ref.eye, ref.target, ref.near, ref.far)
+
+
+def test_directional_light_direction_of_any_finite_length():
+    for d in ((0.0, 0.0, -1e200), (0.0, 0.0, -1e-300), (0.0, 1e-300, -1e300)):
+        np.testing.assert_array_equal(rk.DirectionalLight(d).direction, (0.0, 0.0, -1.0))
+    np.testing.assert_allclose(rk.DirectionalLight((3e200, 0.0, -4e200)).direction, (0.6, 0.0, -0.8))
+
+
+def test_a_scene_of_one_object_and_a_frame_built_by_hand():
+    obj = rk.SceneObject((V, F))
+    assert rk.Scene(objects=obj).objects == [obj]
+    frame = rk.Frame(np.zeros((2, 3, 3), np.float32), np.full((2, 3), -1, np.int32))
+    import pickle
+    for copy in (frame.copy(), pickle.loads(pickle.dumps(frame))):
+        assert copy.color.shape == (2, 3, 3) and not copy.mask.any()
+        with pytest.raises(ValueError, match="without a depth"):
+            copy.depth
+
+
+def test_vertex_and_face_colours_are_named_as_unused():
+    import trimesh
+    for set_colour in (lambda m: setattr(m.visual, "vertex_colors", [255, 0, 0, 255]),
+                       lambda m: setattr(m.visual, "face_colors", [255, 0, 0, 255])):
+        box = trimesh.creation.box()
+        set_colour(box)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            rk.as_mesh(box)
+        assert any("colours are not used" in str(w.message) for w in caught)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rk.as_mesh(trimesh.creation.box())   # (no colours of its own: no warning)
+
+
+def test_object_errors_name_the_object_as_frame_info_does():
+    from rasterkern import shaders
+    with pytest.raises(ValueError, match=r"object 'object1': a shader runs per pixel"):
+        rk.render(rk.Scene([rk.SceneObject((V, F)), rk.SceneObject(
+            (V, F), rk.Material(shader=shaders.toon), shading="flat")]), camera=CAM)
+    with pytest.raises(ValueError, match=r"object \(unnamed\) transform"):
+        rk.SceneObject((V, F), transform=np.zeros((4, 4)))

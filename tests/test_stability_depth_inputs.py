@@ -159,7 +159,13 @@ BAD = [
      lambda: rk.render((V * 1e-21, F), camera=rk.Camera(eye=(0, 0, 3e-21), near=1e-25, far=1e-19,
                                                          width=32, height=24),
                        material=rk.Material(kd=1.0), lights=[rk.PointLight((1, 2, 3), 1e12)],
-                       shading="gouraud"), ["Gouraud intensities", "overflow float32"]),
+                       shading="gouraud"), ["Gouraud intensities", "float32 range"]),
+    ("Gouraud intensities near the float32 limit",   # (once accepted: holes at the silhouette)
+     lambda: rk.render((V, F), camera=CAM, material=rk.Material(kd=1e28), shading="gouraud"),
+     ["Gouraud intensities up to 1.1e+28", "at most 1e+24"]),
+    ("auto's Gouraud intensities near the float32 limit",
+     lambda: rk.render((V, F), camera=CAM, material=rk.Material(kd=1e28, ks=0.0), shading="auto"),
+     ["Gouraud intensities up to 1.1e+28"]),
     ("near too small for an object crossing it",
      lambda: rk.render((V * 100, F), camera=rk.Camera(eye=(0, 0, 0), target=(0, 0, -1), near=1e-15,
                                                       far=1e3, width=32, height=24)),
@@ -188,6 +194,20 @@ def test_bad_input_is_a_value_error_naming_the_problem(label, call, needles):
         call()
     for needle in needles:
         assert needle in str(info.value), f"{label}: {needle!r} not in {info.value}"
+
+
+def test_gouraud_at_the_largest_intensities_accepted_leaves_no_hole():
+    """Intensities just within the Gouraud limit: the silhouette's thin triangles, where the
+    intensity falls to 0 across them, are all drawn (setup drops a triangle whose gradients
+    leave the float32 range; at kd = 1e30 it did, at two silhouette pixels)."""
+    mesh = primitives.icosphere(3)
+    cam = rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), width=80, height=60)
+    lights = [rk.PointLight((2, 2, 3), 1.0)]
+    material = rk.Material(kd=1.9e24, ka=0.0, ks=0.0)   # intensity/w up to 1e24 at w = 1.9
+    gouraud = rk.render(mesh, cam, lights=lights, material=material, shading="gouraud")
+    phong = rk.render(mesh, cam, lights=lights, material=material, shading="phong")
+    np.testing.assert_array_equal(gouraud.mask, phong.mask)
+    assert np.isfinite(gouraud.color).all()
 
 
 def test_absurd_image_sizes_fail_before_allocating():
