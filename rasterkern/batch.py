@@ -53,7 +53,8 @@ import numpy as np
 from . import __version__
 from .camera import MAX_SIDE, Camera, OrthographicCamera
 from .output import FORMATS, encode_image, to_uint8
-from .scene import SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for
+from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for,
+                    framing_distance, framing_view_height)
 from .scenefile import (SceneError, _camera, _Context, _light, _material, _object, _transform, load_scene,
                         tomllib)
 from .validate import rgb
@@ -766,13 +767,15 @@ def resolve_camera(view: dict, frame: int, scene, size):
         fov = view.get("fov_y", 40.0)
         if ortho:
             dist = 3.0 * radius
-            extent = view.get("view_height", 2.1 * radius * view["distance"])
+            extent = view.get("view_height",
+                              framing_view_height(radius, width, height) * view["distance"])
         else:
-            dist = view["distance"] * radius / math.sin(math.radians(fov) / 2.0) * 1.05
+            dist = view["distance"] * framing_distance(radius, fov, width, height)
             extent = fov
         eye, target, up = center + direction * dist, center, axis
     else:
-        eye, target, up, extent = _path_at(view, frame, center, radius)
+        eye, target, up, extent = _path_at(view, frame, center, radius,
+                                           framing_view_height(radius, width, height))
         dist = float(np.linalg.norm(eye - center))
     near = view.get("near", max(dist - 2.0 * radius, dist * 1e-3, 1e-6))
     far = view.get("far", max(dist + 2.0 * radius, near * 2.0))
@@ -825,7 +828,9 @@ def _turntable_lights(view, frame, scene):
     return out
 
 
-def _path_at(view, frame, center, radius):
+def _path_at(view, frame, center, radius, framed_height):
+    """(eye, target, up, fov_y or view height) of a path's frame; ``framed_height``: the view
+    height of an orthographic path without one (framing the scene's sphere)."""
     kfs = view["keyframes"]
     n, k, loop = view["frames"], len(kfs), view["loop"]
     obj = view["units"] == "object"
@@ -838,7 +843,8 @@ def _path_at(view, frame, center, radius):
         return center + radius * v if obj else v
 
     if ortho:
-        default_extent = view["view_height"] * (radius if obj else 1.0) if "view_height" in view else 2.1 * radius
+        default_extent = (view["view_height"] * (radius if obj else 1.0) if "view_height" in view
+                          else framed_height)
     else:
         default_extent = view.get("fov_y", 40.0)
 
@@ -925,7 +931,7 @@ class _WorkerState:
 
     def scene(self, spec: FrameSpec) -> Scene:
         src = spec.source
-        key = json.dumps([src, spec.params.get("params")], sort_keys=True, default=str)
+        key = json.dumps([src, spec.params.get("params"), spec.size], sort_keys=True, default=str)
         cached = self.scenes.get(key)
         if cached is not None:
             self.scenes.move_to_end(key)
@@ -933,7 +939,7 @@ class _WorkerState:
                 raise SceneError(cached)
             return cached
         try:
-            scene = _load_input(src, spec.params.get("params"))
+            scene = _load_input(src, spec.params.get("params"), spec.size)
         except (SceneError, ValueError, TypeError, OSError) as exc:
             scene = _error_text(exc)  # a bad input fails each of its frames without being loaded again
         self.scenes[key] = scene
@@ -973,9 +979,12 @@ class _WorkerState:
         return frame, cam
 
 
-def _load_input(src: dict, params) -> Scene:
+def _load_input(src: dict, params, size=None) -> Scene:
+    """The scene of an input, its camera (when it frames the scene) framed at ``size``
+    ((width, height), or None for the scene file's own or 640 x 480)."""
+    size = tuple(size) if size else None
     if src["kind"] == "scene":
-        return load_scene(src["path"])
+        return load_scene(src["path"], size=size)
     table = dict(src["table"])
     if params:
         table["params"] = {**table.get("params", {}), **params}
@@ -983,7 +992,7 @@ def _load_input(src: dict, params) -> Scene:
     objects = _object(ctx, table, src["key"])
     scene = Scene(objects=objects, ambient=0.2)
     scene.lights = default_lights_for(scene.bounds)
-    scene.camera = camera_for(scene.bounds)
+    scene.camera = camera_for(scene.bounds, *(size or (640, 480)))
     return scene
 
 

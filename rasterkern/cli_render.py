@@ -116,9 +116,9 @@ def _render_and_save(args) -> int:
     t0 = time.perf_counter()
     import rasterkern as rk
     from .scenefile import default_scene_path, load_scene
-    scene = load_scene(args.scene if args.scene else default_scene_path())
-    if args.size:
-        scene.camera = scene.camera.with_size(*args.size)
+    # (at --size, a camera the file leaves to be framed is framed for that size)
+    scene = load_scene(args.scene if args.scene else default_scene_path(),
+                       size=tuple(args.size) if args.size else None)
     if args.tau is not None and args.shading != "auto" and not any(
             obj.shading == "auto" for obj in scene.objects):
         print("rasterkern: note: --tau is for automatic shading (--shading auto, or objects "

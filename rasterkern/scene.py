@@ -540,9 +540,38 @@ def framing_radius(bounds: np.ndarray) -> float:
 FRAMING_MARGIN = 1.05
 
 
+def framing_distance(radius: float, fov_y: float, width: int, height: int) -> float:
+    """How far from a sphere of ``radius`` a perspective camera with vertical field of view
+    ``fov_y`` (degrees) must stand for the sphere, with FRAMING_MARGIN, to fit a
+    ``width`` x ``height`` image: within the narrower of the vertical and horizontal views
+    (the horizontal one for a portrait image)."""
+    half = math.radians(fov_y) / 2.0
+    half = min(half, math.atan(math.tan(half) * width / height))
+    return radius / math.sin(half) * FRAMING_MARGIN
+
+
+def framing_view_height(radius: float, width: int, height: int) -> float:
+    """The view height an orthographic camera needs for a sphere of ``radius``, with
+    FRAMING_MARGIN, to fit a ``width`` x ``height`` image (taller than the sphere in a
+    portrait image, whose width is the narrower side)."""
+    return 2.0 * FRAMING_MARGIN * radius * max(1.0, height / width)
+
+
+def fitted_depth_range(eye, bounds: np.ndarray) -> tuple:
+    """(near, far) for a camera at ``eye`` that holds all of ``bounds`` ((2, 3) corners): the
+    far plane beyond the scene's sphere, the near one before it, or 1e-4 of the far distance
+    for an eye inside it."""
+    center = bounds.mean(axis=0)
+    radius = framing_radius(bounds)
+    dist = float(np.linalg.norm(np.asarray(eye, dtype=np.float64) - center))
+    far = dist + radius * 2.0
+    return max(dist - radius * 2.0, far * 1e-4), far
+
+
 def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
                direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
-    """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it.
+    """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it:
+    the bounding sphere fits the narrower of the image's two views (see framing_distance).
 
     Args:
         bounds: (2, 3) world-space [min corner, max corner], or anything with such a
@@ -561,7 +590,7 @@ def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
         raise ValueError(f"camera_for direction must not be zero, got {direction!r}")
     center = bounds.mean(axis=0)
     radius = framing_radius(bounds)
-    dist = radius / math.sin(math.radians(fov_y) / 2.0) * FRAMING_MARGIN
+    dist = framing_distance(radius, fov_y, width, height)
     near = max(dist - radius * 2.0, dist * 1e-3)
     if not near >= MIN_NEAR:
         raise ValueError(f"the scene is too small to frame: its bounding sphere's radius is "

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera, OrthographicCamera
-from .scene import (FRAMING_MARGIN, SHADING_MODES, DirectionalLight, Material, Mesh, PointLight,
-                    Scene, SceneObject, camera_for, default_lights_for, framing_radius,
-                    transform_matrix)
+from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
+                    SceneObject, camera_for, default_lights_for, fitted_depth_range,
+                    framing_radius, framing_view_height, transform_matrix)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -45,9 +45,11 @@ _TRANSFORM_KEYS = {"translate", "rotate", "scale", "matrix"}
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf", ".dae", ".3mf")
 
 
-def load_scene(path) -> Scene:
+def load_scene(path, size: tuple | None = None) -> Scene:
     """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file.
-    A mesh file (see MESH_SUFFIXES) gives a scene of that one mesh, default everything else."""
+    A mesh file (see MESH_SUFFIXES) gives a scene of that one mesh, default everything else.
+    ``size``: (width, height) for the camera instead of the file's; a camera the file leaves
+    to be framed is framed at that size."""
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"load_scene takes a file path, got {type(path).__name__}")
     p = Path(path)
@@ -56,7 +58,8 @@ def load_scene(path) -> Scene:
     if not p.is_file():
         raise SceneError(f"scene file {str(p)!r} not found")
     if p.suffix.lower() in MESH_SUFFIXES:
-        return scene_from_dict({"objects": [{"mesh": p.name}]}, base_dir=p.parent, source=str(p))
+        return scene_from_dict({"objects": [{"mesh": p.name}]}, base_dir=p.parent, source=str(p),
+                               size=size)
     try:
         with open(p, "rb") as fh:
             data = tomllib.load(fh)
@@ -64,10 +67,11 @@ def load_scene(path) -> Scene:
         raise SceneError(f"{p}: not valid TOML: {exc}") from None
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc.strerror}") from None
-    return scene_from_dict(data, base_dir=p.parent, source=str(p))
+    return scene_from_dict(data, base_dir=p.parent, source=str(p), size=size)
 
 
-def scene_from_dict(data: dict, base_dir=".", source: str = "scene") -> Scene:
+def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
+                    size: tuple | None = None) -> Scene:
     """Build a Scene from the parsed TOML tables (see :func:`load_scene`)."""
     ctx = _Context(source, Path(base_dir))
     ctx.check_keys(data, _TOP_KEYS, "")
@@ -86,9 +90,9 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene") -> Scene:
     if "lights" not in data:
         scene.lights = default_lights_for(scene.bounds)
     if "camera" in data:
-        scene.camera = _camera(ctx, data["camera"], "camera", scene)
+        scene.camera = _camera(ctx, data["camera"], "camera", scene, size)
     else:
-        scene.camera = camera_for(scene.bounds)
+        scene.camera = camera_for(scene.bounds, *(size or (640, 480)))
     return scene
 
 
@@ -158,26 +162,30 @@ class _Context:
             self.fail(key, str(exc))
 
 
-def _camera(ctx: _Context, cd, key: str, scene: Scene):
+def _camera(ctx: _Context, cd, key: str, scene: Scene, size: tuple | None = None):
     ctx.check_keys(cd, _CAMERA_KEYS, key)
     kind = ctx.string(cd, "type", key, "perspective", ("perspective", "orthographic"))
     fov_y = ctx.number(cd, "fov_y", key, 40.0) if kind == "perspective" else 40.0
-    # the eye a camera without one gets frames the scene at the field of view given (a bad one
-    # is refused by the Camera below)
-    framing = camera_for(scene.bounds, fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
-    kwargs = {
-        "eye": ctx.vector(cd, "eye", key, framing.eye),
-        "target": ctx.vector(cd, "target", key, framing.target),
-        "up": ctx.vector(cd, "up", key, (0.0, 1.0, 0.0)),
-        "near": ctx.number(cd, "near", key, framing.near if "eye" not in cd else 0.1),
-        "far": ctx.number(cd, "far", key, framing.far if "eye" not in cd else 100.0),
-    }
+    kwargs = {}
     for k in ("width", "height"):
         if k in cd:
             v = cd[k]
             if isinstance(v, bool) or not isinstance(v, int):
                 ctx.fail(f"{key}.{k}", f"must be an integer, got {v!r}")
             kwargs[k] = v
+    if size is not None:
+        kwargs["width"], kwargs["height"] = size
+    width, height = kwargs.get("width", 640), kwargs.get("height", 480)
+    # the eye a camera without one gets frames the scene at the field of view and size given
+    # (bad ones are refused by the Camera below)
+    framing = camera_for(scene.bounds, width if width > 0 else 640, height if height > 0 else 480,
+                         fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
+    eye = ctx.vector(cd, "eye", key, framing.eye)
+    # (an eye given without near or far: planes fitted around the scene from there)
+    near, far = (framing.near, framing.far) if "eye" not in cd else _fitted(eye, scene)
+    kwargs.update(eye=eye, target=ctx.vector(cd, "target", key, framing.target),
+                  up=ctx.vector(cd, "up", key, (0.0, 1.0, 0.0)),
+                  near=ctx.number(cd, "near", key, near), far=ctx.number(cd, "far", key, far))
     if kind == "perspective":
         if "view_height" in cd:
             ctx.fail(f"{key}.view_height", "is for orthographic cameras (type = \"orthographic\")")
@@ -187,10 +195,22 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene):
     if "fov_y" in cd:
         ctx.fail(f"{key}.fov_y", "is for perspective cameras")
     # (the default frames the scene's sphere, as the eye does)
-    kwargs["view_height"] = ctx.number(cd, "view_height", key,
-                                       2.0 * FRAMING_MARGIN * framing_radius(scene.bounds))
+    kwargs["view_height"] = ctx.number(cd, "view_height", key, framing_view_height(
+        framing_radius(scene.bounds), width if width > 0 else 640, height if height > 0 else 480))
     ctx.call(lambda: OrthographicCamera(view_height=kwargs["view_height"]), f"{key}.view_height")
     return ctx.call(lambda: OrthographicCamera(**kwargs), key)
+
+
+def _fitted(eye, scene: Scene) -> tuple:
+    """(near, far) around the scene from ``eye`` (the defaults (0.1, 100) where the eye is not
+    a finite 3-vector: the Camera refuses it, naming the eye)."""
+    try:
+        e = np.asarray(eye, dtype=np.float64)
+        if e.shape == (3,) and np.all(np.isfinite(e)):
+            return fitted_depth_range(e, scene.bounds)
+    except (TypeError, ValueError):
+        pass
+    return 0.1, 100.0
 
 
 def _light(ctx: _Context, ld: dict, key: str):

@@ -291,6 +291,30 @@ elevation = 15.0
         np.testing.assert_array_equal(written, to_uint8(frame.color))
 
 
+@pytest.mark.parametrize("camera", ['kind = "turntable"\nframes = 1',
+                                    'kind = "turntable"\nframes = 1\ntype = "orthographic"',
+                                    'name = "fixed"\nfov_y = 30.0'])
+def test_portrait_frames_hold_the_whole_scene(tmp_path, camera):
+    """A job at a portrait size: turntables and a fixed camera without an eye frame the scene
+    for it (they framed it vertically only, cutting it at both sides)."""
+    path = write_job(tmp_path, f"""
+size = [24, 80]
+output = "{{input}}_{{camera}}_{{frame}}.npy"
+[[inputs]]
+name = "t"
+primitive = "torus"
+[[cameras]]
+{camera}
+""")
+    summary = batch.run(batch.load_job(path), tmp_path / "out", progress="quiet")
+    assert summary.ok and summary.rendered == 1
+    (written,) = (tmp_path / "out").glob("*.npy")
+    mask = np.load(written).sum(axis=-1) > 0
+    assert mask.shape == (80, 24)
+    assert not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+    assert np.nonzero(mask.any(axis=0))[0].size >= 14
+
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")

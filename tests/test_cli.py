@@ -232,6 +232,40 @@ def test_an_orthographic_camera_without_a_view_height_frames_the_scene(tmp_path)
     assert covered[0] == covered[1] == covered[2] and 300 < covered[0] < 64 * 48 // 2, covered
 
 
+def _clear_of_the_border(mask) -> bool:
+    return not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
+
+
+@pytest.mark.parametrize("camera", ["", "[camera]\nfov_y = 30.0\n", "[camera]\ntype = \"orthographic\"\n"])
+def test_a_framed_camera_frames_portrait_and_landscape_sizes(tmp_path, camera):
+    """A camera the scene file leaves to be framed, rendered at --size: the scene is framed for
+    that size. It was framed for 640x480 (vertically only) and then resized, and a portrait
+    image cut the object at both sides."""
+    path = tmp_path / "s.toml"
+    path.write_text(camera + "[[objects]]\nprimitive = \"torus\"\n")
+    for w, h in ((24, 80), (80, 24), (48, 48)):
+        out = tmp_path / f"o{w}x{h}.npy"
+        assert cli_main(["render", str(path), "-o", str(out), "--size", f"{w}x{h}"]) == 0
+        mask = np.load(out).sum(axis=-1) > 0
+        assert mask.shape == (h, w) and _clear_of_the_border(mask), (w, h)
+        # (and not a speck: the narrower side is mostly covered)
+        extent = np.nonzero(mask.any(axis=0 if w < h else 1))[0]
+        assert extent.size >= 0.6 * min(w, h), (w, h, extent.size)
+
+
+def test_a_camera_given_an_eye_without_near_or_far_sees_the_whole_scene(tmp_path):
+    """[camera] with an eye 4000 units from a sphere of radius 1000, no near or far: the
+    planes are fitted around the scene (they were 0.1 and 100: nothing was drawn)."""
+    path = tmp_path / "mm.toml"
+    path.write_text("[camera]\neye = [0, 0, 4000]\nwidth = 40\nheight = 30\n"
+                    "[[objects]]\nprimitive = \"icosphere\"\nparams = { radius = 1000 }\n")
+    scene = rk.load_scene(path)
+    assert scene.camera.near < 3000 and scene.camera.far > 5000
+    frame = rk.render(scene)
+    assert frame.mask.sum() > 100 and _clear_of_the_border(frame.mask)
+    np.testing.assert_allclose(frame.depth[frame.mask].min(), 3000.0, rtol=0.02)
+
+
 # ------------------------------------------------------------------------------ bad input
 BAD_SCENES = {
     "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
