@@ -254,12 +254,30 @@ def build_mesh(name: str, mesh_dir=None) -> BenchMesh:
 
 
 def _load_mesh_file(path: Path):
+    """The mesh of a file, as trimesh loads it (every node merged); a file trimesh cannot read
+    is a ValueError naming it."""
     import trimesh
     import rasterkern as rk
-    loaded = trimesh.load(str(path), process=False, force="mesh")
+    if path.suffix.lower() == ".obj":
+        from .objfile import read_simple_obj
+        try:
+            read_simple_obj(path)  # (refuses the index 0, which trimesh reads as the last vertex)
+        except ValueError as exc:
+            raise ValueError(f"{path}: {exc}") from None
+    try:
+        loaded = trimesh.load(str(path), process=False, force="mesh")
+    except ModuleNotFoundError as exc:
+        raise ValueError(f"{path}: cannot load it: trimesh's reader for it needs the module "
+                         f"{exc.name!r}, which is not installed (a damaged file can also send it "
+                         "to such a reader)") from None
+    except Exception as exc:  # trimesh raises many kinds
+        raise ValueError(f"{path}: cannot load it: {exc}") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"{path}: holds no triangle mesh")
-    return rk.Mesh.from_trimesh(loaded)
+    try:
+        return rk.Mesh.from_trimesh(loaded)
+    except ValueError as exc:
+        raise ValueError(f"{path}: {exc}") from None
 
 
 def _split_mesh(mesh) -> tuple:

@@ -207,6 +207,20 @@ def test_bunny_falls_back_to_an_icosphere_with_a_note(tmp_path):
     assert m.note and bm.BUNNY_FILE in m.note
 
 
+@pytest.mark.parametrize("name,data,words", [
+    ("garbage.obj", bytes(range(256)) * 16, ["garbage.obj", "cannot load it"]),
+    ("zero.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\n", ["zero.obj", "index 0"]),
+    ("empty.ply", b"", ["empty.ply"]),
+])
+def test_a_mesh_file_the_bench_cannot_use_is_named(tmp_path, name, data, words):
+    path = tmp_path / name
+    path.write_bytes(data)
+    with pytest.raises(ValueError) as info:
+        bm.build_mesh(str(path))
+    for word in words:
+        assert word in str(info.value)
+
+
 def test_bunny_from_the_shared_meshes():
     if not (MESH_DIR / bm.BUNNY_FILE).is_file():
         pytest.skip(f"{bm.BUNNY_FILE} not found in {MESH_DIR}")
