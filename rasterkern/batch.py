@@ -388,14 +388,16 @@ def _inputs(ctx, t, key) -> list:
             ctx.fail(f"{key}.mesh", f"no file matches {pattern!r}")
         if "name" in t and len(matches) > 1:
             ctx.fail(f"{key}.name", f"{pattern!r} matches {len(matches)} files; a name applies to one "
-                                    "(each file of a glob is named by its stem)")
+                                    "(each file of a glob is named by its stem, or by its folders and stem where "
+                                    "stems repeat)")
     else:
         if not full.is_file():
             ctx.fail(f"{key}.mesh", f"mesh file {pattern!r} not found")
         matches = [full]
     out = []
-    for m in matches:
-        name = _name(ctx, t.get("name", m.stem), f"{key}.name")
+    names = _glob_names(matches) if len(matches) > 1 else [t.get("name", m.stem) for m in matches]
+    for m, name in zip(matches, names):
+        name = _name(ctx, name, f"{key}.name")
         st = m.stat()
         table = dict(obj, mesh=str(m.resolve()), name=name)
         out.append({"kind": "mesh", "name": name, "key": key, "table": table,
@@ -403,6 +405,23 @@ def _inputs(ctx, t, key) -> list:
                     "source": {"kind": "mesh", "key": key, "label": _rel(m, ctx.base_dir), "table": table,
                                "job": ctx.source}})
     return out
+
+
+def _glob_names(matches: list) -> list:
+    """The names of a glob's files: each file's stem, or where stems repeat (dataset/chair/
+    model.obj, dataset/table/model.obj) the stem after the folders that tell the files apart,
+    joined by '-' (chair-model, table-model)."""
+    stems = [m.stem for m in matches]
+    if len(set(stems)) == len(stems):
+        return stems
+    parents = [m.parent.parts for m in matches]
+    common = 0
+    while all(len(p) > common for p in parents) and len({p[common] for p in parents}) == 1:
+        common += 1
+    names = []
+    for m, p in zip(matches, parents):
+        names.append("-".join(p[common:] + (m.stem,)) if stems.count(m.stem) > 1 else m.stem)
+    return names
 
 
 def _resolve(ctx, rel: str) -> Path:

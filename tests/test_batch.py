@@ -315,6 +315,23 @@ primitive = "torus"
     assert np.nonzero(mask.any(axis=0))[0].size >= 14
 
 
+def test_a_recursive_glob_names_files_of_one_stem_by_their_folders(tmp_path):
+    """data/**/*.obj over data/chair/model.obj, data/table/model.obj and data/lamp.obj: the
+    inputs are chair-model, table-model and lamp (two of them were both 'model', refused)."""
+    for rel in ("chair/model.obj", "table/model.obj", "lamp.obj"):
+        f = tmp_path / "data" / rel
+        f.parent.mkdir(parents=True, exist_ok=True)
+        f.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = write_job(tmp_path, """
+size = [16, 12]
+[[inputs]]
+mesh = "data/**/*.obj"
+""")
+    job = batch.load_job(path)
+    assert sorted(inp["name"] for inp in job.inputs) == \
+        ["chair-model", "lamp", "table-model"]
+
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")
