@@ -1091,11 +1091,27 @@ def _error_text(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
 
 
+# How often a local worker checks that the batch that started it still runs (seconds).
+PARENT_CHECK_INTERVAL = 1.0
+
+
 def _worker_init(threads) -> None:
-    """Initializer of local worker processes: Ctrl-C goes to the parent, which stops cleanly."""
+    """Initializer of local worker processes: Ctrl-C goes to the parent, which stops cleanly;
+    a worker whose parent is gone (killed, by SIGKILL or the OOM killer, with no chance to
+    stop its workers) exits within PARENT_CHECK_INTERVAL instead of living on, blocked."""
     global _DEFAULT_THREADS
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _DEFAULT_THREADS = threads
+    import threading
+    parent = os.getppid()
+
+    def watch_parent():
+        while True:
+            time.sleep(PARENT_CHECK_INTERVAL)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch_parent, name="rasterkern-parent-watch", daemon=True).start()
 
 
 def frames(job, *, size=None, threads=None, on_error: str = "raise"):

@@ -400,6 +400,41 @@ def test_sigint_stops_between_frames_and_rerun_completes(tmp_path):
         assert final[e["id"]]["time"] == e["time"]
 
 
+def _alive(pid: int) -> bool:
+    """Whether process ``pid`` runs (a zombie, dead but not yet reaped, does not)."""
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except FileNotFoundError:
+        return False
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc")
+def test_workers_exit_when_the_batch_is_killed_alone(tmp_path):
+    """SIGKILL to the batch process only (as the OOM killer sends it): its workers, which
+    nothing tells, notice their parent is gone and exit (they lived on, blocked on a pipe)."""
+    path = write_job(tmp_path, KILL_JOB)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "rasterkern", "batch", str(path), "-o", str(out),
+                             "--workers", "2"], env=dict(os.environ, PYTHONPATH=str(REPO)),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        wait_for_lines(out, 6, proc)
+        workers = {e["worker"]["pid"] for e in manifest_lines(out)}
+        assert workers and proc.pid not in workers
+        proc.kill()
+        proc.communicate(timeout=60)
+        deadline = time.monotonic() + 30 * batch.PARENT_CHECK_INTERVAL
+        while time.monotonic() < deadline and any(_alive(pid) for pid in workers):
+            time.sleep(0.1)
+        assert not [pid for pid in workers if _alive(pid)], "workers outlived the batch"
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 def test_sigkill_leaves_no_partial_frames_and_rerun_repairs(tmp_path):
     path = write_job(tmp_path, KILL_JOB)
     out = tmp_path / "out"
