@@ -1582,7 +1582,12 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
     if dask is not None:
         _require("distributed", "--dask needs dask.distributed: pip install 'rasterkern[dask]'")
     outdir = Path(outdir)
-    outdir.mkdir(parents=True, exist_ok=True)
+    if outdir.exists() and not outdir.is_dir():
+        raise BatchError(f"output folder {str(outdir)!r} is a file")
+    try:
+        outdir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise BatchError(f"cannot make the output folder {str(outdir)!r}: {exc.strerror}") from None
     reporter = _Reporter(progress, stream)
     summary = Summary(total=len(specs))
     t_start = time.perf_counter()

@@ -17,8 +17,8 @@ import numpy as np
 
 from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
-                    SceneObject, camera_for, default_lights_for, fitted_depth_range,
-                    framing_radius, framing_view_height, transform_matrix)
+                    SceneObject, camera_for, check_matrix, default_lights_for,
+                    fitted_depth_range, framing_radius, framing_view_height, transform_matrix)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -65,6 +65,8 @@ def load_scene(path, size: tuple | None = None) -> Scene:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise SceneError(f"{p}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{p}: not valid TOML: not UTF-8 text") from None
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc.strerror}") from None
     return scene_from_dict(data, base_dir=p.parent, source=str(p), size=size)
@@ -83,8 +85,8 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
         objects.extend(_object(ctx, od, f"objects[{i}]"))
     lights = [_light(ctx, ld, f"lights[{i}]")
               for i, ld in enumerate(ctx.table_list(data.get("lights", []), "lights"))]
-    ambient = ctx.call(lambda: data.get("ambient", 0.2), "ambient")
-    background = data.get("background", (0.0, 0.0, 0.0))
+    ambient = _colour(ctx, data, "ambient", 0.2)
+    background = _colour(ctx, data, "background", (0.0, 0.0, 0.0))
     scene = ctx.call(lambda: Scene(objects=objects, lights=lights, ambient=ambient, background=background),
                      "ambient/background")
     if "lights" not in data:
@@ -201,6 +203,19 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene, size: tuple | None = None
     return ctx.call(lambda: OrthographicCamera(**kwargs), key)
 
 
+def _colour(ctx: _Context, data: dict, k: str, default):
+    """A top-level RGB value (a number or 3 numbers; not booleans or strings)."""
+    if k not in data:
+        return default
+    v = data[k]
+    if isinstance(v, numbers.Real) and not isinstance(v, bool):
+        return v
+    if (not isinstance(v, list) or len(v) != 3
+            or not all(isinstance(x, numbers.Real) and not isinstance(x, bool) for x in v)):
+        ctx.fail(k, f"must be a number or 3 numbers, got {v!r}")
+    return tuple(v)
+
+
 def _fitted(eye, scene: Scene) -> tuple:
     """(near, far) around the scene from ``eye`` (the defaults (0.1, 100) where the eye is not
     a finite 3-vector: the Camera refuses it, naming the eye)."""
@@ -275,9 +290,11 @@ def _transform(ctx: _Context, td, key: str) -> np.ndarray:
             ctx.fail(f"{key}.matrix", "cannot be combined with translate/rotate/scale")
         m = td["matrix"]
         if (not isinstance(m, list) or len(m) != 4
-                or not all(isinstance(r, list) and len(r) == 4 for r in m)):
-            ctx.fail(f"{key}.matrix", "must be 4 rows of 4 numbers")
-        return ctx.call(lambda: np.asarray(m, dtype=np.float64), f"{key}.matrix")
+                or not all(isinstance(r, list) and len(r) == 4 for r in m)
+                or not all(isinstance(x, numbers.Real) and not isinstance(x, bool)
+                           for r in m for x in r)):
+            ctx.fail(f"{key}.matrix", f"must be 4 rows of 4 numbers, got {m!r}")
+        return ctx.call(lambda: check_matrix(m, "the matrix"), f"{key}.matrix")
     translate = ctx.vector(td, "translate", key, (0.0, 0.0, 0.0))
     rotate = ctx.vector(td, "rotate", key, (0.0, 0.0, 0.0))
     scale = ctx.vector(td, "scale", key, 1.0, allow_scalar=True)

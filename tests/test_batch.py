@@ -332,6 +332,18 @@ mesh = "data/**/*.obj"
         ["chair-model", "lamp", "table-model"]
 
 
+def test_an_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
+    path = write_job(tmp_path, """
+size = [16, 12]
+[[inputs]]
+primitive = "icosphere"
+""")
+    taken = tmp_path / "taken"
+    taken.write_text("x")
+    with pytest.raises(batch.BatchError, match="output folder .*taken.* is a file"):
+        batch.run(batch.load_job(path), taken, progress="quiet")
+
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")

@@ -267,8 +267,19 @@ def test_a_camera_given_an_eye_without_near_or_far_sees_the_whole_scene(tmp_path
 
 
 # ------------------------------------------------------------------------------ bad input
+_MATRIX = "transform = {{ matrix = {} }}"
 BAD_SCENES = {
     "unknown top key": (dict(top="ambient = 0.2\ncolour = 1\n"), ["colour", "unknown key"]),
+    "boolean ambient": (dict(top="ambient = [true, false, true]\n"), ["ambient", "3 numbers"]),
+    "boolean background": (dict(top="background = [true, 0, 0]\n"), ["background", "3 numbers"]),
+    "text in a matrix": (dict(objects=OBJECTS.replace(
+        "transform = { translate = [-0.9, 0.0, 0.0], scale = 0.6 }",
+        _MATRIX.format('[["1", 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]'))),
+        ["objects[0].transform.matrix", "4 rows of 4 numbers"]),
+    "projective matrix": (dict(objects=OBJECTS.replace(
+        "transform = { translate = [-0.9, 0.0, 0.0], scale = 0.6 }",
+        _MATRIX.format("[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0.5, 1]]"))),
+        ["objects[0].transform.matrix", "affine"]),
     "unknown camera key": (dict(camera=CAMERA + "fov = 40.0\n"), ["camera.fov", "unknown key"]),
     "unknown material key": (dict(objects=OBJECTS.replace("ka = 0.2,", "shine = 3.0, ka = 0.2,")),
                              ["objects[0].material.shine"]),
@@ -323,6 +334,13 @@ def test_bad_scene_file_gives_one_line(case, tmp_path, capsys):
     assert code == 2
     _one_error_line(captured.err, needles)
     assert not out.exists(), "no image may be written for a bad scene"
+
+
+def test_a_scene_file_that_is_not_text_names_the_file(tmp_path, capsys):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(bytes(range(256)) * 8)
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["binary.toml", "not valid TOML", "UTF-8"])
 
 
 def test_unreadable_mesh_file_names_the_file(tmp_path, capsys):
