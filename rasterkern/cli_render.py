@@ -110,6 +110,21 @@ def run(args) -> int:
             gc.enable()
 
 
+def _note_options_without_effect(args, scene) -> None:
+    """A note on stderr for each option given that nothing in the scene uses."""
+    def uses(mode):
+        return args.shading == mode or (args.shading is None and any(
+            obj.shading == mode for obj in scene.objects))
+    if not uses("auto"):
+        for given, option in ((args.tau is not None, "--tau"), (args.show_choice, "--show-choice")):
+            if given:
+                print(f"rasterkern: note: {option} is for automatic shading (--shading auto, or "
+                      "objects with shading = \"auto\"); this scene has none", file=sys.stderr)
+    if args.wireframe == "all" and not uses("wireframe"):
+        print("rasterkern: note: --wireframe all is for wireframe shading (--shading wireframe, "
+              "or objects with shading = \"wireframe\"); this scene has none", file=sys.stderr)
+
+
 def _render_and_save(args) -> int:
     from .output import check_output_path
     check_output_path(args.output)
@@ -119,10 +134,7 @@ def _render_and_save(args) -> int:
     # (at --size, a camera the file leaves to be framed is framed for that size)
     scene = load_scene(args.scene if args.scene else default_scene_path(),
                        size=tuple(args.size) if args.size else None)
-    if args.tau is not None and args.shading != "auto" and not any(
-            obj.shading == "auto" for obj in scene.objects):
-        print("rasterkern: note: --tau is for automatic shading (--shading auto, or objects "
-              "with shading = \"auto\"); this scene has none", file=sys.stderr)
+    _note_options_without_effect(args, scene)
     shader = load_shader(args.shader) if args.shader else None
     if shader is None:
         # with an empty kernel cache, the raster kernels compile in a second process meanwhile

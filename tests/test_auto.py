@@ -498,3 +498,12 @@ def test_cli_show_choice_and_stats(tmp_path, capsys):
     assert cli_main(["render", "--size", "32x24", "--tau", "0.01", "-o", str(tmp_path / "a.npy")]) == 0
     err = capsys.readouterr().err
     assert "rasterkern: note: --tau is for automatic shading" in err
+    # --show-choice and --wireframe all where nothing uses them: a note each
+    assert cli_main(["render", "--size", "32x24", "--show-choice", "--wireframe", "all",
+                     "-o", str(tmp_path / "b.npy")]) == 0
+    err = capsys.readouterr().err
+    assert "note: --show-choice is for automatic shading" in err
+    assert "note: --wireframe all is for wireframe shading" in err
+    assert cli_main(["render", "--size", "32x24", "--shading", "wireframe", "--wireframe", "all",
+                     "-o", str(tmp_path / "c.npy")]) == 0
+    assert "note" not in capsys.readouterr().err
