@@ -15,7 +15,8 @@ import sys
 # name -> (module, one-line help)
 COMMANDS = {
     "render": ("rasterkern.cli_render", "render a scene file (or the built-in default scene) to an image"),
-    "warmup": ("rasterkern.warmup", "compile and cache every kernel now, so later runs start fast"),
+    "warmup": ("rasterkern.warmup", "compile and cache every algorithm's kernels now (--shaders: "
+                                    "the built-in shaders' too), so later runs start fast"),
     "batch": ("rasterkern.cli_batch", "render the frames of a job file (animations, sweeps, datasets), resumably"),
     "chart": ("rasterkern.cli_chart", "measure speed against accuracy of every shading algorithm and chart it"),
     "bench": ("rasterkern.benchmark", "measure what each shading mode costs, against llvmpipe and numpy, in one run"),

@@ -24,11 +24,13 @@ NO_BACKGROUND_ENV = "RASTERKERN_NO_BACKGROUND_COMPILE"
 _background = None  # the running background compile (a Popen), if any
 
 
-def warm(verbose: bool = False) -> float:
+def warm(verbose: bool = False, shaders: bool = False) -> float:
     """Render a tiny scene in every mode, both interpolations, both cameras and with culling on
     and off, which compiles (or loads from cache) every kernel specialisation, and with every
     stage on all threads (a tiny frame would run them on one), which compiles the loops that
-    hand the kernels to the threads (:mod:`rasterkern.parallel`). Returns seconds."""
+    hand the kernels to the threads (:mod:`rasterkern.parallel`). ``shaders``: the kernels of
+    every built-in shader too (:data:`rasterkern.shaders.BUILTIN`, per pixel and per vertex;
+    each has its own, ~5-10 s to compile). Returns seconds."""
     import importlib
 
     import numpy as np
@@ -39,7 +41,10 @@ def warm(verbose: bool = False) -> float:
     serial_below = dict(render_module.SERIAL_BELOW)
     render_module.SERIAL_BELOW.update({stage: 0 for stage in serial_below})
     try:
-        return _warm_all(rk, np, icosphere, verbose)
+        seconds = _warm_all(rk, np, icosphere, verbose)
+        if shaders:
+            seconds += _warm_shaders(rk, np, icosphere, verbose)
+        return seconds
     finally:
         render_module.SERIAL_BELOW.update(serial_below)
 
@@ -69,13 +74,38 @@ def _warm_all(rk, np, icosphere, verbose: bool) -> float:
     return time.perf_counter() - t0
 
 
+def _warm_shaders(rk, np, icosphere, verbose: bool) -> float:
+    """Compile the kernels of every built-in shader: per pixel (Phong) and per vertex
+    (Gouraud), both interpolations, both cameras, culling on and off."""
+    from .shaders import BUILTIN
+    t0 = time.perf_counter()
+    tess = icosphere(1)
+    mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
+    cameras = [rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16),
+               rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16)]
+    for name in BUILTIN:
+        for cam in cameras:
+            for shading in ("gouraud", "phong"):
+                for interpolation in ("perspective", "affine"):
+                    for cull in (True, False):
+                        frame = rk.render(mesh, cam, shading=shading, shader=name,
+                                          interpolation=interpolation, cull_backfaces=cull)
+                        assert np.isfinite(frame.color).all()
+        if verbose:
+            print(f"  shader {name}: {time.perf_counter() - t0:.1f} s")
+    return time.perf_counter() - t0
+
+
 def add_arguments(p) -> None:
     p.add_argument("-v", "--verbose", action="store_true", help="print progress")
+    p.add_argument("--shaders", action="store_true",
+                   help="also compile the built-in shaders' kernels (phong, blinn_phong, toon, "
+                        "normals, depth: ~5-10 s each)")
 
 
 def run(args) -> int:
     start_background_compile(wireframe=True)
-    seconds = warm(verbose=args.verbose)
+    seconds = warm(verbose=args.verbose, shaders=args.shaders)
     print(f"kernels ready in {seconds:.1f} s (cached for later runs)")
     return 0
 

@@ -138,3 +138,25 @@ def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same
     assert proc.returncode == 0, proc.stderr[-3000:]
     import imageio.v3 as iio
     assert np.array_equal(iio.imread(tmp_path / "a.png"), iio.imread(tmp_path / "b.png"))
+
+
+def test_warmup_with_shaders_renders_every_built_in_shader_both_ways(monkeypatch):
+    """--shaders: each built-in shader per pixel and per vertex, both cameras and
+    interpolations, culling on and off (the renders themselves are tested elsewhere)."""
+    from rasterkern.shaders import BUILTIN
+    calls = []
+
+    class _Frame:
+        color = np.zeros((1, 1, 3), np.float32)
+
+    def fake_render(mesh, cam, **kw):
+        calls.append((kw["shader"], kw["shading"], type(cam).__name__, kw["interpolation"],
+                      kw["cull_backfaces"]))
+        return _Frame()
+
+    monkeypatch.setattr(rk, "render", fake_render)
+    warmup._warm_shaders(rk, np, primitives.icosphere, verbose=False)
+    assert len(calls) == len(set(calls)) == len(BUILTIN) * 16
+    assert {c[0] for c in calls} == set(BUILTIN) and {c[1] for c in calls} == {"gouraud", "phong"}
+    from rasterkern import cli
+    assert cli.build_parser().parse_args(["warmup", "--shaders"]).shaders
