@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import gc
+import os
 import re
 import sys
 import time
+from pathlib import Path
 
 SHADING_CHOICES = ("wireframe", "flat", "gouraud", "phong", "auto")
 
@@ -58,8 +60,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wireframe", choices=("hidden", "all"), default="hidden",
                    help="wireframe edges hidden by the surface (default) or all edges")
     p.add_argument("--shader", metavar="MODULE:FUNCTION",
-                   help="shade with this function (imports and runs that module: an explicit "
-                        "opt-in), or a built-in shader: phong, blinn_phong, toon, normals, depth")
+                   help="shade with this function (MODULE may be a path/to/file.py; imports "
+                        "and runs that module: an explicit opt-in), or a built-in shader: phong, "
+                        "blinn_phong, toon, normals, depth")
     p.add_argument("--tau", type=float, default=None, metavar="T",
                    help="with --shading auto: the largest error allowed against Phong, in "
                         "intensity units (default 0.5/255)")
@@ -71,7 +74,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def load_shader(spec: str):
     """A built-in shader name, or ``module:function`` imported from the current directory or
-    the module path (this runs the module's code: the user asked for it by name)."""
+    the module path, or ``path/to/file.py:function`` (this runs the module's code: the user
+    asked for it by name)."""
     from .shaders import BUILTIN
     if spec in BUILTIN:
         return spec
@@ -79,7 +83,18 @@ def load_shader(spec: str):
     if not sep or not module or not func:
         raise ValueError(f"--shader must be a built-in name ({', '.join(BUILTIN)}) or MODULE:FUNCTION, got {spec!r}")
     import importlib
-    if "" not in sys.path:
+    if module.endswith(".py") or "/" in module or os.sep in module:
+        # a file: imported by its name from its folder (the kernels made for the shader
+        # import it by that name too)
+        path = Path(module)
+        if not path.is_file() or path.suffix != ".py" or not path.stem.isidentifier():
+            raise ValueError(f"--shader {spec}: {module!r} is not a Python file (name.py) or a "
+                             "module name")
+        folder = str(path.resolve().parent)
+        if folder not in sys.path:
+            sys.path.insert(0, folder)
+        module = path.stem
+    elif "" not in sys.path:
         sys.path.insert(0, "")
     try:
         mod = importlib.import_module(module)

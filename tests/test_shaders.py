@@ -883,3 +883,25 @@ def test_scene_file_never_imports_the_module_it_names(tmp_path, monkeypatch):
 def test_scene_file_shader_params_are_checked(value, message):
     with pytest.raises(SceneError, match=message):
         scene_from_dict(_scene_dict({"shader": "toon", "shader_params": value}))
+
+
+def test_cli_shader_may_name_a_python_file(tmp_path, monkeypatch):
+    """--shader path/to/file.py:function imports the file by its name from its folder (the
+    kernels made for it import it so); a path that is no Python file is one clear error."""
+    import sys as _sys
+    from rasterkern.cli_render import load_shader
+    folder = tmp_path / "shaders_here"
+    folder.mkdir()
+    (folder / "file_shader.py").write_text(
+        "import rasterkern as rk\n\n@rk.shader\ndef flat_grey(n, p, v, lights, material, camera):\n"
+        "    return 0.5, 0.5, 0.5\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(_sys, "path", list(_sys.path))
+    fn = load_shader("shaders_here/file_shader.py:flat_grey")
+    assert fn.__module__ == "file_shader" and str(folder) in _sys.path
+    import importlib
+    assert importlib.import_module("file_shader").flat_grey is fn
+    for bad in ("shaders_here/missing.py:f", "shaders_here/file_shader.txt:f"):
+        with pytest.raises(ValueError, match="is not a Python file"):
+            load_shader(bad)
+    _sys.modules.pop("file_shader", None)
