@@ -1577,6 +1577,13 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
     specs = job.specs
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise BatchError(f"workers must be >= 1, got {workers}")
+    if threads is not None:
+        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+            raise BatchError(f"threads must be >= 1, got {threads!r}")
+        import numba
+        if dask is None and threads > numba.config.NUMBA_NUM_THREADS:
+            raise BatchError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
+                             f"(NUMBA_NUM_THREADS), got {threads}")
     if mp4:
         _require("imageio_ffmpeg", "--mp4 needs imageio-ffmpeg: pip install 'rasterkern[video]'")
     if dask is not None:

@@ -344,6 +344,16 @@ primitive = "icosphere"
         batch.run(batch.load_job(path), taken, progress="quiet")
 
 
+def test_more_threads_than_numba_has_are_refused_as_render_refuses_them(tmp_path):
+    import numba
+    path = write_job(tmp_path, "size = [16, 12]\n[[inputs]]\nprimitive = 'icosphere'\n")
+    limit = numba.config.NUMBA_NUM_THREADS
+    with pytest.raises(batch.BatchError, match=f"threads must be at most {limit} .*got {limit + 1}"):
+        batch.run(batch.load_job(path), tmp_path / "out", threads=limit + 1, progress="quiet")
+    with pytest.raises(batch.BatchError, match="threads must be >= 1"):
+        batch.run(batch.load_job(path), tmp_path / "out", threads=0, progress="quiet")
+    assert not (tmp_path / "out").exists()
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")
