@@ -339,6 +339,8 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         if simple is not None:  # positions and triangles only: no need for trimesh
             v, f = simple
             return [(ctx.call(lambda: Mesh(v, f, crease_angle=crease), key), np.eye(4), "")]
+    if path.stat().st_size == 0:
+        ctx.fail(key, f"cannot load mesh file {str(path)!r}: the file is empty")
     import trimesh
     is_stl = path.suffix.lower() == ".stl"
     try:
@@ -353,8 +355,10 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs the "
                       f"module {module}, which is not installed (a damaged file can also send "
                       "it to such a reader)")
-    except Exception as exc:  # trimesh raises many kinds
-        ctx.fail(key, f"cannot load mesh file {str(path)!r}: {exc}")
+    except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
+        kind = path.suffix.lstrip(".").upper() or "mesh"
+        ctx.fail(key, f"cannot load mesh file {str(path)!r}: damaged, or not a valid {kind} file "
+                      f"(the reader said: {exc})")
     parts = []
     if isinstance(loaded, trimesh.Scene):
         for node in loaded.graph.nodes_geometry:

@@ -350,6 +350,18 @@ def test_unreadable_mesh_file_names_the_file(tmp_path, capsys):
     _one_error_line(capsys.readouterr().err, ["oct.obj"])
 
 
+
+@pytest.mark.parametrize("name,data,needles", [
+    ("empty.glb", b"", ["empty.glb", "the file is empty"]),
+    ("empty.stl", b"", ["empty.stl", "the file is empty"]),
+    ("cut.off", b"OFF\n3 1 0\n0 0 0\n1 0\n", ["cut.off", "damaged, or not a valid OFF file"]),
+])
+def test_an_empty_or_damaged_mesh_file_is_named_as_such(name, data, needles, tmp_path, capsys):
+    path = tmp_path / name
+    path.write_bytes(data)
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, needles)
+
 @pytest.mark.parametrize("args,needles", [
     (["--size", "64by48"], ["--size", "64by48"]),
     (["--size", "0x10"], ["--size", "0x10"]),
