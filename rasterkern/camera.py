@@ -144,6 +144,11 @@ class Camera(_CameraBase):
         return p
 
 
+# An orthographic depth key is summed from the float64 clip-space z (see triangle_setup), which
+# resolves ~1.1e-16 of far - near: at this limit 1.1e-7 of the view's height, far below a pixel.
+MAX_ORTHO_DEPTH_RANGE = 1e9
+
+
 @dataclass(frozen=True)
 class OrthographicCamera(_CameraBase):
     """An orthographic (parallel) camera.
@@ -152,7 +157,8 @@ class OrthographicCamera(_CameraBase):
         eye, target, up: as for :class:`Camera`.
         view_height: height of the visible region in world units.
         width, height: image size in pixels.
-        near, far: clip plane distances along the view direction, 0 < near < far.
+        near, far: clip plane distances along the view direction, 0 < near < far, and
+            far − near at most 1e9 × view_height (:data:`MAX_ORTHO_DEPTH_RANGE`).
     """
 
     eye: tuple = (0.0, 0.0, 3.0)
@@ -169,6 +175,12 @@ class OrthographicCamera(_CameraBase):
     def __post_init__(self) -> None:
         object.__setattr__(self, "view_height", positive_number(self.view_height, "camera view_height"))
         self._validate_common()
+        if self.far - self.near > MAX_ORTHO_DEPTH_RANGE * self.view_height:
+            raise ValueError(
+                f"camera: an orthographic camera's far - near may be at most "
+                f"{MAX_ORTHO_DEPTH_RANGE:g} x its view_height ({self.view_height:g}), got "
+                f"{self.far - self.near:g}: its depth is found from a float64 clip-space z, which "
+                f"resolves only ~1e-16 of far - near (bring far nearer)")
 
     def projection_matrix(self) -> np.ndarray:
         """(4, 4) OpenGL orthographic matrix (view space to clip space)."""

@@ -15,8 +15,9 @@ class Framebuffer:
 
     Attributes:
         color: (H, W, 3) float32 linear colour.
-        zbuf: (H, W) float32 depth keys — 1/w for perspective, −z_ndc for orthographic; larger
-            is nearer; cleared to the far plane's key.
+        zbuf: (H, W) float32 depth keys — 1/w for perspective, −(z_ndc + 1) for orthographic
+            (see :mod:`rasterkern.triangle_setup`); larger is nearer; cleared to the far
+            plane's key.
         face_id: (H, W) int32 face index (scene-wide), −1 where empty.
         depth: (H, W) float32 view-space depth, filled by :meth:`resolve`; inf where empty.
         dirty: (H, 2) int32 per row, the columns [lo, hi) written since the last clear: a clear
@@ -63,7 +64,7 @@ class Framebuffer:
         """Turn depth keys into view-space depth (inf where no face was drawn)."""
         if camera.orthographic:
             n, f = camera.near, camera.far
-            _resolve_depth(self.zbuf, self.face_id, np.float32(1.0), np.float32((f + n) / 2.0),
+            _resolve_depth(self.zbuf, self.face_id, np.float32(1.0), np.float32(n),
                            np.float32(-(f - n) / 2.0), self.depth)
         else:
             _resolve_depth(self.zbuf, self.face_id, np.float32(0.0), np.float32(0.0),

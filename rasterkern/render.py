@@ -340,7 +340,7 @@ class Renderer:
             numba.set_num_threads(1 if size < SERIAL_BELOW[stage] else frame_threads)
 
         pixels = self.width * self.height
-        far_key = np.float32(-1.0 if cam.orthographic else 1.0 / cam.far)
+        far_key = np.float32(-2.0 if cam.orthographic else 1.0 / cam.far)  # see triangle_setup
         background = np.asarray(scene.background, dtype=np.float32)
         # The frame's first raster call clears each band right before drawing into it (one
         # pass over those rows instead of two, bench/NOTES.md); a frame without a raster call

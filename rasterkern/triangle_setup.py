@@ -21,8 +21,11 @@ origin is the top corner, moved into the image rectangle [0, W] × [0, H] if it 
 value would be the difference of terms that large, with their float32 rounding).
 
 Interpolated quantities (slot: meaning):
-    0: depth key — 1/w for a perspective camera (larger is nearer), −z_ndc for orthographic;
-       both are affine in screen space.
+    0: depth key — 1/w for a perspective camera (larger is nearer), −(z_ndc + 1) =
+       −2(d − near)/(far − near) for orthographic (0 at the near plane, −2 at the far): both
+       affine in screen space. The orthographic key is summed in float64 before it is stored,
+       so it keeps float32's relative precision in d − near; −z_ndc itself, within 2⁻²⁴ of −1
+       near the camera, resolved depth only to ~6e-8·(far − near) (far = 1e9: nothing).
     1: q — 1/w for perspective-correct interpolation, 1 for affine (screen-linear); for a
        wireframe triangle instead the largest depth key of its corners (no gradient), the
        nearest its lines may be drawn.
@@ -68,9 +71,10 @@ PLANE_SLOTS = {WIREFRAME: 5, FLAT: 5, GOURAUD: 5, PHONG: 8, AUTO: 8}
 def positions_interpolated(ortho: bool, perspective_interp: bool) -> bool:
     """Whether Phong's world positions are interpolated (planes 5..7, stored in the raster's
     G-buffer) rather than found from the depth of each pixel: for affine interpolation, and
-    for an orthographic camera, whose depth key −z_ndc has the absolute precision of a float32
-    in [−1, 1] over the whole depth range (a position found from it was off by 1e-5 of the
-    range; a perspective camera's 1/w has the same relative precision at every distance).
+    for an orthographic camera, whose depth key −(z_ndc + 1) has the relative precision of a
+    float32 in the distance from the near plane, not in the distance from the eye (a position
+    found from −z_ndc was off by 1e-5 of the depth range; a perspective camera's 1/w has the
+    same relative precision at every distance).
     That is exactly where q is not 1/w (see the module doc)."""
     return ortho or not perspective_interp
 
@@ -797,8 +801,10 @@ def _write_triangle(mode, t, f, a, b, c, c0, c1, c2, edges, facing, fnx, fny, fn
     # The slots in straight-line code: faster than one loop with a branch per slot, and cheap
     # to compile now that this function is compiled once, not copied into setup's parallel
     # loop (bench/NOTES.md). Slot 0, the depth key; slot 1, q (see the module doc).
-    if ortho:
-        k0, k1, k2 = -c0[2] / c0[3], -c1[2] / c1[3], -c2[2] / c2[3]
+    if ortho:  # -(z_ndc + 1), summed in float64 before the float32 plane (see the module doc)
+        k0 = -(c0[2] + c0[3]) / c0[3]
+        k1 = -(c1[2] + c1[3]) / c1[3]
+        k2 = -(c2[2] + c2[3]) / c2[3]
     else:
         k0, k1, k2 = 1.0 / c0[3], 1.0 / c1[3], 1.0 / c2[3]
     ok = _plane(pl, _SLOT_KEY, k0, k1, k2, geom)

@@ -31,10 +31,10 @@ INTERPOLATIONS = ("perspective", "affine")
 # Gouraud stay below 6e-6. 4e-5 is ~340 float32 ulps at 1.0.
 COLOR_TOL = 4e-5
 # Depth: relative, |d - d_ref| <= DEPTH_RTOL * d_ref. The z-buffer key is a float32 1/w (or
-# -z_ndc) stepped along the span; measured <= 1e-6.
+# -(z_ndc + 1)) stepped along the span; measured <= 1e-6.
 DEPTH_RTOL = 4e-6
 # Orthographic depth is resolved as offset + scale * key: an absolute error of a few float32
-# ulps of (far - near) / 2.
+# ulps of d - near, at most of (far - near) / 2.
 ORTHO_DEPTH_ATOL_PER_RANGE = 2e-6
 # Two faces whose depths at a pixel centre differ by less than this (relative) are a depth tie
 # as far as a float32 z-buffer is concerned: either may win there.

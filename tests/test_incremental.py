@@ -14,10 +14,12 @@ Stated bounds (N = span length in pixels; colours here are <= ~1.2):
   orthographic); Phong 7.4e-5 / 1.1e-4. (A direct float32 evaluation is off by ~1e-6.)
 * depth, perspective camera: |d - d_direct| / d <= 2 * N * 2**-24 (the key 1/w is stepped):
   4.9e-4 at 4096; measured 1.5e-4 (4096), 1.3e-5 (8192, a different triangle shape).
-* depth, orthographic camera: the key is -z_ndc in [-1, 1] and depth = (far + near)/2 -
-  (far - near)/2 * key, so |d - d_direct| <= N * 2**-24 * (far - near) / 2 (absolute):
-  6.0e-3 at 4096 with far - near = 49.5; measured 1.9e-3 (4096) and 2.5e-3 (8192), i.e.
-  5.8e-4 relative at depths 2..6.
+* depth, orthographic camera: the key is -(z_ndc + 1) = -2 (d - near) / (far - near) in
+  [-2, 0] and depth = near - (far - near)/2 * key, so |d - d_direct| <= N * 2**-24 * (d_max -
+  near) (absolute), d_max the triangle's farthest corner: 1.3e-3 at 4096 with d_max = 6,
+  near = 0.5; measured 3.8e-4 (4096) and 5.0e-4 (8192), i.e. 1.1e-4 relative at depths 2..6
+  (with the key -z_ndc, which stepped a plane near 1 and was bounded by (far - near)/2 = 24.75
+  instead of d_max - near: 1.9e-3 and 2.5e-3).
 * at the start of every span (first 64 pixels) the error is that of a direct float32
   evaluation, <= conftest.COLOR_TOL: each span is seeded afresh, nothing accumulates across rows.
 
@@ -101,7 +103,7 @@ def test_span_drift_is_bounded(width, ortho, mode, interpolation):
     assert err[:, :64].max() <= COLOR_TOL, f"span starts off by {err[:, :64].max():.3g}"
     d, dr = frame.depth[full].astype(np.float64), ref.depth[full]
     if ortho:
-        d_bound = width * STEP_LOSS * (cam.far - cam.near) / 2.0
+        d_bound = width * STEP_LOSS * (6.0 - cam.near)     # 6: wide_triangle's farthest corner
         assert np.abs(d - dr).max() <= d_bound, f"depth drift {np.abs(d - dr).max():.3g} > {d_bound:.3g}"
     else:
         rel = np.abs(d - dr) / dr

@@ -96,6 +96,39 @@ def test_depth_precision_with_near_1e_6_is_relative_and_the_same_at_every_distan
         assert naive_z_ndc(1e3) == naive_z_ndc(1.5e3)
 
 
+@pytest.mark.parametrize("far", [1e2, 1e6, 1e9, 2e9])
+@pytest.mark.parametrize("mode", ["flat", "phong", "wireframe"])
+def test_an_orthographic_far_plane_far_away_costs_no_depth_resolution(far, mode):
+    """Two squares 1e-4 apart at depths 5 and 5.0005, the nearer drawn first: with the key
+    −z_ndc in float32 (within 2**-24 of −1 this near to the camera) far = 1e6 could not tell
+    them apart and far = 1e9 put every face at one depth. The key −(z_ndc + 1) keeps float32's
+    relative precision in d − near; the depth read back is d to 1e-6, plus the float64 rounding
+    of the clip-space z the key is summed from, ~1.1e-16 of (far − near)."""
+    rtol = 1e-6 + 2.2e-16 * far / 5.0
+    cam = rk.OrthographicCamera(eye=(0, 0, 0), target=(0, 0, -1), width=16, height=16,
+                                view_height=2.0, near=0.1, far=far)
+    front = rk.SceneObject(square(-5.0, 2.0), shading=mode)
+    behind = rk.SceneObject(square(-5.0005, 2.0), shading=mode)
+    frame = rk.render(rk.Scene([front, behind], lights=LIGHTS, camera=cam))
+    if mode == "wireframe":   # the lines of the square behind stay hidden by the nearer one
+        assert frame.mask.any() and (frame.face_id[frame.mask] < 2).all()
+        return
+    assert frame.mask.all() and (frame.face_id < 2).all()
+    np.testing.assert_allclose(frame.depth, 5.0, rtol=rtol)
+    frame = rk.render(rk.Scene([behind, front], lights=LIGHTS, camera=cam))
+    assert (frame.face_id >= 2).all()
+    np.testing.assert_allclose(frame.depth, 5.0, rtol=rtol)
+
+
+def test_an_orthographic_depth_range_beyond_float64s_reach_is_refused():
+    """Beyond 1e9 view heights the float64 clip-space z the key is summed from resolves less
+    than 1e-7 of the view (at far = 1e30 it held nothing: every face at one depth)."""
+    rk.OrthographicCamera(view_height=2.0, near=0.1, far=2e9 + 0.1)
+    with pytest.raises(ValueError, match="far - near may be at most 1e\\+09 x its view_height"):
+        rk.OrthographicCamera(view_height=2.0, near=0.1, far=1e30)
+    with pytest.raises(ValueError, match="view_height"):
+        rk.OrthographicCamera(view_height=1e-3, near=0.1, far=1e7)
+
 def ceiling_depth_error(segments):
     """A 2000 x 2000 ceiling 1 unit above a camera looking at its horizon, near = 1e-6: the
     largest relative depth error in bands of distance, against a float64 ray cast."""

@@ -79,7 +79,7 @@ def check_frame(frame, cam, tri, mode, mat, lights, ambient):
     if cam.orthographic:
         view_z = np.c_[tri, np.ones(3)] @ cam.view_matrix[2]
         lo, hi = -view_z.max(), -view_z.min()
-        # the key -z_ndc in [-1, 1] is float32: a few ulps of (far - near)
+        # the key -(z_ndc + 1) in [-2, 0] is float32: at most a few ulps of (far - near)
         tol = 16 * ULP * (cam.far - cam.near) + 1e-6 * hi
         assert (d >= lo - tol).all() and (d <= hi + tol).all()
     else:
