@@ -331,6 +331,9 @@ class Renderer:
     def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe, tau,
                 show_choice) -> Frame:
         fb = self.framebuffer
+        # the earlier frames share the buffers this frame is about to write: they are stale
+        # from here on, also if this frame fails half-way (a shader's error after the raster)
+        self._serial += 1
         choices = []
         ws = self._ws
         timings = {"vertex": 0.0, "setup": 0.0, "binning": 0.0, "raster": 0.0}
@@ -550,7 +553,6 @@ class Renderer:
             info["auto"]["tau"] = float(tau)
         if show_choice:
             _paint_choice(fb, np.concatenate(choices) if choices else np.zeros(0, np.int8))
-        self._serial += 1
 
         def resolve_depth():
             fb.resolve(cam)

@@ -513,16 +513,21 @@ def _nan_shader():
 def test_a_shader_returning_nan_is_named(mode):
     """A NaN (or inf) a user's shader returns is a ShaderError naming it: in a Phong pixel it
     would pass into the image, at a Gouraud vertex setup would drop its triangles (a hole).
-    The renderer's next frame is the one a fresh renderer draws."""
+    The renderer's next frame is the one a fresh renderer draws, and its frame from before the
+    failure is stale: the failed frame may have written its buffers."""
     shader = _nan_shader()
     mesh = _mesh(primitives.icosphere(subdivisions=1))
     cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
     where = "pixels, e.g. row" if mode == "phong" else "vertices, e.g. vertex"
     renderer = rk.Renderer(32, 32)
+    before = renderer.render(mesh, rk.Camera(eye=(0.0, 3.0, 0.1), width=32, height=32),
+                             shading=mode, material=rk.Material(shader=shader))
     with pytest.raises(rk.ShaderError, match=rf"shader '_nan_shader.<locals>.nan_where_x' returned "
                                              rf".* not finite \(NaN or inf\) at \d+ {where}"):
         renderer.render(mesh, cam, shading=mode,
                         material=rk.Material(shader=shader, shader_params=(1.0,)))
+    with pytest.raises(RuntimeError, match="reused by a later render"):
+        before.color
     good = renderer.render(mesh, cam, shading=mode, material=rk.Material(shader=shader))
     fresh = rk.render(mesh, cam, shading=mode, material=rk.Material(shader=shader))
     assert good.mask.sum() > 300 and np.isfinite(good.color).all()
