@@ -76,6 +76,24 @@ def _plane_distance(p, k, guard, v):
 
 
 @njit(cache=True, error_model="numpy")
+def _onto_plane(poly, m, k, guard):
+    """Put vertex ``m`` exactly on clip plane ``k`` (see :func:`_plane_distance`): the crossing
+    is interpolated between corners that can be 1e12 times farther out than the plane, whose
+    rounding would leave it off the plane by more than the guard band is wide; on the plane, a
+    later plane's cut between two such vertices keeps their coordinate exactly."""
+    if k == 0:
+        poly[m, 2] = -poly[m, 3]
+    elif k == 1:
+        poly[m, 0] = guard[0] * poly[m, 3]
+    elif k == 2:
+        poly[m, 0] = -guard[0] * poly[m, 3]
+    elif k == 3:
+        poly[m, 1] = guard[1] * poly[m, 3]
+    else:
+        poly[m, 1] = -guard[1] * poly[m, 3]
+
+
+@njit(cache=True, error_model="numpy")
 def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_edge):
     """Sutherland–Hodgman clip of one triangle against the near plane and the guard band.
 
@@ -126,6 +144,7 @@ def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_e
                     t = dp / (dp - dq)
                     for j in range(4):
                         tmp_poly[m, j] = poly[p, j] + t * (poly[q, j] - poly[p, j])
+                    _onto_plane(tmp_poly, m, k, guard)
                     for j in range(3):
                         tmp_bary[m, j] = bary[p, j] + t * (bary[q, j] - bary[p, j])
                     tmp_edge[m] = False  # runs along the clip plane
@@ -135,6 +154,7 @@ def clip_triangle(c0, c1, c2, guard, poly, bary, edge, tmp_poly, tmp_bary, tmp_e
                 t = dq / (dq - dp)
                 for j in range(4):
                     tmp_poly[m, j] = poly[q, j] + t * (poly[p, j] - poly[q, j])
+                _onto_plane(tmp_poly, m, k, guard)
                 for j in range(3):
                     tmp_bary[m, j] = bary[q, j] + t * (bary[p, j] - bary[q, j])
                 tmp_edge[m] = edge[p]

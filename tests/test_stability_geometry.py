@@ -283,6 +283,21 @@ def test_triangles_far_outside_and_across_the_whole_screen():
         np.testing.assert_allclose(frame.depth, depth, rtol=2e-5)
 
 
+
+@pytest.mark.parametrize("size", [1e3, 1e12, 1e18, 1e19, 1e24, 1e29])
+def test_a_triangle_facing_the_camera_over_the_whole_view_covers_it_at_any_size(size):
+    """Corners ``size`` away, the view 1 unit across at the triangle: the guard band's cuts are
+    interpolated between corners up to 1e29 times farther out. Off the cut plane by their
+    rounding (at 1e19, 1e3 in clip units against a guard band of 600), they gave the top half
+    of the view to nothing; each cut is put on its plane, so two cuts meet exactly at the
+    guard band's corner."""
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), target=(0.0, 0.0, 0.0), width=80, height=60)
+    tri = np.array([[-size, -size, 0.0], [size, -size, 0.0], [0.0, size, 0.0]])
+    for mode in ("flat", "phong"):
+        frame = rk.render((tri, [[0, 1, 2]]), camera=cam, lights=LIGHTS, shading=mode)
+        assert frame.mask.all()
+        np.testing.assert_allclose(frame.depth, 3.0, rtol=1e-6)   # view depth, the plane z = 0
+
 SCALES = [1e-20, 1e-6, 1e6, 1e20, 1e29]
 
 
