@@ -64,7 +64,9 @@ def load_scene(path, size: tuple | None = None) -> Scene:
         with open(p, "rb") as fh:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"{p}: not valid TOML: {exc}") from None
+        hint = "" if p.suffix.lower() == ".toml" else (
+            f" (a scene file is TOML; a mesh file must end in {', '.join(MESH_SUFFIXES)})")
+        raise SceneError(f"{p}: not valid TOML: {exc}{hint}") from None
     except UnicodeDecodeError:
         raise SceneError(f"{p}: not valid TOML: not UTF-8 text") from None
     except OSError as exc:
@@ -356,6 +358,9 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
                       f"module {module}, which is not installed (a damaged file can also send "
                       "it to such a reader)")
     except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
+        if "pip install" in str(exc):  # a reader whose module is missing, as trimesh words it
+            ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs a "
+                          f"module that is not installed (trimesh says: {exc})")
         kind = path.suffix.lstrip(".").upper() or "mesh"
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: damaged, or not a valid {kind} file "
                       f"(the reader said: {exc})")

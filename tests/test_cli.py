@@ -343,6 +343,17 @@ def test_a_scene_file_that_is_not_text_names_the_file(tmp_path, capsys):
     _one_error_line(capsys.readouterr().err, ["binary.toml", "not valid TOML", "UTF-8"])
 
 
+def test_a_mesh_reader_without_its_module_says_so(tmp_path, capsys):
+    import importlib.util
+    if importlib.util.find_spec("collada") is not None:
+        pytest.skip("pycollada is installed: trimesh reads .dae")
+    path = tmp_path / "scene.dae"
+    path.write_text('<?xml version="1.0"?><COLLADA></COLLADA>')
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["scene.dae", "needs a module that is not installed",
+                                              "pycollada"])
+
+
 def test_unreadable_mesh_file_names_the_file(tmp_path, capsys):
     path = write_scene(tmp_path)
     (tmp_path / "meshes" / "oct.obj").write_bytes(b"\x00\x01 this is not a mesh \xff\n")
@@ -355,6 +366,7 @@ def test_unreadable_mesh_file_names_the_file(tmp_path, capsys):
     ("empty.glb", b"", ["empty.glb", "the file is empty"]),
     ("empty.stl", b"", ["empty.stl", "the file is empty"]),
     ("cut.off", b"OFF\n3 1 0\n0 0 0\n1 0\n", ["cut.off", "damaged, or not a valid OFF file"]),
+    ("points.xyz", b"v 0 0 0\n", ["points.xyz", "not valid TOML", "a mesh file must end in .obj"]),
 ])
 def test_an_empty_or_damaged_mesh_file_is_named_as_such(name, data, needles, tmp_path, capsys):
     path = tmp_path / name
