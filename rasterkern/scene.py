@@ -569,7 +569,8 @@ def fitted_depth_range(eye, bounds: np.ndarray) -> tuple:
 
 
 def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
-               direction: Sequence[float] = (0.35, 0.35, 1.0)) -> Camera:
+               direction: Sequence[float] = (0.35, 0.35, 1.0),
+               up: Sequence[float] | None = None) -> Camera:
     """A perspective camera looking at the centre of ``bounds`` from ``direction``, framing it:
     the bounding sphere fits the narrower of the image's two views (see framing_distance).
 
@@ -578,6 +579,8 @@ def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
             ``bounds`` attribute (an ``rk.Mesh``, ``rk.Scene``, ``trimesh.Trimesh``).
         width, height: image size in pixels.  fov_y: vertical field of view, degrees in
             (0, 180).  direction: (3,) from the centre towards the eye, any non-zero length.
+        up: (3,) the camera's up; default +Y, or −Z where ``direction`` is (within 1e-6 rad)
+            straight up or down (a plan view: +X to the right, −Z at the top from above).
     """
     bounds = _framing_bounds(bounds)
     width = positive_int(width, "camera_for width")
@@ -588,6 +591,10 @@ def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
     d = _unit_or_zero(finite_vector(direction, "camera_for direction")[None, :])[0]
     if not np.any(d != 0.0):
         raise ValueError(f"camera_for direction must not be zero, got {direction!r}")
+    if up is None:
+        up = (0.0, 0.0, -1.0) if float(np.hypot(d[0], d[2])) < 1e-6 else (0.0, 1.0, 0.0)
+    else:
+        up = tuple(finite_vector(up, "camera_for up"))
     center = bounds.mean(axis=0)
     radius = framing_radius(bounds)
     dist = framing_distance(radius, fov_y, width, height)
@@ -597,7 +604,7 @@ def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
                          f"{radius:.3g}, and a camera framing it would need its near distance "
                          f"below {MIN_NEAR:g} (give a camera, or scale the scene up)")
     eye = center + d * dist
-    return Camera(eye=tuple(eye), target=tuple(center), up=(0.0, 1.0, 0.0), fov_y=fov_y,
+    return Camera(eye=tuple(eye), target=tuple(center), up=up, fov_y=fov_y,
                   width=width, height=height, near=near, far=dist + radius * 2.0)
 
 

@@ -549,6 +549,28 @@ def test_camera_for_takes_meshes_scenes_and_lists_as_their_bounds():
         assert (cam.eye, cam.target, cam.near, cam.far) == (ref.eye, ref.target, ref.near, ref.far)
 
 
+
+def test_camera_for_frames_a_plan_view_from_straight_above():
+    """Straight above (or below) the default up +Y is the view direction itself: −Z is up
+    there, so a plan view has +X to the right and −Z at the top; an up given is used."""
+    import trimesh
+    def box(at):
+        return rk.SceneObject(trimesh.creation.box(extents=(0.2, 0.2, 0.2)).apply_translation(at))
+    # faces 0-11 at +X, 12-23 at -Z; the other two make the scene's centre the origin
+    scene = rk.Scene([box((1, 0, 0)), box((0, 0, -1)), box((-1, 0, 0)), box((0, 0, 1))])
+    for direction in ((0.0, 1.0, 0.0), (0.0, 5.0, 1e-9)):
+        cam = rk.camera_for(scene, 64, 64, direction=direction)
+        frame = rk.render(scene, cam)
+        rows, cols = np.nonzero((frame.face_id >= 12) & (frame.face_id < 24))
+        assert rows.size and rows.max() < 32 and abs(cols.mean() - 31.5) < 4   # top, centre
+        rows, cols = np.nonzero((frame.face_id >= 0) & (frame.face_id < 12))
+        assert cols.size and cols.min() > 32 and abs(rows.mean() - 31.5) < 4   # right, middle
+    assert rk.camera_for(scene, 64, 64, direction=(0, -1, 0)).up == (0.0, 0.0, -1.0)
+    assert rk.camera_for(scene, 64, 64, direction=(0, 1, 0), up=(1, 0, 0)).up == (1.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="parallel"):
+        rk.camera_for(scene, 64, 64, direction=(0, 0, 1), up=(0, 0, 2))
+
+
 def test_directional_light_direction_of_any_finite_length():
     for d in ((0.0, 0.0, -1e200), (0.0, 0.0, -1e-300), (0.0, 1e-300, -1e300)):
         np.testing.assert_array_equal(rk.DirectionalLight(d).direction, (0.0, 0.0, -1.0))
