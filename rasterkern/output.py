@@ -24,8 +24,15 @@ _ROWS_AT_A_TIME = 64
 
 def to_uint8(color: np.ndarray) -> np.ndarray:
     """(H, W, 3) linear float colour to 8-bit, clamped to [0, 1] and rounded (no gamma):
-    ``uint8(clip(c, 0, 1) * 255 + 0.5)`` in float32, worked out a few rows at a time."""
+    ``uint8(clip(c, 0, 1) * 255 + 0.5)`` in float32, worked out a few rows at a time. A uint8
+    array is returned as it is (already 8-bit); other integer arrays are refused (TypeError:
+    is 1 full intensity or 1/255?). NaN gives 0, as numpy casts it."""
     color = np.asarray(color)
+    if color.dtype == np.uint8:
+        return color
+    if not (np.issubdtype(color.dtype, np.floating) or color.dtype == np.bool_):
+        raise TypeError(f"to_uint8 takes linear float colour in [0, 1], got an array of dtype "
+                        f"{color.dtype}")
     if color.ndim == 0 or color.shape[0] <= _ROWS_AT_A_TIME:
         return _scaled(np.array(color, dtype=np.float32)).astype(np.uint8)
     out = np.empty(color.shape, dtype=np.uint8)
@@ -110,12 +117,12 @@ def encode_exr(color: np.ndarray) -> bytes:
 
 def check_output_path(path) -> Path:
     p = Path(path)
+    if p.is_dir():
+        raise ValueError(f"output {str(p)!r} is a folder")
     if p.suffix.lower() not in FORMATS:
         raise ValueError(f"output {str(p)!r}: unknown format {p.suffix!r} (use one of {', '.join(FORMATS)})")
     if p.parent != Path("") and not p.parent.is_dir():
         raise ValueError(f"output {str(p)!r}: folder {str(p.parent)!r} does not exist")
-    if p.is_dir():
-        raise ValueError(f"output {str(p)!r} is a folder")
     return p
 
 

@@ -79,8 +79,11 @@ class Frame:
     def __init__(self, color: np.ndarray, face_id: np.ndarray, info: dict | None = None,
                  depth: np.ndarray | None = None, *, resolve_depth=None, renderer=None,
                  serial: int = 0) -> None:
-        shape = getattr(color, "shape", None)
-        if shape is None or len(shape) != 3 or shape[2] != 3:
+        for name, a in (("color", color), ("face_id", face_id), ("depth", depth)):
+            if a is not None and not isinstance(a, np.ndarray):
+                raise TypeError(f"Frame: {name} must be a numpy array, got {type(a).__name__}")
+        shape = color.shape
+        if len(shape) != 3 or shape[2] != 3:
             raise ValueError(f"Frame: color must be an (H, W, 3) array, got shape {shape}")
         for name, a in (("face_id", face_id), ("depth", depth)):
             if a is not None and getattr(a, "shape", None) != shape[:2]:

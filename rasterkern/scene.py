@@ -313,9 +313,13 @@ def _warn_unused_colours(mesh) -> None:
     visual = getattr(mesh, "visual", None)
     kind = getattr(visual, "kind", None) if visual is not None else None
     if kind in ("vertex", "face"):
+        import sys
         import warnings
+        level, caller = 2, sys._getframe(1)   # shown at the first line outside rasterkern
+        while caller is not None and caller.f_globals.get("__name__", "").startswith("rasterkern"):
+            level, caller = level + 1, caller.f_back
         warnings.warn(f"rasterkern shades with the material's colour: this mesh's {kind} "
-                      "colours are not used", UserWarning, stacklevel=2)
+                      "colours are not used", UserWarning, stacklevel=level)
 
 
 def _unit_or_zero(vectors: np.ndarray) -> np.ndarray:

@@ -594,13 +594,33 @@ def test_vertex_and_face_colours_are_named_as_unused():
                        lambda m: setattr(m.visual, "face_colors", [255, 0, 0, 255])):
         box = trimesh.creation.box()
         set_colour(box)
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            rk.as_mesh(box)
-        assert any("colours are not used" in str(w.message) for w in caught)
+        for call in (lambda: rk.as_mesh(box),
+                     lambda: rk.render(box, rk.Camera(width=8, height=6), shading="flat")):
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                call()
+            ours = [w for w in caught if "colours are not used" in str(w.message)]
+            assert ours and ours[0].filename == __file__, "shown at the caller's line"
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         rk.as_mesh(trimesh.creation.box())   # (no colours of its own: no warning)
+
+
+
+def test_frames_and_outputs_refuse_what_they_cannot_take(tmp_path):
+    from rasterkern.output import to_uint8
+    with pytest.raises(TypeError, match="color must be a numpy array, got list"):
+        rk.Frame([[[0.0, 0.0, 0.0]]], np.full((1, 1), -1, np.int32))
+    with pytest.raises(TypeError, match="face_id must be a numpy array"):
+        rk.Frame(np.zeros((1, 1, 3), np.float32), [[-1]])
+    frame = rk.Frame(np.full((2, 2, 3), 0.5, np.float32), np.zeros((2, 2), np.int32))
+    with pytest.raises(ValueError, match="is a folder"):
+        frame.save(tmp_path)
+    eight = np.full((1, 2, 3), 128, np.uint8)
+    assert to_uint8(eight) is eight                       # already 8-bit: as it is
+    assert to_uint8(frame.color)[0, 0, 0] == 128          # 0.5 * 255 + 0.5
+    with pytest.raises(TypeError, match="float colour.*int64"):
+        to_uint8(np.ones((1, 1, 3), np.int64))
 
 
 def test_object_errors_name_the_object_as_frame_info_does():
