@@ -1732,10 +1732,15 @@ def _finish(spec: FrameSpec, result: dict, outdir: Path) -> dict:
 def read_rgb8(path) -> np.ndarray:
     """(H, W, 3) uint8 of an image file written by a batch (float formats are clamped)."""
     p = Path(path)
-    if p.suffix.lower() == ".npy":
+    suffix = p.suffix.lower()
+    if suffix == ".npy":
         return to_uint8(np.load(p))
+    if suffix == ".exr":
+        from .output import decode_exr
+        return to_uint8(decode_exr(p.read_bytes()))
     import imageio.v3 as iio
-    img = np.asarray(iio.imread(p))
+    # (a GIF is read as a stack of frames, and imageio's default reader for .exr is not one)
+    img = np.asarray(iio.imread(p, index=0) if suffix == ".gif" else iio.imread(p))
     if img.dtype != np.uint8:
         img = to_uint8(img.astype(np.float32))
     if img.ndim == 2:

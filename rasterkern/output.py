@@ -115,6 +115,38 @@ def encode_exr(color: np.ndarray) -> bytes:
     return header + offsets.tobytes() + lines.tobytes()
 
 
+def decode_exr(data: bytes) -> np.ndarray:
+    """(H, W, 3) float32 colour of an EXR file as :func:`encode_exr` writes it: scanline,
+    uncompressed, FLOAT channels R, G and B. Raises ValueError for any other EXR (read those
+    with an OpenEXR library)."""
+    if len(data) < 8 or struct.unpack_from("<i", data, 0)[0] != 20000630:
+        raise ValueError("not an OpenEXR file")
+    pos, attrs = 8, {}
+    while data[pos:pos + 1] != b"\0":
+        name_end = data.index(b"\0", pos)
+        kind_end = data.index(b"\0", name_end + 1)
+        size = struct.unpack_from("<i", data, kind_end + 1)[0]
+        start = kind_end + 5
+        attrs[data[pos:name_end].decode()] = data[start:start + size]
+        pos = start + size
+    pos += 1
+    chlist = attrs.get("channels", b"")
+    expected = b"".join(n + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in (b"B", b"G", b"R"))
+    if attrs.get("compression") != b"\0" or chlist != expected + b"\0" \
+            or attrs.get("lineOrder") != b"\0" or "dataWindow" not in attrs:
+        raise ValueError("an EXR file rasterkern did not write (compressed, or other channels "
+                         "than float R, G, B): read it with an OpenEXR library")
+    x0, y0, x1, y1 = struct.unpack("<iiii", attrs["dataWindow"])
+    width, height = x1 - x0 + 1, y1 - y0 + 1
+    block = 8 + 12 * width
+    first = pos + 8 * height
+    if width < 1 or height < 1 or len(data) < first + block * height:
+        raise ValueError("a truncated EXR file")
+    lines = np.frombuffer(data, np.uint8, count=block * height, offset=first).reshape(height, block)
+    planar = lines[:, 8:].copy().view("<f4").reshape(height, 3, width)   # B, G, R per line
+    return np.ascontiguousarray(planar[:, ::-1].transpose(0, 2, 1), dtype=np.float32)
+
+
 def check_output_path(path) -> Path:
     p = Path(path)
     if p.is_dir():

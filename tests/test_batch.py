@@ -666,6 +666,35 @@ name = "still"
         reader.close()
 
 
+
+@pytest.mark.parametrize("ext", ["exr", "gif", "npy"])
+def test_animations_and_sheets_read_frames_of_every_format(tmp_path, ext):
+    """Float and GIF frames are read back as the PNG frames are: imageio took an .exr for a
+    stack of frames ("claims there are 0 frames") and a .gif for a (1, H, W, 3) stack, and the
+    contact sheet of .exr frames came out blank."""
+    job = f"""
+size = [32, 24]
+output = "{{input}}_{{camera}}_{{frame:04d}}.{{ext}}"
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+[[cameras]]
+kind = "turntable"
+frames = 3
+"""
+    png = batch.run(write_job(tmp_path, job.replace("{ext}", "png")), tmp_path / "png",
+                    gif=True, contact_sheet=True, progress="quiet")
+    other = batch.run(write_job(tmp_path, job.replace("{ext}", ext)), tmp_path / ext,
+                      gif=True, contact_sheet=True, progress="quiet")
+    assert png.ok and other.ok
+    assert sorted(p.name for p in other.outputs) == sorted(p.name for p in png.outputs)
+    for a, b in zip(sorted(png.outputs), sorted(other.outputs)):
+        want = iio.imread(a, index=None).astype(int)
+        got = iio.imread(b, index=None).astype(int)
+        assert got.shape == want.shape
+        # the same frames, up to 8-bit rounding (exact for PNG's own) and the GIF palette
+        assert np.abs(got - want).mean() < (6.0 if ext == "gif" else 0.5)
+
+
 def test_contact_sheet_lays_out_a_sweep(tmp_path):
     path = write_job(tmp_path, """
 size = [32, 24]

@@ -76,3 +76,19 @@ def test_exr_keeps_float32_bit_for_bit(tmp_path, shape):
         rgb = np.array(f.channels()["RGB"].pixels)
     assert rgb.dtype == np.float32 and rgb.shape == color.shape
     np.testing.assert_array_equal(rgb.view(np.uint32), color.view(np.uint32))
+
+
+def test_our_exr_files_read_back_bit_for_bit_and_others_are_refused_by_name():
+    from rasterkern.output import decode_exr, encode_exr
+    rgb = np.random.default_rng(3).normal(size=(5, 7, 3)).astype(np.float32)
+    data = encode_exr(rgb)
+    np.testing.assert_array_equal(decode_exr(data), rgb)
+    zip_compressed = data.replace(b"compression\0compression\0\x01\0\0\0\0",
+                                  b"compression\0compression\0\x01\0\0\0\x03")
+    assert zip_compressed != data
+    with pytest.raises(ValueError, match="OpenEXR library"):
+        decode_exr(zip_compressed)
+    with pytest.raises(ValueError, match="truncated"):
+        decode_exr(data[:-10])
+    with pytest.raises(ValueError, match="not an OpenEXR file"):
+        decode_exr(b"\x89PNG....")
