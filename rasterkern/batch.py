@@ -606,7 +606,8 @@ def _camera_desc(ctx, t, key, index) -> dict:
 # -- overrides
 _OVERRIDE_KEYS = ("shading", "interpolation", "cull_backfaces", "wireframe", "size", "ambient", "background",
                   "material", "lights", "params", "objects")
-_MATERIAL_LEAVES = ("ka", "kd", "ks", "shininess", "color", "specular_color", "normalize")
+_MATERIAL_LEAVES = ("ka", "kd", "ks", "shininess", "color", "specular_color", "normalize", "shader",
+                    "shader_params")
 
 
 def _override_name(ctx, t, key, index) -> str:
@@ -665,6 +666,9 @@ def _override_value(ctx, path, v, key) -> None:
         if leaf == "normalize":
             if not isinstance(v, bool):
                 ctx.fail(key, f"must be true or false, got {v!r}")
+        elif leaf in ("shader", "shader_params"):   # as a scene file takes them
+            from .scenefile import _material
+            _material(ctx, {leaf: v}, key.rsplit(".", 1)[0])
         else:
             from .scene import Material
             ctx.call(lambda: Material(**{leaf: _real_or_list(ctx, v, key)}), key)
@@ -1029,7 +1033,10 @@ def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
         hit = targets is None or o.name in targets or o.name.split("/")[0] in targets
         material, shading = o.material, o.shading
         if hit and "material" in p:
-            material = replace(material, **p["material"])
+            changes = dict(p["material"])
+            if "shader_params" in changes:
+                changes["shader_params"] = tuple(float(x) for x in changes["shader_params"])
+            material = replace(material, **changes)
         if hit and "shading" in p:
             shading = p["shading"]
         objects.append(SceneObject(o.mesh, material, shading, o.transform, o.name))

@@ -291,6 +291,36 @@ elevation = 15.0
         np.testing.assert_array_equal(written, to_uint8(frame.color))
 
 
+def test_an_override_sets_a_built_in_shader_as_an_input_does(tmp_path):
+    camera = '[[cameras]]\nname = "c"\neye = [0.0, 0.4, 2.5]\ntarget = [0.0, 0.0, 0.0]\n'
+    by_input = write_job(tmp_path, f"""
+size = [48, 36]
+[[inputs]]
+name = "spot"
+mesh = "{SPOT.as_posix()}"
+material = {{ shader = "toon", shader_params = [3.0] }}
+{camera}""", "input.toml")
+    by_override = write_job(tmp_path, f"""
+size = [48, 36]
+[[inputs]]
+mesh = "{SPOT.as_posix()}"
+{camera}
+[[overrides]]
+name = "plain"
+[[overrides]]
+name = "toon"
+material = {{ shader = "toon", shader_params = [3.0] }}
+""", "override.toml")
+    assert batch.run(by_input, tmp_path / "a", progress="quiet").ok
+    assert batch.run(by_override, tmp_path / "b", progress="quiet").ok
+    want = iio.imread(tmp_path / "a" / "spot_c_base_0000.png")
+    np.testing.assert_array_equal(iio.imread(tmp_path / "b" / "spot_c_toon_0000.png"), want)
+    assert not np.array_equal(iio.imread(tmp_path / "b" / "spot_c_plain_0000.png"), want)
+    bad = write_job(tmp_path, by_override.read_text().replace('shader = "toon"', 'shader = "os:system"'))
+    with pytest.raises(SceneError, match="overrides\\[1\\].material.shader: must be a built-in shader"):
+        batch.load_job(bad)
+
+
 @pytest.mark.parametrize("camera", ['kind = "turntable"\nframes = 1',
                                     'kind = "turntable"\nframes = 1\ntype = "orthographic"',
                                     'name = "fixed"\nfov_y = 30.0'])
