@@ -51,7 +51,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from . import __version__
-from .camera import MAX_SIDE, Camera, OrthographicCamera
+from .camera import MAX_PIXELS, MAX_SIDE, Camera, OrthographicCamera
 from .output import FORMATS, encode_image, to_uint8
 from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for,
                     framing_distance, framing_view_height)
@@ -241,6 +241,11 @@ def _expand(job: Job, forced_size=None) -> Job:
                 for n in range(cam["frames"]):
                     fid = job.output.format(input=inp["name"], camera=cam["name"], override=oname, frame=n)
                     fid = Path(fid).as_posix()
+                    if _TEMP_RE.match(Path(fid).name):
+                        ctx.fail("output", f"pattern {job.output!r} names a frame {fid!r}, a name "
+                                           "of the form the batch gives its temporary files "
+                                           "(.NAME.NUMBER.tmp.EXT), which it removes at every "
+                                           "start: choose another pattern")
                     if fid in seen:
                         ctx.fail("output", f"pattern {job.output!r} names two frames {fid!r} "
                                            f"({seen[fid]} and {inp['name']}/{cam['name']}/{oname}/{n}); "
@@ -304,6 +309,8 @@ def _size_value(ctx, v, key) -> tuple:
         ctx.fail(key, f"must be [width, height] (2 integers), got {v!r}")
     if not all(1 <= x <= MAX_SIDE for x in v):
         ctx.fail(key, f"width and height must be in 1 … {MAX_SIDE}, got {v!r}")
+    if v[0] * v[1] > MAX_PIXELS:
+        ctx.fail(key, f"at most {MAX_PIXELS} pixels ({v[0]} x {v[1]} is {v[0] * v[1]})")
     return (int(v[0]), int(v[1]))
 
 
@@ -1507,8 +1514,9 @@ class _Stopper:
             raise KeyboardInterrupt
         if self.signum is None:
             self.signum = signum
-            self.reporter.note("stopping after the frames in progress (Ctrl-C again to abandon them)",
-                               always=True)
+            name = "SIGTERM" if signum == signal.SIGTERM else "Ctrl-C"
+            self.reporter.note(f"{name}: stopping after the frames in progress (Ctrl-C again to "
+                               "abandon them)", always=True)
 
     def __exit__(self, *exc):
         for sig, handler in self.previous.items():

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import gc
 import importlib
+import os
 import sys
 
 # name -> (module, one-line help)
@@ -65,6 +66,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("rasterkern: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of our output went away (| head): nothing is left to say; stop quietly, as
+        # other command-line tools do (stdout pointed at nothing so the exit's flush is silent)
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except (UserError, ValueError, TypeError, OSError) as exc:
         if getattr(args, "debug", False):
             raise

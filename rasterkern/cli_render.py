@@ -20,6 +20,10 @@ def parse_size(text: str) -> tuple:
     w, h = int(m.group(1)), int(m.group(2))
     if w < 1 or h < 1:
         raise argparse.ArgumentTypeError(f"size must be at least 1x1, got {text!r}")
+    from .camera import MAX_PIXELS, MAX_SIDE
+    if w > MAX_SIDE or h > MAX_SIDE or w * h > MAX_PIXELS:
+        raise argparse.ArgumentTypeError(f"size {text!r} is too large (at most {MAX_SIDE} a side "
+                                         f"and {MAX_PIXELS} pixels)")
     return w, h
 
 

@@ -384,6 +384,26 @@ def test_more_threads_than_numba_has_are_refused_as_render_refuses_them(tmp_path
         batch.run(batch.load_job(path), tmp_path / "out", threads=0, progress="quiet")
     assert not (tmp_path / "out").exists()
 
+def test_sizes_and_names_a_batch_cannot_use_are_refused_before_rendering(tmp_path):
+    """A size over the pixel limit (each frame failed at render time), an output pattern whose
+    names look like the batch's temporary files (removed at every start: the job never
+    resumed), a --size too large (blamed on the job file), and a dry run read by `head`."""
+    def job(size="[16, 12]", output=None):
+        return write_job(tmp_path, f"size = {size}\n" + (f"output = '{output}'\n" if output else "")
+                         + "[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'turntable'\n"
+                         "frames = 400\n")
+    with pytest.raises(SceneError, match=r"size: at most 268435456 pixels \(20000 x 20000"):
+        batch.load_job(job("[20000, 20000]"))
+    with pytest.raises(SceneError, match="temporary files"):
+        batch.load_job(job(output=".{input}.{frame}.tmp.png"))
+    r = cli(job(), "-o", tmp_path / "out", "--size", "40000x10")
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--size" in r.stderr
+    shell = subprocess.run(f"{sys.executable} -m rasterkern batch {job()} -o {tmp_path / 'out'} "
+                           f"--dry-run | head -n 2", shell=True, capture_output=True, text=True,
+                           env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert shell.stdout.count("\n") == 2 and shell.stderr == ""
+
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")
