@@ -417,7 +417,8 @@ def _inputs(ctx, t, key) -> list:
 def _glob_names(matches: list) -> list:
     """The names of a glob's files: each file's stem, or where stems repeat (dataset/chair/
     model.obj, dataset/table/model.obj) the stem after the folders that tell the files apart,
-    joined by '-' (chair-model, table-model)."""
+    joined by '-' (chair-model, table-model); files that differ by their suffix alone get it
+    too (suzanne-obj, suzanne-ply)."""
     stems = [m.stem for m in matches]
     if len(set(stems)) == len(stems):
         return stems
@@ -425,10 +426,10 @@ def _glob_names(matches: list) -> list:
     common = 0
     while all(len(p) > common for p in parents) and len({p[common] for p in parents}) == 1:
         common += 1
-    names = []
-    for m, p in zip(matches, parents):
-        names.append("-".join(p[common:] + (m.stem,)) if stems.count(m.stem) > 1 else m.stem)
-    return names
+    names = ["-".join(p[common:] + (m.stem,)) if stems.count(m.stem) > 1 else m.stem
+             for m, p in zip(matches, parents)]
+    return [f"{n}-{m.suffix.lstrip('.').lower()}" if names.count(n) > 1 else n
+            for n, m in zip(names, matches)]
 
 
 def _resolve(ctx, rel: str) -> Path:

@@ -360,6 +360,13 @@ mesh = "data/**/*.obj"
     job = batch.load_job(path)
     assert sorted(inp["name"] for inp in job.inputs) == \
         ["chair-model", "lamp", "table-model"]
+    # files of one folder and stem are told apart by their suffix (both were 'model')
+    (tmp_path / "data" / "chair" / "model.off").write_text("OFF\n3 1 0\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n")
+    path = write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "data/**/*.*"\n')
+    assert sorted(inp["name"] for inp in batch.load_job(path).inputs) == \
+        ["chair-model-obj", "chair-model-off", "lamp", "table-model"]
+    path = write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "data/chair/*"\n')
+    assert sorted(inp["name"] for inp in batch.load_job(path).inputs) == ["model-obj", "model-off"]
 
 
 def test_an_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
