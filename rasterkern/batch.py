@@ -748,7 +748,12 @@ def _merge(a: dict, b: dict) -> dict:
 
 
 def _fmt(v) -> str:
-    return f"{v:g}" if isinstance(v, float) else str(v)
+    """A number as a name part: %g where that is the number itself (8, 0.25, 1e+06), else the
+    shortest text that is (8.0000001; %g gave 8 for it, and two values one name)."""
+    if not isinstance(v, float):
+        return str(v)
+    short = f"{v:g}"
+    return short if float(short) == v else repr(v)
 
 
 def _auto_name(flat) -> str:

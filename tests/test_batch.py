@@ -411,6 +411,13 @@ def test_sizes_and_names_a_batch_cannot_use_are_refused_before_rendering(tmp_pat
     assert shell.stdout.count("\n") == 2 and shell.stderr == ""
 
 
+def test_sweep_values_that_print_alike_get_names_of_their_own(tmp_path):
+    path = write_job(tmp_path, "size = [16, 12]\n[[inputs]]\nprimitive = 'icosphere'\n"
+                               "[sweep]\nmaterial = { shininess = [8.0, 8.0000001, 0.25] }\n")
+    assert [s.override for s in batch.load_job(path).specs] == \
+        ["shininess8", "shininess8.0000001", "shininess0.25"]
+
+
 def test_frames_iterator_matches_run_and_reports_failures(tmp_path):
     obj_files(tmp_path / "meshes")
     (tmp_path / "meshes" / "zz_bad.obj").write_text("not a mesh\nf 7 8 9\n")
