@@ -84,7 +84,11 @@ def console_main() -> int:
     """The ``rasterkern`` console script: :func:`main`, then an exit that skips the final
     garbage collection over every object still alive (they are freed all the same): once Numba
     has loaded kernels that pass took ~0.15 s of a one-frame render."""
-    code = main()
+    try:
+        code = main()
+    except KeyboardInterrupt:   # Ctrl-C while the subcommands' modules load (main takes it later)
+        print("rasterkern: interrupted", file=sys.stderr)
+        return 130
     gc.freeze()
     return code
 
