@@ -31,11 +31,14 @@ GUARD = 64  # outside the guard band on some side
 
 
 def clip_scratch(copies: int) -> np.ndarray:
-    """Work space for clipping, one copy per thread: (copies, 5, MAX_POLY, 4) float64. In a
+    """Work space for clipping, one copy per thread: (copies, 8, MAX_POLY, 4) float64. In a
     copy w, w[0] and w[2] are :func:`clip_triangle`'s ``poly`` and ``tmp_poly``, w[1] and w[3]
     its ``bary`` and ``tmp_bary`` (three columns used), and w[4] holds per polygon vertex its
-    screen x and y and (as 0/1) its ``edge`` and ``tmp_edge`` flags."""
-    return np.empty((copies, 5, MAX_POLY, 4), np.float64)
+    screen x and y and (as 0/1) its ``edge`` and ``tmp_edge`` flags; w[5] and w[6] keep a
+    face cut by the near plane alone while its fan's triangles are cut by the guard band, and
+    w[7, 0] is a guard band that cuts nothing (affine interpolation, see
+    :func:`rasterkern.triangle_setup.near_polygon`)."""
+    return np.empty((copies, 8, MAX_POLY, 4), np.float64)
 
 
 @njit(cache=True, error_model="numpy")

@@ -430,7 +430,8 @@ class Renderer:
             threads_for("count", nf)
             # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
             ts.count_triangles(faces, clip, screen, codes, self.width, self.height, guard,
-                               obj_cull, mode != ts.WIREFRAME, counts, inside)
+                               obj_cull, mode != ts.WIREFRAME, counts, inside,
+                               ts.affine_fans(mode, cam.orthographic, perspective_interp))
             block_start = ws.get("block_start", (ts.face_blocks(nf),), np.int64)
             n_tri = ts.block_offsets(counts, block_start)
             choice_info = None

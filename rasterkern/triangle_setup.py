@@ -286,7 +286,7 @@ def face_blocks(n_faces: int) -> int:
 
 
 def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop_uncovering,
-                    counts, inside: bool = False) -> None:
+                    counts, inside: bool = False, affine_fans: bool = False) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
@@ -299,16 +299,26 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
         inside: every vertex's code is 0 (the union :func:`rasterkern.vertex.transform_vertices`
             returns): no face is outside the view volume or needs clipping, and the codes
             are not read.
+        affine_fans: affine interpolation of attributes with a perspective camera (see
+            :func:`affine_fans`): a face the near plane cuts is cut in two steps.
     Output:
         counts: (F,) int32.
     """
     run_claiming(_count_part, faces, clip, screen, codes, width, height, guard, cull,
-                 drop_uncovering, bool(inside), clip_scratch(numba.get_num_threads()), counts)
+                 drop_uncovering, bool(inside), bool(affine_fans),
+                 clip_scratch(numba.get_num_threads()), counts)
+
+
+def affine_fans(mode: int, ortho: bool, perspective_interp: bool) -> bool:
+    """Whether faces the near plane cuts are cut in two steps (:func:`near_polygon`): for
+    affine interpolation with a perspective camera of every mode but the wireframe, which
+    interpolates nothing (orthographic: w = 1, clip-space weights are the screen's)."""
+    return (not perspective_interp) and (not ortho) and mode != WIREFRAME
 
 
 @njit(**KERNEL_OPTIONS)
 def _count_part(part, parts, next_block, faces, clip, screen, codes, width, height, guard, cull,
-                drop_uncovering, inside, clip_work, counts):
+                drop_uncovering, inside, affine, clip_work, counts):
     """:func:`count_triangles` for part ``part`` of ``parts``: the blocks of COUNT_BLOCK faces
     it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
@@ -317,12 +327,12 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
         if lo >= hi:
             break
         _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                     drop_uncovering, inside, clip_work[part], counts)
+                     drop_uncovering, inside, affine, clip_work[part], counts)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                 drop_uncovering, inside, clip_copy, counts):
+                 drop_uncovering, inside, affine, clip_copy, counts):
     """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`)."""
     nf = np.uint64(faces.shape[0])
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
@@ -343,7 +353,7 @@ def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
                 continue
             if ((oa | ob | oc) & NEEDS_CLIPPING) != 0:
                 counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard,
-                                           cull, clip_copy)
+                                           cull, affine, clip_copy)
                 continue
         x0 = screen[a, 0]
         y0 = screen[a, 1]
@@ -391,10 +401,79 @@ def block_offsets(counts, block_start):
     return run
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _crosses_near(ca, cb, cc):
+    return ca[2] < -ca[3] or cb[2] < -cb[3] or cc[2] < -cc[3]
+
+
 @njit(cache=True, error_model="numpy")
-def _clipped_count(ca, cb, cc, width, height, guard, cull, work):
+def near_polygon(ca, cb, cc, width, height, work):
+    """Affine interpolation of a face the near plane cuts: the face cut by the near plane
+    alone, kept in work[5] (clip-space vertices) and work[6] (their clip-space weights w.r.t.
+    the face's corners). Screen-linear interpolation is over this polygon's fan (P0, Pk,
+    Pk+1), as a GPU interpolates a face it clips at the near plane; the guard band, which no
+    GPU has, must not change it, so each fan triangle is cut by the guard band on its own
+    (:func:`affine_piece`). Returns (vertex count, the polygon's signed doubled screen area)."""
+    no_guard = work[7, 0]
+    no_guard[0] = np.inf   # inf * w - x > 0 for every w > 0: nothing is cut but by the near plane
+    no_guard[1] = np.inf
+    n = clip_triangle(ca, cb, cc, no_guard, work[0], work[1], work[4, :, 2], work[2], work[3],
+                      work[4, :, 3])
+    area2 = 0.0
+    for i in range(n):
+        for j in range(4):
+            work[5, i, j] = work[0, i, j]
+            work[6, i, j] = work[1, i, j]
+    if n >= 3:
+        x0, y0 = _to_screen(work[5, 0], width, height)
+        for i in range(1, n - 1):
+            x1, y1 = _to_screen(work[5, i], width, height)
+            x2, y2 = _to_screen(work[5, i + 1], width, height)
+            area2 += (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    return n, area2
+
+
+@njit(cache=True, error_model="numpy")
+def affine_piece(k, guard, width, height, work):
+    """Fan triangle (P0, Pk, Pk+1) of :func:`near_polygon`'s polygon cut by the guard band,
+    into work[0] (clip-space vertices) and work[1] (weights w.r.t. the face's corners): each
+    new corner takes its screen-space weights over the fan triangle, composed with the fan
+    triangle's corners' weights. Returns the vertex count (0, or 3..MAX_POLY)."""
+    poly = work[0]
+    bary = work[1]
+    n = clip_triangle(work[5, 0], work[5, k], work[5, k + 1], guard, poly, bary, work[4, :, 2],
+                      work[2], work[3], work[4, :, 3])
+    if n < 3:
+        return 0
+    xa, ya = _to_screen(work[5, 0], width, height)
+    xb, yb = _to_screen(work[5, k], width, height)
+    xc, yc = _to_screen(work[5, k + 1], width, height)
+    d = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
+    for i in range(n):
+        wa, wb, wc = bary[i, 0], bary[i, 1], bary[i, 2]
+        if d != 0.0:
+            sx, sy = _to_screen(poly[i], width, height)
+            wb = ((sx - xa) * (yc - ya) - (xc - xa) * (sy - ya)) / d
+            wc = ((xb - xa) * (sy - ya) - (sx - xa) * (yb - ya)) / d
+            wa = 1.0 - wb - wc
+        for j in range(3):
+            bary[i, j] = wa * work[6, 0, j] + wb * work[6, k, j] + wc * work[6, k + 1, j]
+    return n
+
+
+@njit(cache=True, error_model="numpy")
+def _clipped_count(ca, cb, cc, width, height, guard, cull, affine_fans, work):
     """The triangles of the clipped fan of (ca, cb, cc) that are drawn; work: one copy of
-    :func:`rasterkern.clip.clip_scratch`."""
+    :func:`rasterkern.clip.clip_scratch`. ``affine_fans``: a face the near plane cuts is cut
+    in two steps (:func:`near_polygon`)."""
+    if affine_fans and _crosses_near(ca, cb, cc):
+        n_near, area2 = near_polygon(ca, cb, cc, width, height, work)
+        if n_near < 3 or _facing(area2, cull) == 0:
+            return 0
+        total = 0
+        for k in range(1, n_near - 1):
+            total += max(affine_piece(k, guard, width, height, work) - 2, 0)
+        return total
     poly = work[0]
     n = clip_triangle(ca, cb, cc, guard, poly, work[1], work[4, :, 2], work[2], work[3],
                       work[4, :, 3])
@@ -655,10 +734,37 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
     poly = work[0]
     bary = work[1]
     edge = work[4, :, 2]
-    n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, work[2], work[3],
-                      work[4, :, 3])
     sx = work[4, :, 0]
     sy = work[4, :, 1]
+    if (not perspective_interp and not ortho and mode != WIREFRAME  # (= affine_fans)
+            and _crosses_near(clip[a], clip[b], clip[c])):
+        # affine interpolation over the near-cut polygon's fan, each fan triangle cut by the
+        # guard band on its own (near_polygon); its edges are drawn by no wireframe
+        n_near, area2 = near_polygon(clip[a], clip[b], clip[c], width, height, work)
+        facing = _facing(area2, cull)
+        if n_near < 3 or facing == 0:
+            return
+        fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
+                                 lights, material, view)
+        t = base
+        for piece in range(1, n_near - 1):
+            n = affine_piece(piece, guard, width, height, work)
+            for i in range(n):
+                sx[i], sy[i] = _to_screen(poly[i], width, height)
+            for k in range(n - 2):
+                i1 = k + 1
+                i2 = k + 2
+                _write_triangle(mode, t, f, a, b, c,
+                                (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
+                                (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),
+                                (sx[i2], sy[i2], poly[i2, 2], poly[i2, 3], bary[i2, 0], bary[i2, 1], bary[i2, 2]),
+                                0, facing, fnx, fny, fnz, fr, fg, fb, (width, height), ortho,
+                                perspective_interp, world, normals, intensity_front, intensity_back,
+                                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+                t += 1
+        return
+    n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, work[2], work[3],
+                      work[4, :, 3])
     for i in range(n):
         sx[i], sy[i] = _to_screen(poly[i], width, height)
     if not perspective_interp and clip[a, 3] > 0.0 and clip[b, 3] > 0.0 and clip[c, 3] > 0.0 \

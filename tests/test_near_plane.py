@@ -93,9 +93,12 @@ def test_sphere_sliced_by_near_plane(mode):
     assert off.mask.sum() > on.mask.sum() + 200
 
 
-def test_random_triangles_around_the_eye():
+@pytest.mark.parametrize("interpolation", INTERPOLATIONS)
+def test_random_triangles_around_the_eye(interpolation):
     """Triangles scattered all around the camera (in front, behind, straddling the eye plane):
-    the reference clips them in clip space; rasterkern must agree pixel for pixel."""
+    the reference clips them in clip space; rasterkern must agree pixel for pixel. Affine
+    interpolation is screen-linear over the fan of each face cut by the near plane, whose
+    guard-band cuts must not change it (they took clip-space weights: 1e-4..3e-3 off)."""
     rng = np.random.default_rng(21)
     cam = rk.Camera(eye=(0.0, 0.0, 0.0), target=(0.0, 0.0, -1.0), fov_y=75.0, width=80, height=64,
                     near=0.2, far=20.0)
@@ -107,11 +110,32 @@ def test_random_triangles_around_the_eye():
         mesh = rk.Mesh(v, np.arange(3 * n).reshape(-1, 3), normals=nrm)
         for mode in MODES:
             obj = rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)
-            frame = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False)
+            frame = render_rk([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False,
+                              interpolation=interpolation)
             assert frame.depth[frame.mask].min() >= cam.near * (1.0 - NEAR_RTOL)
             check_against_reference([obj], cam, lights(), DEFAULT_AMBIENT, cull_backfaces=False,
+                                    interpolation=interpolation,
                                     min_pixels=100, what=f"around the eye {k}",
                                     depth_rtol=AROUND_EYE_DEPTH_RTOL, color_tol=AROUND_EYE_COLOR_TOL)
+
+
+
+@pytest.mark.parametrize("mode", ["gouraud", "phong"])
+def test_affine_interpolation_of_a_floor_cut_by_the_near_plane_and_the_guard_band(mode):
+    """One floor triangle 2000 wide under the camera, its far corner 1000 ahead, its near
+    ones 1000 behind: cut by the near plane, then by the guard band 8192 px out. Affine
+    interpolation over the near-cut polygon's fan, as the reference draws it; the guard-band
+    corners took clip-space weights, off by up to 0.13 (Gouraud) and 0.34 (Phong)."""
+    cam = rk.Camera(eye=(0, 0, 0), target=(0, -0.3, -1), up=(0, 1, 0), fov_y=60, width=32,
+                    height=24, near=0.1, far=200)
+    mesh = rk.Mesh([(-1000, -1, 1000), (1000, -1, 1000), (0, -1, -1000)], [(0, 1, 2)],
+                   normals=[(1, 1, 0), (-1, 1, 0), (0, 1, 0)])
+    light = [rk.PointLight((0.0, 0.0, 0.0), 1.0)]
+    obj = rk.SceneObject(mesh, rk.Material(ka=0.1, kd=0.5, ks=0.4, shininess=4.0), mode)
+    frame = render_rk([obj], cam, light, DEFAULT_AMBIENT, interpolation="affine")
+    assert frame.mask.sum() > 400
+    check_against_reference([obj], cam, light, DEFAULT_AMBIENT, interpolation="affine",
+                            min_pixels=400, what="floor past the guard band")
 
 
 def test_planes_of_a_triangle_cut_by_the_near_plane_start_inside_the_image():
