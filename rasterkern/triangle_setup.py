@@ -461,6 +461,49 @@ def affine_piece(k, guard, width, height, work):
     return n
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _shape(tri_xy, t):
+    """(doubled area, longest edge squared) of screen triangle t."""
+    x0, y0, x1, y1, x2, y2 = (tri_xy[t, 0], tri_xy[t, 1], tri_xy[t, 2], tri_xy[t, 3],
+                              tri_xy[t, 4], tri_xy[t, 5])
+    area2 = abs((x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0))
+    lmax = max((x1 - x0) ** 2 + (y1 - y0) ** 2,
+               max((x2 - x0) ** 2 + (y2 - y0) ** 2, (x2 - x1) ** 2 + (y2 - y1) ** 2))
+    return area2, lmax
+
+
+@njit(cache=True, error_model="numpy")
+def planes_from_widest(t_lo, t_hi, width, height, tri_xy, tri_flags, tri_planes):
+    """The pieces t_lo .. t_hi − 1 of one clipped face, whose every plane is one function of
+    the screen position (perspective-correct: attribute·q and q are linear over the face's
+    projection; affine: screen-linear over one triangle): a piece that is a sliver (see
+    _SLIVER_ASPECT), whose own planes only follow its longest edge, takes the planes of the
+    widest piece instead, moved to its own origin (in float64). A face cut by the near plane
+    can leave a sliver in its fan though it is none itself (one 1000 long, 0.23 px thick
+    was 0.05 off in colour and 9e-5 in depth)."""
+    best = -1
+    best_area = 0.0
+    for t in range(t_lo, t_hi):
+        area2, lmax = _shape(tri_xy, t)
+        if tri_flags[t] != 0 and not lmax > _SLIVER_ASPECT * area2 and area2 > best_area:
+            best = t
+            best_area = area2
+    if best < 0:
+        return
+    bx, by = plane_origin(tri_xy[best, 0], tri_xy[best, 1], width, height)
+    for t in range(t_lo, t_hi):
+        area2, lmax = _shape(tri_xy, t)
+        if t == best or tri_flags[t] == 0 or not lmax > _SLIVER_ASPECT * area2:
+            continue
+        ox, oy = plane_origin(tri_xy[t, 0], tri_xy[t, 1], width, height)
+        for s in range(tri_planes.shape[1]):
+            gx = np.float64(tri_planes[best, s, 1])
+            gy = np.float64(tri_planes[best, s, 2])
+            tri_planes[t, s, 0] = tri_planes[best, s, 0] + gx * (ox - bx) + gy * (oy - by)
+            tri_planes[t, s, 1] = gx
+            tri_planes[t, s, 2] = gy
+
+
 @njit(cache=True, error_model="numpy")
 def _clipped_count(ca, cb, cc, width, height, guard, cull, affine_fans, work):
     """The triangles of the clipped fan of (ca, cb, cc) that are drawn; work: one copy of
@@ -762,6 +805,7 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
                                 perspective_interp, world, normals, intensity_front, intensity_back,
                                 tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
                 t += 1
+            planes_from_widest(t - max(n - 2, 0), t, width, height, tri_xy, tri_flags, tri_planes)
         return
     n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, work[2], work[3],
                       work[4, :, 3])
@@ -805,6 +849,8 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
                         edges, facing, fnx, fny, fnz, fr, fg, fb, (width, height), ortho,
                         perspective_interp, world, normals, intensity_front, intensity_back,
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+    if mode != WIREFRAME and n > 3:  # (a wireframe's slot 1 is each piece's own nearest key)
+        planes_from_widest(base, base + n - 2, width, height, tri_xy, tri_flags, tri_planes)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

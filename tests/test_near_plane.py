@@ -138,6 +138,28 @@ def test_affine_interpolation_of_a_floor_cut_by_the_near_plane_and_the_guard_ban
                             min_pixels=400, what="floor past the guard band")
 
 
+
+@pytest.mark.parametrize("mode", MODES)
+def test_a_sliver_the_near_plane_cuts_off_a_long_face_takes_the_face_s_planes(mode):
+    """A face 1000 long and 0.23 px thick on screen, not a sliver itself (L²/2A ~ 7e4), cut by
+    the near plane into a fan one of whose pieces is: set up along its longest edge only, it
+    was 0.05 off in colour (Gouraud) and 9e-5 in depth (every mode). Each piece of a clipped
+    face takes the planes of the face's widest piece."""
+    cam = rk.OrthographicCamera(eye=(0.27325202042558927, 0.5465040408511785, 2.7325202042558927),
+                                target=(0, 0, 0), up=(0, 1, 0), width=48, height=36, near=0.3,
+                                far=5.8, view_height=2.3)
+    mesh = rk.Mesh([(-500, 0, -1), (500, 0.01, -1), (0, 0.02, -1)], [(0, 1, 2)])
+    _assert_crosses_near_once(mesh, cam)
+    obj = rk.SceneObject(mesh, DEFAULT_MATERIAL, mode)
+    check_against_reference([obj], cam, lights(), DEFAULT_AMBIENT, min_pixels=8,
+                            what="long face cut by the near plane")
+
+
+def _assert_crosses_near_once(mesh, cam):
+    depth = -to_view(cam, mesh.vertices)[:, 2]
+    assert depth.min() < cam.near < depth.max(), "the face must cross the near plane"
+
+
 def test_planes_of_a_triangle_cut_by_the_near_plane_start_inside_the_image():
     """A triangle with a corner behind the eye is cut at the near plane, where its depth key
     1/w is 1/near, and the cut's corner can project hundreds of pixels outside the image. A
