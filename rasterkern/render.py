@@ -86,9 +86,9 @@ class Frame:
         if len(shape) != 3 or shape[2] != 3:
             raise ValueError(f"Frame: color must be an (H, W, 3) array, got shape {shape}")
         for name, a in (("face_id", face_id), ("depth", depth)):
-            if a is not None and getattr(a, "shape", None) != shape[:2]:
+            if a is not None and a.shape != shape[:2]:
                 raise ValueError(f"Frame: {name} must be an (H, W) = {shape[:2]} array, got "
-                                 f"shape {getattr(a, 'shape', None)}")
+                                 f"shape {a.shape}")
         self._color = color
         self._face_id = face_id
         self.info = {} if info is None else info

@@ -308,8 +308,8 @@ def _as_array(value, dtype, name: str) -> np.ndarray:
 
 
 def _warn_unused_colours(mesh) -> None:
-    """Warn that a trimesh mesh's vertex or face colours are not used (once a process, as
-    Python shows a warning once for each place that raises it)."""
+    """Warn that a trimesh mesh's vertex or face colours are not used (as Python shows
+    warnings: once for each line of the caller's code that leads here)."""
     visual = getattr(mesh, "visual", None)
     kind = getattr(visual, "kind", None) if visual is not None else None
     if kind in ("vertex", "face"):

@@ -49,6 +49,7 @@ import math
 import numba
 import numpy as np
 from numba import njit
+from numba.extending import register_jitable
 
 from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
                    outcode)
@@ -309,10 +310,12 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
                  clip_scratch(numba.get_num_threads()), counts)
 
 
+@register_jitable
 def affine_fans(mode: int, ortho: bool, perspective_interp: bool) -> bool:
     """Whether faces the near plane cuts are cut in two steps (:func:`near_polygon`): for
     affine interpolation with a perspective camera of every mode but the wireframe, which
-    interpolates nothing (orthographic: w = 1, clip-space weights are the screen's)."""
+    interpolates nothing (orthographic: w = 1, clip-space weights are the screen's). Plain
+    Python where render calls it, compiled into setup."""
     return (not perspective_interp) and (not ortho) and mode != WIREFRAME
 
 
@@ -402,6 +405,28 @@ def block_offsets(counts, block_start):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _polygon_area2(poly, n, width, height):
+    """The signed doubled screen area of the fan of the n clip-space vertices ``poly``: a
+    clipped polygon is planar and convex, so its facing is that of its fan as a whole."""
+    area2 = 0.0
+    x0, y0 = _to_screen(poly[0], width, height)
+    for i in range(1, n - 1):
+        x1, y1 = _to_screen(poly[i], width, height)
+        x2, y2 = _to_screen(poly[i + 1], width, height)
+        area2 += (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
+    return area2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _screen_weights(sx, sy, xa, ya, xb, yb, xc, yc, d):
+    """The screen-space weights (wa, wb, wc) of the point (sx, sy) over the screen triangle
+    (xa, ya), (xb, yb), (xc, yc) of signed doubled area d (not 0)."""
+    wb = ((sx - xa) * (yc - ya) - (xc - xa) * (sy - ya)) / d
+    wc = ((xb - xa) * (sy - ya) - (sx - xa) * (yb - ya)) / d
+    return 1.0 - wb - wc, wb, wc
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _crosses_near(ca, cb, cc):
     return ca[2] < -ca[3] or cb[2] < -cb[3] or cc[2] < -cc[3]
 
@@ -419,18 +444,11 @@ def near_polygon(ca, cb, cc, width, height, work):
     no_guard[1] = np.inf
     n = clip_triangle(ca, cb, cc, no_guard, work[0], work[1], work[4, :, 2], work[2], work[3],
                       work[4, :, 3])
-    area2 = 0.0
     for i in range(n):
         for j in range(4):
             work[5, i, j] = work[0, i, j]
             work[6, i, j] = work[1, i, j]
-    if n >= 3:
-        x0, y0 = _to_screen(work[5, 0], width, height)
-        for i in range(1, n - 1):
-            x1, y1 = _to_screen(work[5, i], width, height)
-            x2, y2 = _to_screen(work[5, i + 1], width, height)
-            area2 += (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    return n, area2
+    return n, _polygon_area2(work[5], n, width, height)
 
 
 @njit(cache=True, error_model="numpy")
@@ -453,9 +471,7 @@ def affine_piece(k, guard, width, height, work):
         wa, wb, wc = bary[i, 0], bary[i, 1], bary[i, 2]
         if d != 0.0:
             sx, sy = _to_screen(poly[i], width, height)
-            wb = ((sx - xa) * (yc - ya) - (xc - xa) * (sy - ya)) / d
-            wc = ((xb - xa) * (sy - ya) - (sx - xa) * (yb - ya)) / d
-            wa = 1.0 - wb - wc
+            wa, wb, wc = _screen_weights(sx, sy, xa, ya, xb, yb, xc, yc, d)
         for j in range(3):
             bary[i, j] = wa * work[6, 0, j] + wb * work[6, k, j] + wc * work[6, k + 1, j]
     return n
@@ -520,16 +536,7 @@ def _clipped_count(ca, cb, cc, width, height, guard, cull, affine_fans, work):
     poly = work[0]
     n = clip_triangle(ca, cb, cc, guard, poly, work[1], work[4, :, 2], work[2], work[3],
                       work[4, :, 3])
-    if n < 3:
-        return 0
-    # the clipped polygon is planar and convex: its facing is that of its vertex fan as a whole
-    area2 = 0.0
-    x0, y0 = _to_screen(poly[0], width, height)
-    for i in range(1, n - 1):
-        x1, y1 = _to_screen(poly[i], width, height)
-        x2, y2 = _to_screen(poly[i + 1], width, height)
-        area2 += (x1 - x0) * (y2 - y0) - (x2 - x0) * (y1 - y0)
-    if _facing(area2, cull) == 0:
+    if n < 3 or _facing(_polygon_area2(poly, n, width, height), cull) == 0:
         return 0
     return n - 2
 
@@ -779,8 +786,7 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
     edge = work[4, :, 2]
     sx = work[4, :, 0]
     sy = work[4, :, 1]
-    if (not perspective_interp and not ortho and mode != WIREFRAME  # (= affine_fans)
-            and _crosses_near(clip[a], clip[b], clip[c])):
+    if affine_fans(mode, ortho, perspective_interp) and _crosses_near(clip[a], clip[b], clip[c]):
         # affine interpolation over the near-cut polygon's fan, each fan triangle cut by the
         # guard band on its own (near_polygon); its edges are drawn by no wireframe
         n_near, area2 = near_polygon(clip[a], clip[b], clip[c], width, height, work)
@@ -794,18 +800,11 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
             n = affine_piece(piece, guard, width, height, work)
             for i in range(n):
                 sx[i], sy[i] = _to_screen(poly[i], width, height)
-            for k in range(n - 2):
-                i1 = k + 1
-                i2 = k + 2
-                _write_triangle(mode, t, f, a, b, c,
-                                (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
-                                (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),
-                                (sx[i2], sy[i2], poly[i2, 2], poly[i2, 3], bary[i2, 0], bary[i2, 1], bary[i2, 2]),
-                                0, facing, fnx, fny, fnz, fr, fg, fb, (width, height), ortho,
-                                perspective_interp, world, normals, intensity_front, intensity_back,
-                                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
-                t += 1
-            planes_from_widest(t - max(n - 2, 0), t, width, height, tri_xy, tri_flags, tri_planes)
+            _write_fan(mode, t, n, False, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
+                       height, ortho, perspective_interp, world, normals, intensity_front,
+                       intensity_back, work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                       tri_planes)
+            t += max(n - 2, 0)
         return
     n = clip_triangle(clip[a], clip[b], clip[c], guard, poly, bary, edge, work[2], work[3],
                       work[4, :, 3])
@@ -821,28 +820,43 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
         d = (xb - xa) * (yc - ya) - (xc - xa) * (yb - ya)
         if d != 0.0:
             for i in range(n):
-                wb = ((sx[i] - xa) * (yc - ya) - (xc - xa) * (sy[i] - ya)) / d
-                wc = ((xb - xa) * (sy[i] - ya) - (sx[i] - xa) * (yb - ya)) / d
-                bary[i, 0] = 1.0 - wb - wc
-                bary[i, 1] = wb
-                bary[i, 2] = wc
-    area2 = 0.0
-    for i in range(1, n - 1):
-        area2 += (sx[i] - sx[0]) * (sy[i + 1] - sy[0]) - (sx[i + 1] - sx[0]) * (sy[i] - sy[0])
-    facing = _facing(area2, cull)
+                bary[i, 0], bary[i, 1], bary[i, 2] = _screen_weights(sx[i], sy[i], xa, ya, xb,
+                                                                     yb, xc, yc, d)
+    facing = _facing(_polygon_area2(poly, n, width, height), cull)
     fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
                              lights, material, view)
+    _write_fan(mode, base, n, True, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width, height,
+               ortho, perspective_interp, world, normals, intensity_front, intensity_back, work,
+               tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
+
+
+@njit(cache=True, error_model="numpy")
+def _write_fan(mode, t, n, with_edges, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
+               height, ortho, perspective_interp, world, normals, intensity_front,
+               intensity_back, work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+               tri_planes):
+    """Write the n − 2 triangles of the fan (0, k, k+1) of the clipped polygon in ``work``
+    (clip-space vertices work[0], weights work[1], screen positions and edge flags work[4])
+    into the slots from ``t`` on; ``with_edges``: flag the polygon's edges that are the face's
+    (else none: an affine fan piece's, which no wireframe draws). Then a sliver among them
+    takes the planes of the widest (:func:`planes_from_widest`)."""
+    poly = work[0]
+    bary = work[1]
+    sx = work[4, :, 0]
+    sy = work[4, :, 1]
+    edge = work[4, :, 2]
     for k in range(n - 2):
         i1 = k + 1
         i2 = k + 2
         edges = 0
-        if k == 0 and edge[0]:
-            edges |= EDGE01
-        if edge[i1]:
-            edges |= EDGE12
-        if k == n - 3 and edge[n - 1]:
-            edges |= EDGE20
-        _write_triangle(mode, base + k, f, a, b, c,
+        if with_edges:
+            if k == 0 and edge[0]:
+                edges |= EDGE01
+            if edge[i1]:
+                edges |= EDGE12
+            if k == n - 3 and edge[n - 1]:
+                edges |= EDGE20
+        _write_triangle(mode, t + k, f, a, b, c,
                         (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
                         (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),
                         (sx[i2], sy[i2], poly[i2, 2], poly[i2, 3], bary[i2, 0], bary[i2, 1], bary[i2, 2]),
@@ -850,7 +864,7 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
                         perspective_interp, world, normals, intensity_front, intensity_back,
                         tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
     if mode != WIREFRAME and n > 3:  # (a wireframe's slot 1 is each piece's own nearest key)
-        planes_from_widest(base, base + n - 2, width, height, tri_xy, tri_flags, tri_planes)
+        planes_from_widest(t, t + n - 2, width, height, tri_xy, tri_flags, tri_planes)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
