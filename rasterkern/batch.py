@@ -57,7 +57,7 @@ from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_light
                     framing_distance, framing_view_height)
 from .scenefile import (SceneError, _camera, _Context, _light, _material, _object, _transform, load_scene,
                         tomllib)
-from .validate import rgb
+from .validate import positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
 LOCK_FILE = ".rasterkern-batch.lock"
@@ -1599,12 +1599,14 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
     if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
         raise BatchError(f"workers must be >= 1, got {workers}")
     if threads is not None:
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-            raise BatchError(f"threads must be >= 1, got {threads!r}")
-        import numba
-        if dask is None and threads > numba.config.NUMBA_NUM_THREADS:
-            raise BatchError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
-                             f"(NUMBA_NUM_THREADS), got {threads}")
+        # (as render takes them; a dask worker's machine may have more cores than this one)
+        try:
+            if dask is None:
+                thread_count(threads)
+            else:
+                positive_int(threads, "threads")
+        except (TypeError, ValueError) as exc:
+            raise BatchError(str(exc)) from None
     if mp4:
         _require("imageio_ffmpeg", "--mp4 needs imageio-ffmpeg: pip install 'rasterkern[video]'")
     if dask is not None:

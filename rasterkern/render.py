@@ -24,7 +24,7 @@ from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimes
                     check_interpolation, check_shader_mode, check_shading, default_lights_for,
                     iter_lights)
 from .auto import DEFAULT_TAU
-from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, rgb
+from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, rgb, thread_count
 
 # Rows per band owned by one thread. 32, not 8: a bunny triangle at 1080p spans ~3 rows, and
 # in bands of 8 it was binned to 1.52 bands on average (1.13 in bands of 32), each bin entry
@@ -286,10 +286,7 @@ class Renderer:
             raise ValueError(f"camera size {cam.width}x{cam.height} differs from the renderer's "
                              f"{self.width}x{self.height}")
         if threads is not None:
-            threads = positive_int(threads, "threads")
-            if threads > numba.config.NUMBA_NUM_THREADS:
-                raise ValueError(f"threads must be at most {numba.config.NUMBA_NUM_THREADS} "
-                                 f"(NUMBA_NUM_THREADS), got {threads}")
+            threads = thread_count(threads)
         if lights is not None:
             scene_lights = iter_lights(lights)
         else:

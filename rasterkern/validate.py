@@ -60,6 +60,16 @@ def positive_int(value, name: str) -> int:
     return v
 
 
+def thread_count(value, name: str = "threads") -> int:
+    """A number of kernel threads: an integer in 1 .. NUMBA_NUM_THREADS (no more can run)."""
+    v = positive_int(value, name)
+    import numba
+    if v > numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(f"{name} must be at most {numba.config.NUMBA_NUM_THREADS} "
+                         f"(NUMBA_NUM_THREADS), got {v}")
+    return v
+
+
 def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
     """``value`` as a float64 array of shape (size,); raises unless it is finite."""
     try:
