@@ -1046,10 +1046,7 @@ def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
         hit = targets is None or o.name in targets or o.name.split("/")[0] in targets
         material, shading = o.material, o.shading
         if hit and "material" in p:
-            changes = dict(p["material"])
-            if "shader_params" in changes:
-                changes["shader_params"] = tuple(float(x) for x in changes["shader_params"])
-            material = replace(material, **changes)
+            material = replace(material, **p["material"])  # (Material makes shader_params a tuple)
         if hit and "shading" in p:
             shading = p["shading"]
         objects.append(SceneObject(o.mesh, material, shading, o.transform, o.name))
