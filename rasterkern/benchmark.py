@@ -264,13 +264,10 @@ def _load_mesh_file(path: Path):
             read_simple_obj(path)  # (refuses the index 0, which trimesh reads as the last vertex)
         except ValueError as exc:
             raise ValueError(f"{path}: {exc}") from None
+    from .scenefile import load_with_trimesh
     try:
-        loaded = trimesh.load(str(path), process=False, force="mesh")
-    except ModuleNotFoundError as exc:
-        raise ValueError(f"{path}: cannot load it: trimesh's reader for it needs the module "
-                         f"{exc.name!r}, which is not installed (a damaged file can also send it "
-                         "to such a reader)") from None
-    except Exception as exc:  # trimesh raises many kinds
+        loaded = load_with_trimesh(path, force="mesh")
+    except ValueError as exc:
         raise ValueError(f"{path}: cannot load it: {exc}") from None
     if not isinstance(loaded, trimesh.Trimesh) or len(loaded.faces) == 0:
         raise ValueError(f"{path}: holds no triangle mesh")

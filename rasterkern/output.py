@@ -81,6 +81,12 @@ def _exr_attribute(name: str, kind: str, value: bytes) -> bytes:
             + struct.pack("<i", len(value)) + value)
 
 
+_EXR_MAGIC = 20000630
+# channels in the file's (alphabetical) order, each FLOAT (2), linear 0, sampling 1 x 1
+_EXR_CHANNELS = b"".join(n + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1)
+                         for n in (b"B", b"G", b"R")) + b"\0"
+
+
 def encode_exr(color: np.ndarray) -> bytes:
     """The bytes of an OpenEXR file holding the (H, W, 3) colour as 32-bit float channels R, G,
     B: a single-part scanline image, uncompressed, one scanline per block, written here (no
@@ -89,12 +95,9 @@ def encode_exr(color: np.ndarray) -> bytes:
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[0] == 0 or rgb.shape[1] == 0:
         raise ValueError(f"an EXR image needs (H, W, 3) colour, got shape {rgb.shape}")
     height, width = rgb.shape[:2]
-    # channels in the file's (alphabetical) order, each FLOAT (2), linear 0, sampling 1 x 1
-    names = (b"B", b"G", b"R")
-    chlist = b"".join(n + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in names) + b"\0"
     window = struct.pack("<iiii", 0, 0, width - 1, height - 1)
-    header = (struct.pack("<ii", 20000630, 2)
-              + _exr_attribute("channels", "chlist", chlist)
+    header = (struct.pack("<ii", _EXR_MAGIC, 2)
+              + _exr_attribute("channels", "chlist", _EXR_CHANNELS)
               + _exr_attribute("compression", "compression", b"\0")  # none
               + _exr_attribute("dataWindow", "box2i", window)
               + _exr_attribute("displayWindow", "box2i", window)
@@ -119,7 +122,7 @@ def decode_exr(data: bytes) -> np.ndarray:
     """(H, W, 3) float32 colour of an EXR file as :func:`encode_exr` writes it: scanline,
     uncompressed, FLOAT channels R, G and B. Raises ValueError for any other EXR (read those
     with an OpenEXR library)."""
-    if len(data) < 8 or struct.unpack_from("<i", data, 0)[0] != 20000630:
+    if len(data) < 8 or struct.unpack_from("<i", data, 0)[0] != _EXR_MAGIC:
         raise ValueError("not an OpenEXR file")
     pos, attrs = 8, {}
     while data[pos:pos + 1] != b"\0":
@@ -130,9 +133,7 @@ def decode_exr(data: bytes) -> np.ndarray:
         attrs[data[pos:name_end].decode()] = data[start:start + size]
         pos = start + size
     pos += 1
-    chlist = attrs.get("channels", b"")
-    expected = b"".join(n + b"\0" + struct.pack("<iB3xii", 2, 0, 1, 1) for n in (b"B", b"G", b"R"))
-    if attrs.get("compression") != b"\0" or chlist != expected + b"\0" \
+    if attrs.get("compression") != b"\0" or attrs.get("channels") != _EXR_CHANNELS \
             or attrs.get("lineOrder") != b"\0" or "dataWindow" not in attrs:
         raise ValueError("an EXR file rasterkern did not write (compressed, or other channels "
                          "than float R, G, B): read it with an OpenEXR library")

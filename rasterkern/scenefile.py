@@ -331,6 +331,32 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
             for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
 
 
+def load_with_trimesh(path: Path, **kwargs):
+    """``trimesh.load(path, process=False, **kwargs)``; a file it cannot read is a ValueError
+    saying why (the file is empty, a reader's module is missing, or it is damaged), without
+    the file's name, which the caller's message gives."""
+    if path.stat().st_size == 0:
+        raise ValueError("the file is empty")
+    import trimesh
+    try:
+        return trimesh.load(str(path), process=False, **kwargs)
+    except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
+        module = repr(exc.name) if exc.name else f"({exc})"
+        if path.suffix.lower() == ".stl":
+            # trimesh reads an STL that is not a whole binary one as text
+            raise ValueError(f"it is not a complete binary STL (truncated or damaged?), and "
+                             f"reading it as a text STL needs the module {module}, which is not "
+                             "installed") from None
+        raise ValueError(f"trimesh's reader for it needs the module {module}, which is not "
+                         "installed (a damaged file can also send it to such a reader)") from None
+    except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
+        if "pip install" in str(exc):  # a reader whose module is missing, as trimesh words it
+            raise ValueError(f"trimesh's reader for it needs a module that is not installed "
+                             f"(trimesh says: {exc})") from None
+        kind = path.suffix.lstrip(".").upper() or "mesh"
+        raise ValueError(f"damaged, or not a valid {kind} file (the reader said: {exc})") from None
+
+
 def _load_meshes(ctx: _Context, path: Path, key: str, crease):
     """(Mesh, node transform, node name) for each triangle mesh a file holds."""
     if not path.is_file():
@@ -341,29 +367,12 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         if simple is not None:  # positions and triangles only: no need for trimesh
             v, f = simple
             return [(ctx.call(lambda: Mesh(v, f, crease_angle=crease), key), np.eye(4), "")]
-    if path.stat().st_size == 0:
-        ctx.fail(key, f"cannot load mesh file {str(path)!r}: the file is empty")
     import trimesh
     is_stl = path.suffix.lower() == ".stl"
     try:
-        loaded = trimesh.load(str(path), process=False)
-    except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
-        module = repr(exc.name) if exc.name else f"({exc})"
-        if is_stl:
-            # trimesh reads an STL that is not a whole binary one as text
-            ctx.fail(key, f"cannot load mesh file {str(path)!r}: it is not a complete binary STL "
-                          f"(truncated or damaged?), and reading it as a text STL needs the "
-                          f"module {module}, which is not installed")
-        ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs the "
-                      f"module {module}, which is not installed (a damaged file can also send "
-                      "it to such a reader)")
-    except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
-        if "pip install" in str(exc):  # a reader whose module is missing, as trimesh words it
-            ctx.fail(key, f"cannot load mesh file {str(path)!r}: trimesh's reader for it needs a "
-                          f"module that is not installed (trimesh says: {exc})")
-        kind = path.suffix.lstrip(".").upper() or "mesh"
-        ctx.fail(key, f"cannot load mesh file {str(path)!r}: damaged, or not a valid {kind} file "
-                      f"(the reader said: {exc})")
+        loaded = load_with_trimesh(path)
+    except ValueError as exc:
+        ctx.fail(key, f"cannot load mesh file {str(path)!r}: {exc}")
     parts = []
     if isinstance(loaded, trimesh.Scene):
         for node in loaded.graph.nodes_geometry:
