@@ -179,11 +179,11 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene, size: tuple | None = None
             kwargs[k] = v
     if size is not None:
         kwargs["width"], kwargs["height"] = size
-    width, height = kwargs.get("width", 640), kwargs.get("height", 480)
     # the eye a camera without one gets frames the scene at the field of view and size given
     # (bad ones are refused by the Camera below)
-    framing = camera_for(scene.bounds, width if width > 0 else 640, height if height > 0 else 480,
-                         fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
+    width, height = kwargs.get("width", 640), kwargs.get("height", 480)
+    width, height = (width if width > 0 else 640), (height if height > 0 else 480)
+    framing = camera_for(scene.bounds, width, height, fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
     eye = ctx.vector(cd, "eye", key, framing.eye)
     # (an eye given without near or far: planes fitted around the scene from there)
     near, far = (framing.near, framing.far) if "eye" not in cd else _fitted(eye, scene)
@@ -200,7 +200,7 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene, size: tuple | None = None
         ctx.fail(f"{key}.fov_y", "is for perspective cameras")
     # (the default frames the scene's sphere, as the eye does)
     kwargs["view_height"] = ctx.number(cd, "view_height", key, framing_view_height(
-        framing_radius(scene.bounds), width if width > 0 else 640, height if height > 0 else 480))
+        framing_radius(scene.bounds), width, height))
     ctx.call(lambda: OrthographicCamera(view_height=kwargs["view_height"]), f"{key}.view_height")
     return ctx.call(lambda: OrthographicCamera(**kwargs), key)
 

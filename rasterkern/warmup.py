@@ -49,21 +49,36 @@ def warm(verbose: bool = False, shaders: bool = False) -> float:
         render_module.SERIAL_BELOW.update(serial_below)
 
 
-def _warm_all(rk, np, icosphere, verbose: bool) -> float:
-    t0 = time.perf_counter()
+def _warm_scene(rk, icosphere):
+    """The tiny mesh and the two cameras (perspective, orthographic) every warm-up renders."""
     tess = icosphere(1)
     mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
-    lights = [rk.PointLight((2.0, 2.0, 3.0), 1.0), rk.DirectionalLight((0.0, -1.0, -1.0), 0.3)]
     cameras = [rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16),
                rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16)]
+    return mesh, cameras
+
+
+def _render_variants(rk, np, mesh, cam, shading, **kwargs) -> list:
+    """The frames of ``mesh`` with both interpolations, culling on and off: each its own
+    kernel specialisation."""
+    frames = []
+    for interpolation in ("perspective", "affine"):
+        for cull in (True, False):
+            frame = rk.render(mesh, cam, shading=shading, interpolation=interpolation,
+                              cull_backfaces=cull, **kwargs)
+            assert np.isfinite(frame.color).all()
+            frames.append(frame)
+    return frames
+
+
+def _warm_all(rk, np, icosphere, verbose: bool) -> float:
+    t0 = time.perf_counter()
+    mesh, cameras = _warm_scene(rk, icosphere)
+    lights = [rk.PointLight((2.0, 2.0, 3.0), 1.0), rk.DirectionalLight((0.0, -1.0, -1.0), 0.3)]
     for cam in cameras:
         for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
-            for interpolation in ("perspective", "affine"):
-                for cull in (True, False):
-                    frame = rk.render(mesh, cam, lights=lights, shading=shading,
-                                      interpolation=interpolation, cull_backfaces=cull)
-                    assert np.isfinite(frame.color).all()
-                    frame.depth  # (the depth resolve's kernel)
+            for frame in _render_variants(rk, np, mesh, cam, shading, lights=lights):
+                frame.depth  # (the depth resolve's kernel)
             if verbose:
                 print(f"  {type(cam).__name__} {shading}: {time.perf_counter() - t0:.1f} s")
     # auto classifies a matte material with a kernel of its own (rasterkern.auto)
@@ -79,18 +94,11 @@ def _warm_shaders(rk, np, icosphere, verbose: bool) -> float:
     (Gouraud), both interpolations, both cameras, culling on and off."""
     from .shaders import BUILTIN
     t0 = time.perf_counter()
-    tess = icosphere(1)
-    mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
-    cameras = [rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16),
-               rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16)]
+    mesh, cameras = _warm_scene(rk, icosphere)
     for name in BUILTIN:
         for cam in cameras:
             for shading in ("gouraud", "phong"):
-                for interpolation in ("perspective", "affine"):
-                    for cull in (True, False):
-                        frame = rk.render(mesh, cam, shading=shading, shader=name,
-                                          interpolation=interpolation, cull_backfaces=cull)
-                        assert np.isfinite(frame.color).all()
+                _render_variants(rk, np, mesh, cam, shading, shader=name)
         if verbose:
             print(f"  shader {name}: {time.perf_counter() - t0:.1f} s")
     return time.perf_counter() - t0
