@@ -724,7 +724,9 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
                                       clip_matrix, cam.width, cam.height, np.ones(2), world,
                                       normals, clip, np.empty((nv, 2)),
                                       np.empty(nv, np.int32))
-            classify_faces(mesh.faces, np.ones(nf, np.int32), world, normals, packed_lights,
+            # the faces as the renderer draws them (wound the other way under a mirroring
+            # transform, which turns their normals the other way)
+            classify_faces(obj.drawn_faces, np.ones(nf, np.int32), world, normals, packed_lights,
                            pack_material(obj.material, sc.ambient), view, np.float64(tau),
                            classify_scratch(), choice)
         elif mode != ts.WIREFRAME:

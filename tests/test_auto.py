@@ -101,10 +101,13 @@ def _default_scene(width=128, height=96):
 
 
 # ---------------------------------------------------------------- the frame and classify()
-def test_frame_shows_the_classified_choice_and_counts_it():
+@pytest.mark.parametrize("mirrored", [False, True], ids=["plain", "mirrored"])
+def test_frame_shows_the_classified_choice_and_counts_it(mirrored):
     """show_choice paints every pixel in its face's algorithm colour; classify() gives the same
-    choice per face; frame.info counts every drawn face once."""
-    sc = scene_of(rk.SceneObject(icosphere_mesh(3), GLOSSY, "auto"),
+    choice per face (under a mirroring transform too, which draws the faces wound the other
+    way); frame.info counts every drawn face once."""
+    mirror = rk.transform_matrix(scale=(-1.0, 1.0, 1.0) if mirrored else 1.0)
+    sc = scene_of(rk.SceneObject(icosphere_mesh(3), GLOSSY, "auto", mirror),
                   rk.SceneObject(icosphere_mesh(1, 0.4, (1.2, 0.0, 0.0)), GLOSSY, "phong"),
                   lights=STUDY_LIGHTS, camera=rk.Camera(eye=(0.5, 0.3, 4.0), width=96, height=80))
     frame = rk.render(sc)
