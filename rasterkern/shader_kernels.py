@@ -259,10 +259,21 @@ class ShaderKernels:
             # Numba's dispatcher); a SystemError whose cause is the shader's exception is what
             # Numba raises from a parallel loop
             cause = exc.__cause__ if isinstance(exc, SystemError) and exc.__cause__ else exc
-            if isinstance(cause, TypeError) and cause is exc:
-                raise  # a call with wrong argument types: not the shader's doing
+            if cause is exc and _is_call_error(exc):
+                raise  # the kernel called with wrong arguments: not the shader's doing
             raise ShaderError(f"shader {self.name!r} raised {type(cause).__name__}: "
                               f"{' '.join(str(cause).split())}") from cause
+
+
+# How Numba's dispatcher words a call it cannot make (a TypeError, like one a shader raises)
+_CALL_ERRORS = ("No matching definition for argument type", "too many arguments: expected",
+                "not enough arguments: expected", "missing argument")
+
+
+def _is_call_error(exc) -> bool:
+    """Whether ``exc`` is Numba's refusal of a kernel call's arguments (rather than an
+    exception the shader raised while rendering)."""
+    return isinstance(exc, TypeError) and str(exc).startswith(_CALL_ERRORS)
 
 
 def _specialised_source(stage: str, import_line: str) -> str:

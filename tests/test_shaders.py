@@ -457,11 +457,13 @@ def test_affine_phong_interpolates_the_position_in_screen_space():
 def _local_shader():
     """A shader defined inside a function, as in a notebook or a script's main(): not importable
     by name, so rasterkern hands it to the generated kernels through a registry. It raises when
-    material p0 is 1 (to test error reporting from inside a kernel)."""
+    material p0 is 1 or 2 (to test error reporting from inside a kernel)."""
     @rk.shader
     def squared_normal(n, p, v, lights, material, camera):
         if material[14] == _1:
             raise ValueError("p0 is 1")
+        if material[14] == _2:
+            raise TypeError("p0 is 2")
         return n[0] * n[0], n[1] * n[1], n[2] * n[2]
     return squared_normal
 
@@ -486,15 +488,16 @@ def test_shader_defined_in_a_function_works(monkeypatch, mode):
     assert kernels_for(_local_shader()) is kernels_for(shader)
 
 
+@pytest.mark.parametrize("p0, kind", [(1.0, ValueError), (2.0, TypeError)])
 @pytest.mark.parametrize("mode", ["phong", "gouraud"])
-def test_exception_raised_by_a_shader_names_it(mode):
+def test_exception_raised_by_a_shader_names_it(mode, p0, kind):
     shader = _local_shader()
     mesh = _mesh(primitives.icosphere(subdivisions=1))
     cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
-    with pytest.raises(rk.ShaderError, match=r"shader '_local_shader.<locals>.squared_normal' raised "
-                                             r"ValueError: p0 is 1") as info:
-        rk.render(mesh, cam, shading=mode, material=rk.Material(shader=shader, shader_params=(1.0,)))
-    assert isinstance(info.value.__cause__, ValueError)
+    with pytest.raises(rk.ShaderError, match=rf"shader '_local_shader.<locals>.squared_normal' raised "
+                                             rf"{kind.__name__}: p0 is {p0:g}") as info:
+        rk.render(mesh, cam, shading=mode, material=rk.Material(shader=shader, shader_params=(p0,)))
+    assert type(info.value.__cause__) is kind
     # and the next frame renders
     assert rk.render(mesh, cam, shading=mode, shader=shader).mask.any()
 
