@@ -168,10 +168,12 @@ def _numba_reason(exc) -> str:
             where = f" ({Path(m.group(1)).name}, line {m.group(2)})"
         if done:
             continue
+        if not stripped and keep and keep[-1].endswith(":"):
+            continue  # (Numba puts a blank line before the signature it names)
         if m or not stripped or stripped.startswith("During:"):
             done = bool(keep)
         elif not stripped.startswith("Failed in "):
-            keep.append(" ".join(stripped.split()))
+            keep.append(" ".join(stripped.removeprefix(">>>").split()))
             done = len(keep) == 2
     reason = " ".join(keep) or " ".join(text.split())
     if len(reason) > 400:

@@ -598,6 +598,11 @@ def two_argument_shader(n, p):
 
 
 @rk.shader
+def tuple_plus_shader(n, p, v, lights, material, camera):
+    return n + _1, _1, _1   # n is a tuple
+
+
+@rk.shader
 def four_value_shader(n, p, v, lights, material, camera):
     return n[0], n[1], n[2], _1
 
@@ -623,6 +628,9 @@ def plain_python_shader(n, p, v, lights, material, camera):
                     r"Untyped global name 'object'.*\(test_shaders.py, line \d+\)"),
     (two_argument_shader, r"shader 'two_argument_shader' has the signature two_argument_shader\(n, p\); "
                           r"a shader takes six arguments \(n, p, v, lights, material, camera\)"),
+    (tuple_plus_shader, r"shader 'tuple_plus_shader' does not compile .*: No implementation of "
+                        r"function .*add.* found for signature: add\(UniTuple\(float32 x 3\), "
+                        r"float32\) \(test_shaders.py, line \d+\)"),
     (four_value_shader, r"shader 'four_value_shader' returns a tuple of 4 .*; a shader returns three "
                         r"real numbers r, g, b"),
     (array_shader, r"shader 'array_shader' returns an array"),
