@@ -292,17 +292,18 @@ class Renderer:
         else:
             scene_lights = (scene.lights if scene.lights is not None
                             else default_lights_for(scene.bounds))
+        q_max = []  # each object's largest 1/w (see _check_ranges)
         for obj, name, box in zip(scene.objects, names, boxes):
             check_shader_mode(obj, name)
-            _check_ranges(obj, name, box, cam, scene_lights, scene.ambient,
-                          interpolation == "perspective")
+            q_max.append(_check_ranges(obj, name, box, cam, scene_lights, scene.ambient,
+                                       interpolation == "perspective"))
         with self._lock:
             previous = numba.get_num_threads()
             if threads is not None:
                 numba.set_num_threads(threads)
             try:
                 return self._render(scene, cam, scene_lights, interpolation, cull_backfaces,
-                                    wireframe, tau, show_choice)
+                                    wireframe, tau, show_choice, q_max)
             finally:
                 numba.set_num_threads(previous)
 
@@ -329,7 +330,7 @@ class Renderer:
                             np.float32)
 
     def _render(self, scene: Scene, cam, lights, interpolation, cull, wireframe, tau,
-                show_choice) -> Frame:
+                show_choice, q_max) -> Frame:
         fb = self.framebuffer
         # the earlier frames share the buffers this frame is about to write: they are stale
         # from here on, also if this frame fails half-way (a shader's error after the raster)
@@ -406,14 +407,14 @@ class Renderer:
                 kernels.shade_vertices(world, normals, np.float32(1.0), packed_lights, material,
                                        view, camera_block, vscratch, front)
                 if user_shader:
-                    _check_vertex_shading(front, obj.material.shader)
+                    _check_vertex_shading(front, obj.material.shader, q_max[index])
                 if obj_cull:
                     return front, front
                 back = ws.get("int_back", (nv, 3), np.float32)
                 kernels.shade_vertices(world, normals, np.float32(-1.0), packed_lights,
                                        material, view, camera_block, vscratch, back)
                 if user_shader:
-                    _check_vertex_shading(back, obj.material.shader)
+                    _check_vertex_shading(back, obj.material.shader, q_max[index])
                 return front, back
 
             # (auto shades its vertices once it knows some face is Gouraud, after classifying)
@@ -581,11 +582,14 @@ def _world_box(obj: SceneObject, name: str) -> np.ndarray:
     return box
 
 
-def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspective_interp) -> None:
+def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient,
+                  perspective_interp) -> float:
     """Refuse, before any kernel runs, an object whose numbers would leave the float32 range the
     kernels compute in (see :data:`rasterkern.validate.MAX_MAGNITUDE`), or that crosses the near
     plane of a camera whose near distance is below NEAR_PRECISION of the object's reach.
-    ``box`` is from :func:`_world_box`."""
+    ``box`` is from :func:`_world_box`. Returns the largest 1/w the interpolation multiplies the
+    object's attributes by (1 unless perspective-correct), for the check of a user's shader's
+    Gouraud intensities once they are known (:func:`_check_vertex_shading`)."""
     q_max = 1.0  # the largest 1/w the interpolation multiplies attributes by
     if not cam.orthographic:
         view = box @ cam.view_matrix.T
@@ -604,7 +608,7 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
     # (Phong steps no position/w: a perspective-correct position is found from the depth, see
     # rasterkern.raster.pack_unprojection; an affine one is stepped as it is, q = 1)
     if mat.shader is not None:
-        return
+        return q_max
     c = np.asarray(mat.color)
     spec = np.asarray(mat.specular_color)
     total = np.zeros(3)
@@ -622,6 +626,7 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient, perspe
                          f"from as near as {1.0 / q_max:.3g} leave too little of the float32 range "
                          f"for their interpolation (intensity/w at most {GOURAUD_MAX:g}); lower the "
                          "intensities or raise camera near")
+    return q_max
 
 
 # show_choice colours, by algorithm id (wireframe, flat, Gouraud, Phong)
@@ -677,15 +682,25 @@ def _check_shader_output(color: np.ndarray, face_id: np.ndarray, user_shaded: li
                               f"{int(rows[k])}, column {int(cols[k])}")
 
 
-def _check_vertex_shading(intensity: np.ndarray, shader) -> None:
-    """Raise ShaderError if a user's shader gave a vertex an intensity that is not finite
-    (Gouraud: setup would drop every triangle of such a vertex, leaving a hole)."""
+def _check_vertex_shading(intensity: np.ndarray, shader, q_max: float) -> None:
+    """Raise ShaderError if a user's shader gave a vertex an intensity that is not finite, or
+    one so large that intensity/w leaves the range Gouraud's interpolation keeps (the limit the
+    built-in model is held to before rendering, in :func:`_check_ranges`): setup would drop
+    every triangle of such a vertex, leaving a hole. ``q_max``: the object's largest 1/w."""
+    from .shader_kernels import ShaderError, shader_name
     finite = np.isfinite(intensity).all(axis=1)
     if not finite.all():
-        from .shader_kernels import ShaderError, shader_name
         bad = np.nonzero(~finite)[0]
         raise ShaderError(f"shader {shader_name(shader)!r} returned an intensity that is not "
                           f"finite (NaN or inf) at {bad.size} vertices, e.g. vertex {int(bad[0])}")
+    large = np.abs(intensity).max(axis=1) * q_max > GOURAUD_MAX
+    if large.any():
+        bad = np.nonzero(large)[0]
+        raise ShaderError(f"shader {shader_name(shader)!r} returned intensities up to "
+                          f"{float(np.abs(intensity[bad]).max()):.3g} at {bad.size} vertices "
+                          f"(e.g. vertex {int(bad[0])}), too large for Gouraud's interpolation "
+                          f"seen from as near as {1.0 / q_max:.3g} (intensity/w at most "
+                          f"{GOURAUD_MAX:g}); use Phong, or lower them")
 
 
 def _kernels_for(obj: SceneObject, mode: int):

@@ -538,6 +538,33 @@ def test_a_shader_returning_nan_is_named(mode):
     np.testing.assert_array_equal(good.face_id, fresh.face_id)
 
 
+@rk.shader
+def bright_shader(n, p, v, lights, material, camera):
+    x = material[14] * material[15]  # (two parameters: each is at most 1e30)
+    return x, x, x
+
+
+def test_gouraud_intensities_a_shader_returns_too_large_to_interpolate_are_refused():
+    """A shader's Gouraud intensities are held to the limit the built-in model's are held to
+    before rendering (intensity/w, see render._check_ranges): beyond it setup drops the
+    triangles, and the object vanished without a word."""
+    mesh = _mesh(primitives.icosphere(subdivisions=2))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=32, height=32)
+    for value in (1e3, 1e20):
+        material = rk.Material(shader=bright_shader, shader_params=(value, 1.0))
+        phong = rk.render(mesh, cam, shading="phong", material=material)
+        gouraud = rk.render(mesh, cam, shading="gouraud", material=material)
+        assert phong.mask.sum() > 300
+        np.testing.assert_array_equal(gouraud.mask, phong.mask)
+        np.testing.assert_allclose(gouraud.color[gouraud.mask], np.float32(value), rtol=1e-5)
+    material = rk.Material(shader=bright_shader, shader_params=(3e20, 1e10))
+    assert rk.render(mesh, cam, shading="phong", material=material).mask.sum() > 300
+    with pytest.raises(rk.ShaderError, match=r"shader 'bright_shader' returned intensities up "
+                                             r"to 3e\+30 at \d+ vertices .* too large for "
+                                             r"Gouraud's interpolation"):
+        rk.render(mesh, cam, shading="gouraud", material=material)
+
+
 def test_a_shader_that_may_raise_is_called_and_the_kernels_stay_parallel(tmp_path, monkeypatch):
     """Inlined into a parallel loop, a raise or assert makes Numba run that loop on one thread;
     such a shader is called through a wrapper instead (everything else is inlined)."""
