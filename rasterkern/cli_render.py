@@ -135,10 +135,13 @@ def _note_options_without_effect(args, scene) -> None:
         return args.shading == mode or (args.shading is None and any(
             obj.shading == mode for obj in scene.objects))
     if not uses("auto"):
-        for given, option in ((args.tau is not None, "--tau"), (args.show_choice, "--show-choice")):
-            if given:
-                print(f"rasterkern: note: {option} is for automatic shading (--shading auto, or "
-                      "objects with shading = \"auto\"); this scene has none", file=sys.stderr)
+        if args.tau is not None:
+            print("rasterkern: note: --tau is for automatic shading (--shading auto, or objects "
+                  "with shading = \"auto\"); this scene has none", file=sys.stderr)
+        if args.show_choice:
+            print("rasterkern: note: this scene has no automatic shading (--shading auto, or "
+                  "objects with shading = \"auto\"): --show-choice colours each object by its "
+                  "one algorithm", file=sys.stderr)
     if args.wireframe == "all" and not uses("wireframe"):
         print("rasterkern: note: --wireframe all is for wireframe shading (--shading wireframe, "
               "or objects with shading = \"wireframe\"); this scene has none", file=sys.stderr)

@@ -501,11 +501,18 @@ def test_cli_show_choice_and_stats(tmp_path, capsys):
     assert cli_main(["render", "--size", "32x24", "--tau", "0.01", "-o", str(tmp_path / "a.npy")]) == 0
     err = capsys.readouterr().err
     assert "rasterkern: note: --tau is for automatic shading" in err
-    # --show-choice and --wireframe all where nothing uses them: a note each
+    # --show-choice where nothing is shaded automatically paints each object's one algorithm
+    # (the default scene: Spot Phong, the floor Gouraud), and says so; --wireframe all where
+    # nothing uses it: a note
     assert cli_main(["render", "--size", "32x24", "--show-choice", "--wireframe", "all",
                      "-o", str(tmp_path / "b.npy")]) == 0
     err = capsys.readouterr().err
-    assert "note: --show-choice is for automatic shading" in err
+    assert ("note: this scene has no automatic shading (--shading auto, or objects with shading "
+            "= \"auto\"): --show-choice colours each object by its one algorithm") in err
+    painted = np.load(tmp_path / "b.npy")
+    lit = painted.max(axis=2) > 0.05
+    hue = painted[lit] / painted[lit].max(axis=1, keepdims=True)
+    assert np.any(hue[:, 0] > 0.99) and np.any(hue[:, 1] > 0.99)   # Phong red, Gouraud green
     assert "note: --wireframe all is for wireframe shading" in err
     assert cli_main(["render", "--size", "32x24", "--shading", "wireframe", "--wireframe", "all",
                      "-o", str(tmp_path / "c.npy")]) == 0
