@@ -87,13 +87,20 @@ def load_shader(spec: str):
     if not sep or not module or not func:
         raise ValueError(f"--shader must be a built-in name ({', '.join(BUILTIN)}) or MODULE:FUNCTION, got {spec!r}")
     import importlib
+    path = None  # the file named, if one is
     if module.endswith(".py") or "/" in module or os.sep in module:
         # a file: imported by its name from its folder (the kernels made for the shader
         # import it by that name too)
         path = Path(module)
-        if not path.is_file() or path.suffix != ".py" or not path.stem.isidentifier():
+        if path.suffix != ".py":
             raise ValueError(f"--shader {spec}: {module!r} is not a Python file (name.py) or a "
                              "module name")
+        if not path.is_file():
+            raise ValueError(f"--shader {spec}: no such file {module!r}")
+        if not path.stem.isidentifier():
+            raise ValueError(f"--shader {spec}: {path.stem!r} cannot be imported as a module "
+                             "(its name is not a Python identifier: letters, digits and _); "
+                             "rename the file")
         folder = str(path.resolve().parent)
         if folder not in sys.path:
             sys.path.insert(0, folder)
@@ -110,6 +117,9 @@ def load_shader(spec: str):
             where = f" (line {exc.lineno})"
         raise ValueError(f"--shader {spec}: importing module {module!r} failed{where}: "
                          f"{type(exc).__name__}: {exc}") from None
+    if path is not None and Path(getattr(mod, "__file__", None) or "").resolve() != path.resolve():
+        raise ValueError(f"--shader {spec}: the module name {module!r} is another module's "
+                         f"({getattr(mod, '__file__', None) or 'built in'}); rename the file")
     fn = getattr(mod, func, None)
     if fn is None:
         raise ValueError(f"--shader {spec}: module {module!r} has no function {func!r}")

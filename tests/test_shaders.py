@@ -944,7 +944,15 @@ def test_cli_shader_may_name_a_python_file(tmp_path, monkeypatch):
     assert fn.__module__ == "file_shader" and str(folder) in _sys.path
     import importlib
     assert importlib.import_module("file_shader").flat_grey is fn
-    for bad in ("shaders_here/missing.py:f", "shaders_here/file_shader.txt:f"):
-        with pytest.raises(ValueError, match="is not a Python file"):
+    (folder / "file-shader.py").write_text("")
+    (folder / "random.py").write_text("")   # (the standard library's random is imported)
+    for bad, message in (
+            ("shaders_here/file_shader.txt:f", "'shaders_here/file_shader.txt' is not a Python file"),
+            ("shaders_here/missing.py:f", "no such file 'shaders_here/missing.py'"),
+            ("shaders_here/file-shader.py:f", "'file-shader' cannot be imported as a module .*not "
+                                              "a Python identifier.*rename the file"),
+            ("./shaders_here/random.py:f", "the module name 'random' is another module's .*; "
+                                           "rename the file")):
+        with pytest.raises(ValueError, match=message):
             load_shader(bad)
     _sys.modules.pop("file_shader", None)
