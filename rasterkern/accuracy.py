@@ -381,19 +381,25 @@ def time_interleaved(renders: Sequence[Callable[[], object]], rounds: int = 5,
                      min_time: float = 0.01, max_burst: int = 10) -> list:
     """Time several render calls fairly on a busy machine.
 
-    Each call is made once untimed (warm-up); then ``rounds`` rounds, each making every call
-    in turn, ``b`` times back to back, with ``b`` chosen from the warm-up so a burst lasts at
-    least ``min_time`` seconds (1 <= b <= ``max_burst``). Every call is timed on its own, so a
-    point's samples are spread over the whole measurement and a burst of load from other
-    processes hits every point alike. Garbage collection is off while timing.
+    Every call is made once untimed (warm-up: the first call in a process or of a new
+    ``Renderer`` is slower), then once more, untimed too, to choose its burst ``b`` so that a
+    burst lasts at least ``min_time`` seconds (1 <= b <= ``max_burst``); then ``rounds``
+    rounds, each making every call in turn, ``b`` times back to back. A burst of more than one
+    call starts with one more untimed call, so that every sample timed follows a call of its own
+    (a call right after another scene's is slower: its data are out of the cache), whatever
+    its burst. Every call is timed on its own, so a point's samples are spread over the whole
+    measurement and a burst of load from other processes hits every point alike. Garbage
+    collection is off while timing.
 
     Returns one :class:`Timing` per call.
     """
+    for render in renders:
+        render()
     bursts = []
     for render in renders:
-        t0 = time.perf_counter()
+        t0 = _wall_clock()
         render()
-        dt = time.perf_counter() - t0
+        dt = _wall_clock() - t0
         bursts.append(int(min(max_burst, max(1, math.ceil(min_time / max(dt, 1e-9))))))
     out = [Timing() for _ in renders]
     was_enabled = gc.isenabled()
@@ -402,16 +408,23 @@ def time_interleaved(renders: Sequence[Callable[[], object]], rounds: int = 5,
     try:
         for _ in range(max(0, int(rounds))):
             for render, burst, timing in zip(renders, bursts, out):
-                for _ in range(burst):
-                    c0 = time.process_time()
-                    t0 = time.perf_counter()
+                if burst > 1:
                     render()
-                    timing.wall.append(time.perf_counter() - t0)
-                    timing.cpu.append(time.process_time() - c0)
+                for _ in range(burst):
+                    c0 = _cpu_clock()
+                    t0 = _wall_clock()
+                    render()
+                    timing.wall.append(_wall_clock() - t0)
+                    timing.cpu.append(_cpu_clock() - c0)
     finally:
         if was_enabled:
             gc.enable()
     return out
+
+
+# (the clocks time_interleaved reads: module names, so that a test can drive them)
+_wall_clock = time.perf_counter
+_cpu_clock = time.process_time
 
 
 def time_frames(render: Callable[[], object], repeats: int = 5, min_time: float = 0.0,

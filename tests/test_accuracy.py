@@ -184,6 +184,33 @@ def test_pareto_front_matches_brute_force():
         assert all(b.psnr > a.psnr for a, b in zip(front, front[1:]))
 
 
+def test_interleaved_timing_treats_identical_calls_alike(monkeypatch):
+    """Two identical calls are timed alike whatever their place in the list, on a clock where
+    the first call made is slow (a new Renderer's first frame) and a call right after another
+    one's is slower than one after itself (its data out of the cache)."""
+    now = [0.0]
+    monkeypatch.setattr(acc, "_wall_clock", lambda: now[0])
+    monkeypatch.setattr(acc, "_cpu_clock", lambda: now[0])
+    runs = {}
+    last = [None]
+
+    def call(name, cost):
+        def render():
+            first = not runs
+            runs[name] = runs.get(name, 0) + 1
+            now[0] += cost + (0.1 if first else 0.0) + (cost * 0.2 if last[0] != name else 0.0)
+            last[0] = name
+        return render
+
+    for cost in (0.0005, 0.004, 0.02):
+        runs.clear()
+        a, b, c = acc.time_interleaved([call("a", cost), call("b", cost), call("c", 2 * cost)],
+                                       rounds=3, min_time=0.01)
+        assert len(a.wall) == len(b.wall) >= 3
+        assert a.summary_ms()["time_ms"] == pytest.approx(b.summary_ms()["time_ms"])
+        assert c.summary_ms()["time_ms"] > a.summary_ms()["time_ms"]
+
+
 def test_cheapest_and_triangles_to_match():
     # Gouraud: 10 dB per 4x triangles; Phong: the same slope, 10 dB higher, i.e. Gouraud
     # needs exactly 4x the triangles to match.
