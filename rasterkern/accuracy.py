@@ -519,10 +519,11 @@ def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DE
     """
     import rasterkern as rk
     cache = AnalyticCache() if cache is None else cache
-    cases = [_case(s) for s in surfaces]
-    algs = [_algorithm(a) for a in algorithms]
-    ns = [float(n) for n in shininess]
-    size_list = [_size(s) for s in sizes]
+    # (each once, in the order given: a repeated one would be measured and charted again)
+    cases = _first_of_each_name(_case(s) for s in surfaces)
+    algs = _first_of_each_name(_algorithm(a) for a in algorithms)
+    ns = list(dict.fromkeys(float(n) for n in shininess))
+    size_list = list(dict.fromkeys(_size(s) for s in sizes))
     if not (cases and algs and ns and size_list):
         raise ValueError("the study needs at least one surface, algorithm, shininess and size")
     points = []
@@ -563,6 +564,14 @@ def run_study(surfaces: Iterable = tuple(SURFACES), *, algorithms: Iterable = DE
     return points
 
 
+def _first_of_each_name(items) -> list:
+    """The items in the order given, each name once (its first)."""
+    out = {}
+    for item in items:
+        out.setdefault(item.name, item)
+    return list(out.values())
+
+
 def _size(s) -> tuple:
     if isinstance(s, (int, np.integer)):
         s = (int(s), int(s))
@@ -593,8 +602,9 @@ def pareto_front(points: Iterable, time_key: str = "time_ms", error_key: str = "
                  higher_is_better: bool = True) -> list:
     """The points no other point beats: none is both at least as fast and at least as
     accurate (and strictly better in one). Sorted by time; accuracy strictly improves along
-    the front. NaN errors are ignored."""
-    pts = [p for p in points if not math.isnan(getattr(p, error_key))]
+    the front. Points with a NaN error or time (not measured) are ignored."""
+    pts = [p for p in points
+           if not (math.isnan(getattr(p, error_key)) or math.isnan(getattr(p, time_key)))]
     sign = 1.0 if higher_is_better else -1.0
     pts.sort(key=lambda p: (getattr(p, time_key), -sign * getattr(p, error_key)))
     front, best = [], -math.inf
@@ -642,8 +652,9 @@ def _select(points, surface=None, shininess=None, size=None, algorithm=None) -> 
 
 
 def cheapest(points: Iterable, target_psnr: float):
-    """The fastest point (median time) with PSNR >= ``target_psnr``, or None."""
-    ok = [p for p in points if p.psnr >= target_psnr]
+    """The fastest point (median time) with PSNR >= ``target_psnr``, or None (points not
+    timed, time NaN, are left out)."""
+    ok = [p for p in points if p.psnr >= target_psnr and not math.isnan(p.time_ms)]
     return min(ok, key=lambda p: p.time_ms) if ok else None
 
 
@@ -673,10 +684,17 @@ def conclusions(points: Sequence, surface: str = "sphere", shininess: float = 32
     """Numbers for the README: the cheapest way to each PSNR target and the triangles Gouraud
     needs to match Phong, for one surface, shininess and size."""
     group = _select(points, surface=surface, shininess=shininess, size=size)
+    measured = {p.algorithm for p in group}
     return {"surface": surface, "shininess": float(shininess), "size": _size(size),
             "cheapest": {float(t): cheapest(group, t) for t in targets},
-            "match": triangles_to_match(group, "gouraud", "phong") if group else [],
+            "match": (triangles_to_match(group, "gouraud", "phong")
+                      if {"gouraud", "phong"} <= measured else []),
             "points": group}
+
+
+def largest_size(sizes: Iterable) -> tuple:
+    """The (width, height) of the most pixels; of equal ones, the first given."""
+    return max(dict.fromkeys(_size(s) for s in sizes), key=lambda s: s[0] * s[1])
 
 
 def _fmt_tris(n) -> str:
@@ -960,7 +978,7 @@ def plot_pareto(points: Sequence, path, *, shininess: float = 32.0, size=None,
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    size = _size(size) if size is not None else max({p.size for p in points}, key=lambda s: s[0] * s[1])
+    size = _size(size) if size is not None else largest_size(p.size for p in points)
     surfaces = list(surfaces) if surfaces else list(dict.fromkeys(p.surface for p in points))
     groups = [(s, _select(points, surface=s, shininess=shininess, size=size)) for s in surfaces]
     groups = [(s, g) for s, g in groups if g]
@@ -1010,11 +1028,12 @@ def plot_shininess(points: Sequence, path, shininess: float, *, surfaces: Sequen
 
 
 def write_outputs(points: Sequence, out_dir, *, main_shininess: float | None = None,
-                  precision: Sequence = (), interpolation: Sequence = ()) -> list:
+                  precision: Sequence = (), interpolation: Sequence = (), size=None) -> list:
     """Write the charts and CSVs into ``out_dir``; returns the written paths.
 
     ``pareto.png``: one panel per surface at ``main_shininess`` (default: n = 32 if measured,
-    else the middle exponent) and the largest size; ``pareto_n<n>.png``: per shininess, every
+    else the middle exponent) and ``size`` (default: the largest, :func:`largest_size`);
+    ``pareto_n<n>.png``: per shininess, every
     size; ``points.csv``: every point (with ``on_front``); ``precision.csv`` and
     ``interpolation.csv`` when those studies were run.
     """
@@ -1030,7 +1049,7 @@ def write_outputs(points: Sequence, out_dir, *, main_shininess: float | None = N
     write_csv(path, points)
     written.append(path)
     path = out / "pareto.png"
-    plot_pareto(points, path, shininess=main_shininess)
+    plot_pareto(points, path, shininess=main_shininess, size=size)
     written.append(path)
     for n in ns:
         path = out / f"pareto_n{n:g}.png"

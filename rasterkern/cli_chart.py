@@ -123,7 +123,13 @@ def run(args) -> int:
         value = getattr(args, key)
         if value is not None:
             cfg[key] = value
-    # (each once, in the order given: "auto,auto" would measure and chart auto twice)
+    # (each once, in the order given: "auto,auto" would measure and chart auto twice, and
+    # "--sizes 64,64" every point twice)
+    for key in ("surfaces", "shininess", "sizes"):
+        cfg[key] = tuple(dict.fromkeys(cfg[key]))
+    if args.levels is not None and args.precision_levels is None:
+        # (--levels narrows the float32 study too, unless its own levels are given)
+        cfg["precision_levels"] = min(cfg["precision_levels"], args.levels)
     algorithms = list(dict.fromkeys(args.algorithms or acc.DEFAULT_ALGORITHMS))
     _check_names(cfg["surfaces"], list(acc.SURFACES), "surface")
     _check_names(algorithms, list(acc.ALGORITHMS), "algorithm")
@@ -170,7 +176,7 @@ def run(args) -> int:
 
     ns = sorted({p.shininess for p in points})
     main_n = 32.0 if 32.0 in ns else ns[len(ns) // 2]
-    largest = max(cfg["sizes"], key=lambda s: s[0] * s[1])
+    largest = acc.largest_size(cfg["sizes"])
     fronts = acc.pareto_fronts(points)
     front_lines = []
     for (surface, w, h, n), front in fronts.items():
@@ -219,7 +225,7 @@ def run(args) -> int:
                 f"{r.affine_psnr:5.1f} dB {r.cost_db:4.2f} dB {r.difference_psnr:11.1f} dB")
 
     written = acc.write_outputs(points, out, main_shininess=main_n, precision=precision,
-                                interpolation=interpolation)
+                                interpolation=interpolation, size=largest)
     with open(os.path.join(out, "summary.txt"), "w") as fh:
         fh.write("\n".join(log) + "\n")
     print(f"wrote {len(written) + 2} files to {out}")

@@ -323,6 +323,43 @@ def test_chart_quick_writes_every_output(tmp_path, capsys):
     assert (again / "pareto.png").stat().st_size > 0 and not (again / "precision.csv").exists()
 
 
+def test_chart_lists_are_taken_once_and_narrow_every_study(tmp_path, capsys, monkeypatch):
+    """Repeated surfaces, sizes and exponents are measured once; of two sizes of equal area the
+    summary and pareto.png both take the first; --levels narrows the float32 study too; and
+    no Gouraud line is printed where Gouraud was not measured."""
+    out = tmp_path / "chart"
+    charted = []
+    plot = acc.plot_pareto
+
+    def plot_and_note(points, path, **kw):
+        charted.append(kw.get("size") or acc.largest_size(p.size for p in points))
+        return plot(points, path, **kw)
+    monkeypatch.setattr(acc, "plot_pareto", plot_and_note)
+    code = cli_main(["chart", "--surfaces", "sphere,sphere", "--sizes", "24x48,48x24,24x48",
+                     "--shininess", "8,8", "--algorithms", "flat,phong", "--levels", "1",
+                     "--repeats", "1", "--no-interpolation-study", "--out", str(out)])
+    assert code == 0
+    text = capsys.readouterr().out
+    with open(out / "points.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted((r["algorithm"], r["width"], r["height"]) for r in rows) == sorted(
+        (a, w, h) for a in ("flat", "phong") for w, h in (("24", "48"), ("48", "24")))
+    assert "sphere, n = 8, 24x48:" in text and "48x24:" not in text.split("Pareto front")[-1]
+    assert "gouraud" not in text
+    assert charted == [(24, 48)]
+    with open(out / "precision.csv", newline="") as fh:
+        assert {r["level"] for r in csv.DictReader(fh)} == {"0"}
+
+
+def test_points_not_timed_are_on_no_front_and_never_the_cheapest():
+    timed = [P(1.0, 30.0), P(2.0, 40.0)]
+    untimed = [P(math.nan, 50.0), P(math.nan, 20.0)]
+    assert acc.pareto_front(untimed + timed) == timed
+    assert acc.cheapest(untimed + timed, 35.0) is timed[1]
+    assert acc.cheapest(untimed + timed, 45.0) is None
+    assert acc.largest_size([(24, 48), (48, 24), 32]) == (24, 48)
+
+
 def test_points_csv_reads_back_the_floats_written(tmp_path):
     # a time of 1.1549996 ms printed to two places is 1.15; rounded to six digits on the way
     # through the CSV it would be 1.155 and print as 1.16 in a redrawn chart
