@@ -41,6 +41,30 @@ ORTHO_DEPTH_ATOL_PER_RANGE = 2e-6
 DEPTH_TIE_RTOL = 2e-5
 
 
+# ----------------------------------------------------------------- work started with the session
+def _modules_with(items, name):
+    modules = {}
+    for item in items:
+        module = getattr(item, "module", None)
+        if module is not None and hasattr(module, name):
+            modules.setdefault(module, []).append(item)
+    return modules
+
+
+def pytest_collection_finish(session):
+    """A test module may define ``start_early(items)``, called with its selected tests once the
+    session's tests are known: for a run in another process that takes minutes of one core and
+    needs nothing from this one (it then overlaps the first tests' compile), and
+    ``stop_early()``, called at the session's end."""
+    for module, items in _modules_with(session.items, "start_early").items():
+        module.start_early(items)
+
+
+def pytest_sessionfinish(session):
+    for module in _modules_with(getattr(session, "items", ()), "stop_early"):
+        module.stop_early()
+
+
 # ------------------------------------------------------------------------------------- meshes
 def mesh_path(name: str) -> Path:
     """Path of a shared mesh (e.g. "cow"); skips the test when the shared folder is absent."""

@@ -15,8 +15,10 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
+import tempfile
 import textwrap
 
 import pytest
@@ -134,19 +136,73 @@ def run_script(script, env_extra, timeout=900):
                             stderr=subprocess.PIPE, text=True)
 
 
+class _BoundsCheckedRun:
+    """The adversarial script with NUMBA_BOUNDSCHECK=1 in a fresh cache: minutes of one core
+    compiling every kernel again, needing nothing from the test process. It is started as soon
+    as the tests are collected (:func:`start_early`, called by conftest.py), so that it runs
+    beside the first tests' compile instead of after them; its output goes to files (no pipe
+    to fill while nobody reads it)."""
+
+    def __init__(self):
+        self.folder = tempfile.mkdtemp(prefix="rasterkern-boundscheck-")
+        self.out = open(os.path.join(self.folder, "stdout"), "w+")
+        self.err = open(os.path.join(self.folder, "stderr"), "w+")
+        env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_NUM_THREADS="2",
+                   NUMBA_CACHE_DIR=os.path.join(self.folder, "cache"))
+        self.proc = subprocess.Popen([sys.executable, "-c", ADVERSARIAL], env=env,
+                                     stdout=self.out, stderr=self.err, text=True)
+
+    def result(self, timeout=900):
+        """(return code, stdout, stderr) once the run has ended."""
+        self.proc.wait(timeout=timeout)
+        self.out.seek(0)
+        self.err.seek(0)
+        return self.proc.returncode, self.out.read(), self.err.read()
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self.out.close()
+        self.err.close()
+        shutil.rmtree(self.folder, ignore_errors=True)
+
+
+_early = []
+
+
+def start_early(items) -> None:
+    """Called once the session's tests are known: start the bounds-checked run if a test that
+    reads it is among them."""
+    if any("adversarial_runs" in getattr(item, "fixturenames", ()) for item in items):
+        _early.append(_BoundsCheckedRun())
+
+
+def stop_early() -> None:
+    """Called at the session's end: stop and remove what start_early started."""
+    while _early:
+        _early.pop().close()
+
+
 @pytest.fixture(scope="module")
-def adversarial_runs(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("boundscheck-cache")
+def adversarial_runs():
+    checked = _early[0] if _early else _BoundsCheckedRun()
     procs = {
-        "boundscheck": run_script(ADVERSARIAL, {"NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(cache),
-                                                "NUMBA_NUM_THREADS": "2"}),
         "threads1": run_script(ADVERSARIAL, {"NUMBA_NUM_THREADS": "1"}),
         "threads2": run_script(ADVERSARIAL, {"NUMBA_NUM_THREADS": "2"}),
     }
+    results = {}
+    try:
+        for name, proc in procs.items():
+            stdout, stderr = proc.communicate(timeout=900)
+            results[name] = (proc.returncode, stdout, stderr)
+        results["boundscheck"] = checked.result()
+    finally:
+        if checked not in _early:
+            checked.close()
     out = {}
-    for name, proc in procs.items():
-        stdout, stderr = proc.communicate(timeout=900)
-        assert proc.returncode == 0, f"{name} failed:\n{stderr[-4000:]}"
+    for name, (code, stdout, stderr) in results.items():
+        assert code == 0, f"{name} failed:\n{stderr[-4000:]}"
         out[name] = json.loads(stdout.strip().splitlines()[-1])
     return out
 
