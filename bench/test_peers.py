@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from rasterkern.benchmark import PEER_MODES, build_scene, gl_draw_loop
+from rasterkern.benchmark import NUMPY_MODES, PEER_MODES, build_scene, gl_draw_loop
 from rasterkern.metrics import psnr
 from rasterkern.peers.common import peer_inputs
 
@@ -28,7 +28,9 @@ def _psnr(frame, color, mask):
 
 @pytest.fixture(scope="module")
 def gl_renderer_for():
-    """``gl_renderer_for(w, h)``: one llvmpipe renderer per size, the previous one released."""
+    """``gl_renderer_for(w, h)``: one llvmpipe renderer per size, the previous one released; on
+    as many threads as rasterkern's kernels (as ``rasterkern bench`` runs it)."""
+    import numba
     from rasterkern.peers import gl
     ok, why = gl.available()
     if not ok:
@@ -41,7 +43,7 @@ def gl_renderer_for():
             for r in live.values():
                 r.release()
             live.clear()
-            live[(w, h)] = gl.GLRenderer(w, h)
+            live[(w, h)] = gl.GLRenderer(w, h, threads=numba.get_num_threads())
         return live[(w, h)]
 
     yield get
@@ -80,7 +82,7 @@ def test_llvmpipe(benchmark, bench_mesh, renderer_for, gl_renderer_for, mode, me
         benchmark(draw)
 
 
-@pytest.mark.parametrize("mode", PEER_MODES)
+@pytest.mark.parametrize("mode", NUMPY_MODES)  # (the numpy reference draws no wireframe)
 def test_numpy_reference(benchmark, bench_mesh, renderer_for, mode):
     from rasterkern.peers.numpy_raster import render_reference
     mesh, (w, h) = NUMPY_CASE

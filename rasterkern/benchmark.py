@@ -434,8 +434,10 @@ def _measure_gl(glr, scene, frame, *, mode, interpolation, times) -> dict:
     if mode == "wireframe":
         # one-pixel lines drawn by two line rules: the share of each one's line pixels that
         # lie within a pixel (8-neighbourhood) of the other's
-        res["lines_within_1px"] = min(_share_near(frame.mask, out["mask"]),
-                                      _share_near(out["mask"], frame.mask))
+        # (None where neither draws a line; 0 where only one does)
+        shares = [v for v in (_share_near(frame.mask, out["mask"]),
+                              _share_near(out["mask"], frame.mask)) if v is not None]
+        res["lines_within_1px"] = min(shares) if shares else None
     return res
 
 
@@ -498,14 +500,15 @@ def _measure_numpy(bm, size, *, interpolation, repeats, rk_repeats, rk_warmup, l
         both = frame.mask & ref["mask"] & decided
         mismatch = int(np.count_nonzero((frame.mask ^ ref["mask"]) & decided))
         peer = summarize(times)
-        peer.update({"psnr_db": _psnr_over(frame.color, ref["color"], both),
+        psnr_db = _psnr_over(frame.color, ref["color"], both)
+        peer.update({"psnr_db": psnr_db, "psnr_identical": psnr_db is None and bool(np.any(both)),
                      "coverage_mismatch_px": mismatch, "edge_tie_px": int(ref["edge_tie"].sum())})
         case = {"mesh": bm.name, "label": bm.label, "faces": bm.faces, "size": [w, h], "mode": mode,
                 "covered_px": int(frame.mask.sum()), "rasterkern": rk_summary, "numpy": peer,
                 "ratio_rk_over_peer": rk_summary["median_ms"] / peer["median_ms"]}
         cases.append(case)
         log(f"  numpy reference {bm.label} {w}x{h} {mode}: {peer['median_ms']:.0f} ms "
-            f"(rasterkern {rk_summary['median_ms']:.2f} ms, PSNR {_fmt_db(peer['psnr_db'])})")
+            f"(rasterkern {rk_summary['median_ms']:.2f} ms, {_fmt_agreement(peer, text=True)})")
     return {"available": True, "mesh": bm.name, "size": [w, h], "cases": cases}
 
 
@@ -767,7 +770,9 @@ def _headline_key(cases) -> tuple | None:
     sizes = list(dict.fromkeys(tuple(c["size"]) for c in cases))
     if not meshes:
         return None
-    mesh = HEADLINE[0] if HEADLINE[0] in meshes else meshes[len(meshes) // 2]
+    # the bunny by name (or its stand-in), or given as a path to its file (labelled so)
+    bunny = [c["mesh"] for c in cases if c["mesh"] == HEADLINE[0] or c["label"] == HEADLINE[0]]
+    mesh = bunny[0] if bunny else meshes[len(meshes) // 2]
     size = HEADLINE[1] if HEADLINE[1] in sizes else max(sizes, key=lambda s: s[0] * s[1])
     return mesh, size
 
@@ -816,7 +821,11 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
         glr = None
         if gl_ok and any(m in PEER_MODES for m in config.modes):
             from .peers.gl import GLRenderer
-            glr = GLRenderer(w, h, threads=nthreads)
+            try:
+                glr = GLRenderer(w, h, threads=nthreads)
+            except Exception as exc:  # (a size llvmpipe cannot draw: the rest is measured)
+                notes.append(f"llvmpipe peer skipped at {w}x{h}: {exc}")
+                log(f"note: llvmpipe peer skipped at {w}x{h}: {exc}")
         try:
             for name, bm in meshes.items():
                 for mode in config.modes:
@@ -849,7 +858,7 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
                         case["llvmpipe"] = peer
                         case["ratio_rk_over_llvmpipe"] = summary["median_ms"] / peer["median_ms"]
                         msg += (f"   llvmpipe {peer['median_ms']:8.2f} ms  "
-                                f"PSNR {_fmt_db(peer['psnr_db'])}")
+                                f"{_fmt_agreement(peer, text=True)}")
                     cases.append(case)
                     log(msg)
         finally:
@@ -1137,8 +1146,21 @@ def write_json(results: dict, path) -> Path:
     return p
 
 
-def _fmt_db(v) -> str:
-    return "identical" if v is None else f"{v:.1f} dB"
+def _fmt_agreement(peer: dict, text: bool = False) -> str:
+    """How a peer's image agrees with rasterkern's: the PSNR over the pixels both cover
+    ("identical" where they are equal there, "no common px" where they cover none alike), or,
+    for wireframe lines, the share of either's line pixels within a pixel of the other's.
+    ``text``: for a sentence ("PSNR 60.3 dB") rather than a table cell."""
+    if "lines_within_1px" in peer:
+        v = peer["lines_within_1px"]
+        if v is None:
+            return "no lines"
+        return f"lines {100.0 * v:.1f}% within 1 px" if text else f"{100.0 * v:.1f}% <=1px"
+    if peer.get("psnr_db") is not None:
+        return f"PSNR {peer['psnr_db']:.1f} dB" if text else f"{peer['psnr_db']:.1f} dB"
+    if peer.get("psnr_identical"):
+        return "PSNR identical" if text else "identical"
+    return "no pixel covered by both" if text else "no common px"
 
 
 def _fmt(v, spec=".2f", none="-") -> str:
@@ -1161,7 +1183,7 @@ def format_report(results: dict) -> str:
         f"IQR = interquartile range; interpolation {cfg['interpolation']}")
     add("")
     hdr = (f"{'mesh':<8} {'size':>9} {'mode':<9} {'triangles':>10} {'covered px':>11} "
-           f"{'ms/frame':>9} {'IQR':>7} {'ns/px':>7} | {'llvmpipe':>9} {'rk/gl':>6} {'PSNR':>10}")
+           f"{'ms/frame':>9} {'IQR':>7} {'ns/px':>7} | {'llvmpipe':>9} {'rk/gl':>6} {'agreement':>12}")
     add(hdr)
     add("-" * len(hdr))
     for c in results["cases"]:
@@ -1171,9 +1193,11 @@ def format_report(results: dict) -> str:
         if "llvmpipe" in c:
             g = c["llvmpipe"]
             row += (f" {g['median_ms']:>9.2f} {c['ratio_rk_over_llvmpipe']:>6.2f} "
-                    f"{_fmt_db(g['psnr_db']):>10}")
+                    f"{_fmt_agreement(g):>12}")
         add(row)
-    add("(wireframe: covered px are line pixels; rk/gl < 1 means rasterkern is faster)")
+    add("(wireframe: covered px are line pixels; rk/gl < 1 means rasterkern is faster; "
+        "agreement: PSNR over the pixels both cover, for wireframe the share of either's line "
+        "pixels within a pixel of the other's)")
 
     ratios = results["phong_over_gouraud"]
     add("")
@@ -1191,7 +1215,9 @@ def format_report(results: dict) -> str:
         add("")
         hc = [c for c in results["cases"] if c["mesh"] == head["mesh"] and c["size"] == head["size"]]
         keys = _stage_keys(hc)
-        add(f"Stage split, {head['mesh']} {head['size'][0]}x{head['size'][1]} (ms, medians):")
+        add(f"Stage split, {hc[0]['label'] if hc else head['mesh']} {head['size'][0]}x"
+            f"{head['size'][1]} (ms, the median of each column: a row need not add up to its "
+            f"total):")
         add(f"  {'mode':<9} " + " ".join(f"{s:>8}" for s in keys) + f" {'total':>8}")
         for c in hc:
             st = c["stages_ms"]
@@ -1265,7 +1291,7 @@ def format_report(results: dict) -> str:
         for c in npy["cases"]:
             add(f"  {c['mode']:<9} numpy {c['numpy']['median_ms']:9.1f} ms   rasterkern "
                 f"{c['rasterkern']['median_ms']:7.3f} ms   rk/numpy {c['ratio_rk_over_peer']:.4f} "
-                f"(x{1 / c['ratio_rk_over_peer']:.0f} faster)   PSNR {_fmt_db(c['numpy']['psnr_db'])}")
+                f"(x{1 / c['ratio_rk_over_peer']:.0f} faster)   {_fmt_agreement(c['numpy'], text=True)}")
     else:
         add(f"numpy reference: skipped ({npy.get('note')})")
     for note in results.get("notes", []):
@@ -1322,11 +1348,12 @@ def format_markdown(results: dict) -> str:
             f"{_fmt(c['ns_per_covered_px'], '.0f')} | "
             f"{_fmt(g['median_ms'] if g else None, '.1f')} | "
             f"{_fmt(c.get('ratio_rk_over_llvmpipe'), '.2f')} | "
-            f"{_fmt_db(g['psnr_db']) if g else '-'} | "
+            f"{_fmt_agreement(g) if g else '-'} | "
             f"{_fmt_scaling(s)} | {_fmt_scaling(gs)} |")
     add("")
     add("Where the time goes (ms, median per stage; *setup* includes clipping, *other* is the "
-        "frame time outside the stages: Python glue):")
+        "frame time outside the stages: Python glue; each column is its own median, so a row "
+        "need not add up to its total):")
     add("")
     keys = _stage_keys(hc)
     add("| mode | " + " | ".join(keys) + " | total |")
@@ -1392,7 +1419,7 @@ def format_markdown(results: dict) -> str:
     if npy.get("available"):
         parts = ", ".join(f"{c['mode']} {c['numpy']['median_ms']:.0f} ms vs "
                           f"{c['rasterkern']['median_ms']:.2f} ms (×{1 / c['ratio_rk_over_peer']:.0f}, "
-                          f"PSNR {_fmt_db(c['numpy']['psnr_db'])})" for c in npy["cases"])
+                          f"{_fmt_agreement(c['numpy'], text=True)})" for c in npy["cases"])
         add(f"numpy reference rasterizer, {npy['cases'][0]['label']} "
             f"({npy['cases'][0]['faces']:,} triangles) at {npy['size'][0]}×{npy['size'][1]}: {parts}.")
     return "\n".join(lines)
@@ -1540,11 +1567,11 @@ def config_from_args(args) -> BenchConfig:
     over = {"interpolation": args.interpolation, "peers": not args.no_peers,
             "jit": not args.no_jit, "e2e": not args.no_e2e, "scaling": not args.no_scaling,
             "floor": not args.no_floor}
-    if args.modes:
+    if args.modes is not None:
         over["modes"] = parse_modes(args.modes)
-    if args.sizes:
+    if args.sizes is not None:
         over["sizes"] = parse_sizes(args.sizes)
-    if args.meshes:
+    if args.meshes is not None:
         over["meshes"] = parse_meshes(args.meshes)
     if args.mesh_dir:
         if not Path(args.mesh_dir).is_dir():
@@ -1568,7 +1595,12 @@ def run(args) -> int:
         raise ValueError(f"--out: {str(out)!r} exists and is not a folder")
     if not args.no_chart:
         _require_matplotlib()  # fail before measuring, not after
-    out.mkdir(parents=True, exist_ok=True)
+    try:  # (and a folder that cannot be written: before measuring too)
+        out.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=out):
+            pass
+    except OSError as exc:
+        raise ValueError(f"--out: cannot write in {str(out)!r}: {exc.strerror or exc}") from None
 
     def log(msg):
         print(msg, file=sys.stderr, flush=True)

@@ -201,6 +201,75 @@ def test_cli_user_errors_are_one_line(option, value, tmp_path, capsys):
     assert len(err) == 1 and err[0].startswith("rasterkern: error: ")
 
 
+@pytest.mark.parametrize("option", ["--sizes", "--modes", "--meshes"])
+def test_an_empty_list_is_refused_not_taken_for_the_default(option, tmp_path, capsys):
+    assert cli.main(["bench", option, "", "--out", str(tmp_path), "--no-chart"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{option}: give a comma-separated list" in err[0]
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs /proc")
+def test_an_out_folder_that_cannot_be_written_is_refused_before_measuring(capsys):
+    # (/proc/self exists and is a folder, and no one, root included, may create a file in it)
+    assert cli.main(["bench", "--out", "/proc/self", "--no-chart"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--out: cannot write in '/proc/self'" in err[0]
+
+
+def _tiny_run(**over):
+    kw = dict(modes=("flat",), sizes=((24, 16),), meshes=("ico1",), repeats=1, warmup=0,
+              peers=False, jit=False, e2e=False, scaling=False, floor=False)
+    kw.update(over)
+    return bm.run_benchmark(bm.full_config(**kw))
+
+
+def test_the_bunny_given_as_a_file_is_the_headline(tmp_path):
+    from rasterkern.primitives import icosphere
+    t = icosphere(2)
+    path = tmp_path / bm.BUNNY_FILE
+    path.write_text("".join(f"v {x} {y} {z}\n" for x, y, z in t.vertices)
+                    + "".join(f"f {a + 1} {b + 1} {c + 1}\n" for a, b, c in t.faces))
+    results = _tiny_run(meshes=("ico1", str(path), "ico3"))
+    assert results["headline"]["mesh"] == str(path)
+    assert "Stage split, bunny 24x16" in bm.format_report(results)
+
+
+def test_the_llvmpipe_agreement_says_what_was_compared():
+    fmt = bm._fmt_agreement
+    assert fmt({"psnr_db": 61.25}) == "61.2 dB" and fmt({"psnr_db": 61.25}, text=True) == "PSNR 61.2 dB"
+    assert fmt({"psnr_db": None, "psnr_identical": True}) == "identical"
+    assert fmt({"psnr_db": None, "psnr_identical": False}) == "no common px"
+    assert fmt({"psnr_db": 99.0, "lines_within_1px": 0.995}) == "99.5% <=1px"
+    assert fmt({"psnr_db": None, "lines_within_1px": None}) == "no lines"
+
+
+def _gl_or_skip():
+    ok, why = bm._gl_available()
+    if not ok:
+        pytest.skip(f"llvmpipe peer unavailable: {why}")
+
+
+def test_a_size_llvmpipe_cannot_draw_skips_the_peer_there_only():
+    _gl_or_skip()
+    results = _tiny_run(sizes=((24, 16), (20000, 2)), peers=True)
+    by_size = {tuple(c["size"]): c for c in results["cases"]}
+    assert "llvmpipe" in by_size[(24, 16)] and "llvmpipe" not in by_size[(20000, 2)]
+    assert any("llvmpipe peer skipped at 20000x2" in n and "largest framebuffer side" in n
+               for n in results["notes"])
+
+
+def test_wireframe_lines_drawn_by_one_renderer_only_are_no_agreement():
+    _gl_or_skip()
+    # ico0 in a 1x1 image: rasterkern draws its lines through the one pixel, llvmpipe none
+    results = _tiny_run(sizes=((1, 1),), meshes=("ico0",), modes=("wireframe",), peers=True)
+    (case,) = results["cases"]
+    g = case["llvmpipe"]
+    drawn = (case["covered_px"], g["covered_px"])
+    if 0 not in drawn or drawn == (0, 0):
+        pytest.skip(f"both or neither drew here ({drawn})")
+    assert g["lines_within_1px"] == 0.0
+
+
 def test_bunny_falls_back_to_an_icosphere_with_a_note(tmp_path):
     m = bm.build_mesh("bunny", mesh_dir=tmp_path)
     assert m.faces == 20 * 4 ** bm.BUNNY_FALLBACK_LEVEL

@@ -430,6 +430,10 @@ class GLRenderer:
 
     def _setup(self):
         self.renderer = str(self.ctx.info.get("GL_RENDERER", ""))
+        largest = int(self.ctx.info.get("GL_MAX_RENDERBUFFER_SIZE", 0) or 0)
+        if largest and max(self.width, self.height) > largest:
+            raise ValueError(f"{self.width}x{self.height} is beyond this OpenGL's largest "
+                             f"framebuffer side, {largest} pixels ({self.renderer})")
         self._gl = _GLFuncs()
         size = (self.width, self.height)
         self._color = self.ctx.renderbuffer(size, components=4, dtype="f4")
