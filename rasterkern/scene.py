@@ -139,8 +139,10 @@ class Material:
 
 # ------------------------------------------------------------------------------------------- mesh
 def _frozen(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` (which the caller gives up): a view of a read-only array cannot
+    be made writable again (``a`` itself could, owning its data)."""
     a.flags.writeable = False
-    return a
+    return a.view()
 
 
 class Mesh:
@@ -225,9 +227,26 @@ class Mesh:
             n = vertex_normals(v, f)
         # own, read-only copies: the kernels trust what was validated here (an index written
         # in later would reach them unchecked), and the caller's arrays stay writable
-        self.vertices = _frozen(np.array(v, dtype=np.float64, order="C"))
-        self.faces = _frozen(np.array(f, dtype=np.int32, order="C"))
-        self.normals = _frozen(_unit_or_zero(n))
+        self._vertices = _frozen(np.array(v, dtype=np.float64, order="C"))
+        self._faces = _frozen(np.array(f, dtype=np.int32, order="C"))
+        self._normals = _frozen(_unit_or_zero(n))
+
+    # (read-only: an array put in their place would reach the kernels unchecked)
+    vertices = property(lambda self: self._vertices, doc="(V, 3) float64, read-only.")
+    faces = property(lambda self: self._faces, doc="(F, 3) int32, read-only.")
+    normals = property(lambda self: self._normals, doc="(V, 3) float64 unit normals, read-only.")
+
+    def __setattr__(self, name, value):
+        if name in ("vertices", "faces", "normals"):
+            raise AttributeError(f"Mesh.{name} cannot be changed (the kernels read what the Mesh "
+                                 "validated): make a new Mesh")
+        super().__setattr__(name, value)
+
+    def __setstate__(self, state):
+        # (an unpickled array is writable: made read-only again)
+        for key, value in state.items():
+            object.__setattr__(self, key, _frozen(np.array(value, order="C"))
+                               if isinstance(value, np.ndarray) else value)
 
     @classmethod
     def from_trimesh(cls, mesh, crease_angle: float | None = None) -> "Mesh":
@@ -257,10 +276,15 @@ class Mesh:
 
     @property
     def bounds(self) -> np.ndarray:
-        """(2, 3) minimum and maximum corner of the vertices (computed once)."""
+        """(2, 3) minimum and maximum corner of the vertices the faces use (computed once;
+        vertices no face uses are not drawn, and do not move the framing)."""
         cached = self.__dict__.get("_bounds")
         if cached is None:
             v = self.vertices
+            used = np.zeros(len(v), dtype=bool)
+            used[self.faces.ravel()] = True
+            if not used.all():
+                v = v[used]
             # column by column: several times faster than min(axis=0) on an (V, 3) array
             cached = np.array([[v[:, i].min() for i in range(3)], [v[:, i].max() for i in range(3)]])
             self._bounds = cached

@@ -446,6 +446,28 @@ def test_a_mesh_holds_read_only_copies_of_what_it_validated():
             arr[0, 0] = -1
     assert v.flags.writeable and f.flags.writeable
     assert not np.shares_memory(mesh.vertices, v) and not np.shares_memory(mesh.faces, f)
+    # nor made writable again, nor replaced (an index put there reached the kernels unchecked
+    # and crashed the process), also after a round trip through pickle
+    import pickle
+    for m in (mesh, pickle.loads(pickle.dumps(mesh))):
+        for name in ("vertices", "faces", "normals"):
+            with pytest.raises(ValueError, match="WRITEABLE"):
+                getattr(m, name).flags.writeable = True
+            with pytest.raises(AttributeError, match=f"Mesh.{name} cannot be changed.*new Mesh"):
+                setattr(m, name, np.zeros((1, 3), np.int32))
+        np.testing.assert_array_equal(m.faces, f)
+
+
+def test_vertices_no_face_uses_do_not_move_the_framing():
+    """Unreferenced vertices are not drawn (README): nor do they frame the camera or place the
+    default lights (an OBJ's spare vertex far away left the mesh a dot)."""
+    v = np.array([[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    f = np.array([[0, 1, 2]])
+    alone = rk.render(rk.Mesh(v, f))
+    spare = rk.render(rk.Mesh(np.vstack([v, [[1000.0, 0.0, 0.0]]]), f))
+    assert alone.mask.sum() > 10000
+    np.testing.assert_array_equal(spare.color, alone.color)
+    np.testing.assert_array_equal(spare.mask, alone.mask)
 
 
 def test_lights_none_gives_the_default_lights_and_an_empty_list_none():
