@@ -739,10 +739,16 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None,
                                     o.transform, o.name) for o in base.objects]
         return base
     if isinstance(scene, Scene):
+        # (every object made again, so checked again: a SceneObject's fields may have been
+        # set since it was made, obj.transform = ... in an animation loop, and what reaches
+        # the kernels must have been checked)
         objects = scene.objects
-        if shading is not None or material is not None:
-            objects = [SceneObject(o.mesh, material or o.material, shading or o.shading, o.transform,
-                                   o.name) for o in objects]
+        if isinstance(objects, SceneObject):
+            objects = [objects]
+        if isinstance(objects, list):  # (anything else is refused by Scene below, by name)
+            objects = [SceneObject(o.mesh, material or o.material, shading or o.shading,
+                                   o.transform, o.name) if isinstance(o, SceneObject) else o
+                       for o in objects]
         return Scene(objects=objects, lights=scene.lights,
                      ambient=scene.ambient if ambient is None else ambient,
                      camera=camera if camera is not None else scene.camera, background=scene.background)

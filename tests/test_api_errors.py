@@ -458,6 +458,30 @@ def test_a_mesh_holds_read_only_copies_of_what_it_validated():
         np.testing.assert_array_equal(m.faces, f)
 
 
+@pytest.mark.parametrize("field, value, message", [
+    ("transform", np.array([[1.0, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0.5, 1]]),
+     "transform must be affine"),
+    ("transform", np.diag([1.0, 0.0, 1.0, 1.0]), "transform is singular"),
+    ("transform", np.eye(3), r"transform must be a 4x4 matrix, got shape \(3, 3\)"),
+    ("transform", "eye", "transform"),
+    ("shading", "toon", "shading must be one of"),
+    ("material", None, "material must be an rk.Material"),
+    ("mesh", "bunny.obj", "mesh"),
+])
+def test_a_scene_object_changed_after_it_was_made_is_checked_again(field, value, message):
+    """SceneObject is a plain dataclass: obj.transform = ... (an animation loop's idiom) may
+    come after its checks. A render checks every object again: a projective matrix drew as if
+    it were the identity, other values failed deep in numpy."""
+    obj = rk.SceneObject((V, F), name="thing")
+    scene = rk.Scene([obj], lights=[], camera=rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16))
+    assert rk.render(scene).mask.any()
+    setattr(obj, field, value)
+    with pytest.raises((ValueError, TypeError), match=message):
+        rk.render(scene)
+    with pytest.raises((ValueError, TypeError), match=message):
+        rk.Renderer(16, 16).render(scene)
+
+
 def test_vertices_no_face_uses_do_not_move_the_framing():
     """Unreferenced vertices are not drawn (README): nor do they frame the camera or place the
     default lights (an OBJ's spare vertex far away left the mesh a dot)."""
