@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import os
 import struct
 from pathlib import Path
@@ -159,15 +160,19 @@ def check_output_path(path) -> Path:
     return p
 
 
+_save_serial = itertools.count()  # (next() on it is atomic: one number per call, any thread)
+
+
 def save_image(path, color: np.ndarray) -> Path:
     """Write (H, W, 3) float colour: 8-bit clamped for image formats, float32 for .npy and .exr.
 
     The file is written next to its destination and renamed into place, so a reader never sees
-    a half-written image.
+    a half-written image (under a name of its own per call: threads saving to one path at once
+    each rename a whole file, the last one's stays).
     """
     p = check_output_path(path)
     ext = p.suffix.lower()
-    tmp = p.with_name(f".{p.name}.{os.getpid()}.tmp{ext}")
+    tmp = p.with_name(f".{p.name}.{os.getpid()}.{next(_save_serial)}.tmp{ext}")
     try:
         data = encode_image(color, ext)
         try:

@@ -92,3 +92,45 @@ def test_our_exr_files_read_back_bit_for_bit_and_others_are_refused_by_name():
         decode_exr(data[:-10])
     with pytest.raises(ValueError, match="not an OpenEXR file"):
         decode_exr(b"\x89PNG....")
+
+
+def test_threads_saving_to_one_path_each_write_a_whole_file(tmp_path):
+    """save_image renames a finished file into place: with threads saving to one path at once
+    (they shared one temporary name), every save succeeds and a reader sees one whole frame or
+    the other, never a mix or a torn file."""
+    import threading
+    from rasterkern.output import save_image
+    path = tmp_path / "latest.npy"
+    frames = [np.full((24, 32, 3), k / 3.0, np.float32) for k in (1, 2)]
+    save_image(path, frames[0])
+    failures, seen = [], {"whole": 0, "other": 0}
+    stop = threading.Event()
+
+    def save(k):
+        for _ in range(300):
+            try:
+                save_image(path, frames[k])
+            except Exception as exc:  # (collected: an exception in a thread fails nothing)
+                failures.append(repr(exc))
+
+    def read():
+        while not stop.is_set():
+            try:
+                a = np.load(path)
+                whole = a.shape == frames[0].shape and len(np.unique(a)) == 1
+            except Exception:
+                whole = False
+            seen["whole" if whole else "other"] += 1
+
+    savers = [threading.Thread(target=save, args=(k,)) for k in (0, 1)]
+    reader = threading.Thread(target=read)
+    reader.start()
+    for t in savers:
+        t.start()
+    for t in savers:
+        t.join()
+    stop.set()
+    reader.join()
+    assert not failures, failures[:3]
+    assert seen["other"] == 0 and seen["whole"] > 0, seen
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["latest.npy"]
