@@ -216,13 +216,43 @@ def _source_key(shader) -> str:
             closure = pickle.dumps([c.cell_contents for c in py.__closure__], protocol=4)
         except Exception:  # unpicklable captured values: never share these kernels
             closure = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
+    # the values of the globals it reads (Numba compiles them in as constants: G = 0.9 set
+    # after G = 0.3, in a notebook cell, is another shader, though its file is the same)
+    try:
+        global_values = pickle.dumps(sorted(_global_values(py).items()), protocol=4)
+    except Exception:
+        global_values = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
     h = hashlib.sha1()
     for part in (py.__module__, py.__qualname__, src, hashlib.sha1(file_text).hexdigest(),
-                 hashlib.sha1(closure).hexdigest(), sorted(shader.targetoptions.items()),
-                 _package_hash(), sys.version):
+                 hashlib.sha1(closure).hexdigest(), hashlib.sha1(global_values).hexdigest(),
+                 sorted(shader.targetoptions.items()), _package_hash(), sys.version):
         h.update(str(part).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
+
+
+def _global_values(py, depth: int = 2) -> dict:
+    """{name: value} of the module globals ``py``'s code reads that Numba takes in as
+    constants (numbers, strings, arrays, tuples: not modules, functions or classes), and of
+    those the Numba helpers it calls read, ``depth`` calls deep ("helper.name" for theirs)."""
+    import types as pytypes
+    out = {}
+    names = set(py.__code__.co_names)
+    for const in py.__code__.co_consts:  # (nested code: comprehensions, inner functions)
+        if isinstance(const, pytypes.CodeType):
+            names.update(const.co_names)
+    for name in sorted(names):
+        if name not in py.__globals__:
+            continue
+        value = py.__globals__[name]
+        inner = getattr(value, "py_func", None)
+        if inner is not None and depth > 0 and isinstance(inner, pytypes.FunctionType):
+            for k, v in _global_values(inner, depth - 1).items():
+                out[f"{name}.{k}"] = v
+        elif not isinstance(value, (pytypes.ModuleType, pytypes.FunctionType, type)) \
+                and inner is None and not callable(value):
+            out[name] = value
+    return out
 
 
 class ShaderKernels:

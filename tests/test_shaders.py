@@ -611,6 +611,40 @@ def test_closures_with_different_values_get_their_own_kernels():
     assert half.color.max() > 0.45
 
 
+
+_GLOBAL_MODULE = textwrap.dedent("""
+    import numpy as np
+    import rasterkern as rk
+
+    GREY = np.float32(0.25)
+
+    @rk.shader
+    def grey(n, p, v, lights, material, camera):
+        return GREY, GREY, GREY
+""")
+
+
+def test_a_shader_made_again_after_a_global_it_reads_changed_gets_its_own_kernels(tmp_path, monkeypatch):
+    """Numba compiles a global in as a constant: the same function made a shader again after
+    GREY changed (a notebook cell run twice) is another shader, with kernels of its own."""
+    import importlib
+    monkeypatch.setenv("RASTERKERN_CACHE_DIR", str(tmp_path / "cache"))
+    (tmp_path / "global_grey_shader.py").write_text(_GLOBAL_MODULE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("global_grey_shader")
+    mesh = _mesh(primitives.icosphere(subdivisions=1))
+    cam = rk.Camera(eye=(0.0, 0.0, 3.0), width=24, height=24)
+    for mode in ("gouraud", "phong"):
+        frame = rk.render(mesh, cam, shading=mode, shader=module.grey)
+        assert np.allclose(frame.color[frame.mask], 0.25, rtol=0, atol=1e-6), mode
+    module.GREY = np.float32(0.5)
+    again = rk.shader(module.grey.py_func)
+    for mode in ("gouraud", "phong"):
+        frame = rk.render(mesh, cam, shading=mode, shader=again)
+        assert frame.mask.sum() > 100
+        assert np.allclose(frame.color[frame.mask], 0.5, rtol=0, atol=1e-6), mode
+
+
 # ---------------------------------------------------------------------------- broken shaders
 @rk.shader
 def broken_shader(n, p, v, lights, material, camera):
