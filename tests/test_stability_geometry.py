@@ -420,8 +420,10 @@ def test_a_triangle_with_a_nan_attribute_is_dropped_not_drawn():
     faces = [[0, 2, 1], [1, 2, 3]]
     mesh = rk.Mesh(v, faces, normals=np.tile([0.0, 0.0, 1.0], (4, 1)))
     clean = rk.render(mesh, camera=screen_camera(), shading=shading)
-    mesh.normals.flags.writeable = True   # (a Mesh's arrays are read-only)
-    mesh.normals[3] = np.nan
+    owner = mesh.normals.base        # (a Mesh's arrays are read-only views: write past that)
+    owner.flags.writeable = True
+    owner[3] = np.nan
+    assert np.isnan(mesh.normals[3]).all()
     frame = rk.render(mesh, camera=screen_camera(), shading=shading)
     assert np.isfinite(frame.color).all()
     assert (clean.face_id == 1).sum() > 100
