@@ -598,8 +598,9 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient,
             extent = float(np.abs(view[:, :3]).max())
             if cam.near < NEAR_PRECISION * extent:
                 raise ValueError(
-                    f"object {name!r} crosses the near plane and reaches {extent:.3g} from the eye: "
-                    f"clipping it at near = {cam.near:g} cannot place its vertices in float64 "
+                    f"the bounding box of object {name!r} crosses the near plane and reaches "
+                    f"{extent:.3g} from the eye: clipping it at near = {cam.near:g} cannot place "
+                    "its vertices in float64 "
                     f"(near must be at least {NEAR_PRECISION * extent:.3g}, {NEAR_PRECISION:g} of "
                     "that reach)")
         if perspective_interp:

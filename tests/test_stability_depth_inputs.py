@@ -202,7 +202,7 @@ BAD = [
     ("near too small for an object crossing it",
      lambda: rk.render((V * 100, F), camera=rk.Camera(eye=(0, 0, 0), target=(0, 0, -1), near=1e-15,
                                                       far=1e3, width=32, height=24)),
-     ["crosses the near plane", "near must be at least"]),
+     ["the bounding box of object 'object0' crosses the near plane", "near must be at least"]),
     ("renderer side beyond 32768", lambda: rk.Renderer(10**8, 1), ["too large", "32768 a side"]),
     ("zero by zero image", lambda: rk.Renderer(0, 0), ["width must be >= 1"]),
     ("eye == target", lambda: rk.Camera(eye=(1, 2, 3), target=(1, 2, 3)),
@@ -283,5 +283,5 @@ def test_near_plane_too_close_for_float64_clipping():
     floor = primitives.plane(size=200.0)
     cam = rk.Camera(eye=(0.0, 0.9e-15, 0.0), target=(0.0, -5.0, -5.0), fov_y=100, width=32, height=24,
                     near=1e-15, far=1e3)
-    with pytest.raises(ValueError, match="crosses the near plane"):
+    with pytest.raises(ValueError, match="bounding box of object 'object0' crosses the near plane"):
         rk.render(rk.Mesh(floor.vertices, floor.faces, normals=floor.normals), camera=cam)
