@@ -254,19 +254,34 @@ class Mesh:
         the ones the mesh holds (loaded from the file or assigned), else computed here by
         angle-weighted averaging (trimesh's method, :func:`rasterkern.normals.vertex_normals`;
         trimesh's own computation wants scipy, and without it takes a loop over the vertices).
+        A mesh with texture coordinates has a vertex copied wherever they differ: the normals
+        are then computed over the positions, the copies of one taking its normal (rasterkern
+        reads no texture; normals computed apart would crease the surface along a UV seam).
 
         Colour comes from the object's :class:`Material`: the mesh's visuals (vertex or face
         colours, textures, its file's materials) are not read; vertex or face colours, which a
         user set or a file held, draw a warning saying so."""
         _warn_unused_colours(mesh)
-        if crease_angle is not None:
-            return cls(np.asarray(mesh.vertices), np.asarray(mesh.faces), crease_angle=crease_angle)
         if len(mesh.faces) == 0 or len(mesh.vertices) == 0:
             raise ValueError(f"mesh is empty ({len(mesh.vertices)} vertices, {len(mesh.faces)} faces)")
         vertices = np.asarray(mesh.vertices, dtype=np.float64)
+        faces = np.asarray(mesh.faces)
         if not np.all(np.isfinite(vertices)):
-            return cls(vertices, np.asarray(mesh.faces))  # raises with the offending vertex
-        return cls(vertices, np.asarray(mesh.faces), normals=_held_vertex_normals(mesh))
+            return cls(vertices, faces)  # raises with the offending vertex
+        held = _held_vertex_normals(mesh) if crease_angle is None else None
+        if held is None and _split_for_texture(mesh) and _valid_faces(faces, len(vertices)):
+            # a file's vertex is copied wherever its texture coordinates differ (a UV seam):
+            # normals computed on the copies apart would crease the surface along the seam,
+            # so they are computed over the positions, and each copy takes its position's
+            welded, at = np.unique(vertices, axis=0, return_inverse=True)
+            at = at.reshape(-1)
+            if crease_angle is not None:
+                return cls(welded, at[faces], crease_angle=crease_angle)
+            from .normals import vertex_normals
+            held = vertex_normals(welded, at[faces])[at]
+        if crease_angle is not None:
+            return cls(vertices, faces, crease_angle=crease_angle)
+        return cls(vertices, faces, normals=held)
 
     @property
     def face_normals(self) -> np.ndarray:
@@ -303,6 +318,24 @@ class Mesh:
 
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+
+def _split_for_texture(mesh) -> bool:
+    """True if a ``trimesh.Trimesh`` has texture coordinates, one per vertex: its loader then
+    copied a position wherever the coordinates differ."""
+    visual = getattr(mesh, "visual", None)
+    try:
+        uv = visual.uv if getattr(visual, "kind", None) == "texture" else None
+    except Exception:
+        return False
+    return uv is not None and len(uv) == len(mesh.vertices)
+
+
+def _valid_faces(faces: np.ndarray, count: int) -> bool:
+    """``faces`` an (F, 3) array of integers indexing ``count`` vertices (else the Mesh
+    constructor says what is wrong)."""
+    return (faces.ndim == 2 and faces.shape[1] == 3 and faces.dtype.kind in "iu"
+            and faces.min() >= 0 and faces.max() < count)
 
 
 def _held_vertex_normals(mesh):

@@ -126,3 +126,43 @@ def test_mesh_crease_angle_uses_the_split():
     np.testing.assert_array_equal(mesh.vertices, v)
     np.testing.assert_array_equal(mesh.faces, f)
     np.testing.assert_allclose(mesh.normals, n, atol=1e-7)
+
+
+def _obj_text(vertices, faces, uv_of_corner=None) -> str:
+    """An OBJ file of the mesh; with ``uv_of_corner`` (F, 3) texture-coordinate indices, each
+    face corner written as v/vt."""
+    lines = [f"v {x:.17g} {y:.17g} {z:.17g}" for x, y, z in vertices]
+    if uv_of_corner is None:
+        lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in faces]
+    else:
+        lines += [f"vt {k * 0.01:.6g} 0.5" for k in range(int(uv_of_corner.max()) + 1)]
+        lines += ["f " + " ".join(f"{v + 1}/{t + 1}" for v, t in zip(face, uv))
+                  for face, uv in zip(faces, uv_of_corner)]
+    return "\n".join(lines) + "\n"
+
+
+@pytest.mark.parametrize("crease_angle", [None, 45.0])
+def test_a_uv_seam_does_not_crease_the_computed_normals(tmp_path, crease_angle):
+    """An OBJ with texture coordinates and no normals: its loader copies a vertex wherever its
+    coordinates differ. The normals computed for the copies are those of the surface as if
+    they were not copied (rasterkern reads no texture), so a seam is not drawn."""
+    from rasterkern.scenefile import load_with_trimesh
+    sphere = primitives.icosphere(subdivisions=2)
+    v, f = sphere.vertices, sphere.faces
+    # texture coordinates: one per vertex, but the faces with x > 0 use a second set, so that
+    # every vertex on the seam between the halves is written with two
+    east = v[f].mean(axis=1)[:, 0] > 0.0
+    uv = np.where(east[:, None], f + len(v), f)
+    (tmp_path / "plain.obj").write_text(_obj_text(v, f))
+    (tmp_path / "seamed.obj").write_text(_obj_text(v, f, uv))
+    plain = rk.Mesh.from_trimesh(load_with_trimesh(tmp_path / "plain.obj"), crease_angle=crease_angle)
+    seamed = rk.Mesh.from_trimesh(load_with_trimesh(tmp_path / "seamed.obj"), crease_angle=crease_angle)
+    if crease_angle is None:
+        assert len(seamed.vertices) > len(plain.vertices)      # the loader did copy the seam
+    np.testing.assert_array_equal(seamed.faces.shape, plain.faces.shape)
+    np.testing.assert_allclose(seamed.vertices[seamed.faces], plain.vertices[plain.faces], atol=1e-12)
+    np.testing.assert_allclose(seamed.normals[seamed.faces], plain.normals[plain.faces], atol=1e-9)
+    cam = rk.Camera(eye=(2.5, 0.5, 0.0), width=48, height=48)
+    a = rk.render(plain, cam, shading="gouraud")
+    b = rk.render(seamed, cam, shading="gouraud")
+    assert np.abs(a.color - b.color).max() < 1e-5
