@@ -4,8 +4,9 @@ Many scanned and CAD meshes (the Stanford bunny, Fandisk, the Utah teapot) are O
 ``v x y z`` and ``f i j k`` lines and nothing else. Reading those with numpy takes a fraction
 of the time of importing trimesh (about 0.3 s here), which dominates a one-frame render of such
 a file. Anything richer — texture coordinates or normals (``vt``, ``vn``, ``f a/b/c``),
-polygons, negative indices, points and lines, vertex colours — is left to trimesh: then
-:func:`read_simple_obj` returns None.
+polygons, points and lines, vertex colours — is left to trimesh: then :func:`read_simple_obj`
+returns None. Relative (negative) indices are made absolute first, here, for either reader
+(:func:`absolute_indices`).
 """
 
 from __future__ import annotations
@@ -59,7 +60,51 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
     mesh = _read_simple(data)
     if mesh is None:  # (left to trimesh: its faces are checked here, from the bytes read)
         _refuse_zero_index_line(data)
+        absolute = absolute_indices(data)
+        if absolute is not None:  # a negative index: made absolute, the file may be simple
+            mesh = _read_simple(absolute)
     return mesh
+
+
+def absolute_indices(data: bytes) -> bytes | None:
+    """The OBJ file ``data`` with its relative indices made absolute, or None if it has none.
+
+    A negative index counts back from the latest vertex (texture coordinate, normal) written
+    *before its line*: -1 on a face after the first 8 vertices is vertex 8, even when more
+    follow (a file of several objects, each written after its own vertices). trimesh counts
+    back from the end of the file instead, and reads such a file as other faces. Raises
+    ValueError for one that reaches back before the first."""
+    if not _RELATIVE.search(data):
+        return None
+    written = {b"v": 0, b"vt": 0, b"vn": 0}
+    kinds = (b"v", b"vt", b"vn")
+    lines = data.split(b"\n")
+    for number, line in enumerate(lines):
+        words = line.split()
+        if not words:
+            continue
+        if words[0] in written:
+            written[words[0]] += 1
+        elif words[0] in (b"f", b"l", b"p") and b"-" in line:
+            for w, word in enumerate(words[1:], start=1):
+                parts = word.split(b"/")
+                for k, part in enumerate(parts[:3]):
+                    if part.startswith(b"-") and part[1:].isdigit():
+                        index = written[kinds[k]] + int(part) + 1
+                        if index < 1:
+                            raise ValueError(
+                                f"line {number + 1}: the relative index {part.decode()} reaches "
+                                f"back before the first {_KIND_NAMES[k]} (only "
+                                f"{written[kinds[k]]} written before it)")
+                        parts[k] = b"%d" % index
+                words[w] = b"/".join(parts)
+            lines[number] = b" ".join(words)
+    return b"\n".join(lines)
+
+
+# A face, line or point line with a minus sign: a relative index (see absolute_indices).
+_RELATIVE = re.compile(rb"^[ \t]*[flp][ \t][^\n]*-", re.M)
+_KIND_NAMES = ("vertex", "texture coordinate", "normal")
 
 
 def _read_simple(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
@@ -73,7 +118,8 @@ def _read_simple(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
         f_lines = _FACE_LINE.findall(data)
         if not v_lines or not f_lines:
             return None
-        v_text, n_v, f_text, n_f = b" ".join(v_lines), len(v_lines), b" ".join(f_lines), len(f_lines)
+        v_text, n_v = b"\n".join(v_lines), len(v_lines)
+        f_text, n_f = b"\n".join(f_lines), len(f_lines)
     elif lines is False:
         return None
     else:
@@ -83,12 +129,14 @@ def _read_simple(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     faces = _numbers(f_text, np.int64, 3 * n_f)
     if vertices is None or faces is None:
         return None  # vertex colours / w, polygons, "1/2", or not a number at all
+    if not (_three_a_line(v_text, n_v) and _three_a_line(f_text, n_f)):
+        return None  # the right count in all, but not on every line (a quad and a 2-index line)
     vertices = vertices.reshape(-1, 3)
     faces = faces.reshape(-1, 3)
     _refuse_zero_index(faces == 0)
     faces = faces - 1
     if faces.min() < 0 or faces.max() >= len(vertices):
-        return None  # a negative (relative) index, or past the end
+        return None  # an index past the end (trimesh then says so)
     used = np.zeros(len(vertices), dtype=bool)
     used[faces.ravel()] = True
     if not used.all():
@@ -107,7 +155,7 @@ _NAMING = np.frombuffer(b"ogs", np.uint8)  # the first bytes of "o ", "g " and "
 
 def _classify_lines(data: bytes):
     """(the "v" lines' numbers, how many "v" lines, the "f" lines' numbers, how many "f"
-    lines): texts of the file with each line's keyword and every other line blanked out;
+    lines): the file's lines of each keyword, one after another, the keyword blanked out;
     False if a line is of another kind or there are no "v" or no "f" lines; None if a line
     starts with whitespace (not sorted here)."""
     buf = np.frombuffer(data, np.uint8)
@@ -135,10 +183,27 @@ def _classify_lines(data: bytes):
     lengths = ends - starts
     out = []
     for keep in (is_v, is_f):
-        text = np.where(np.repeat(keep, lengths), buf, np.uint8(_SPACE))
-        text[starts[keep]] = _SPACE  # the keyword
+        text = buf[np.repeat(keep, lengths)]          # those lines, one after another
+        kept = lengths[keep]
+        text[np.cumsum(kept) - kept] = _SPACE         # their keywords
         out.append(text.tobytes())
     return out[0], int(is_v.sum()), out[1], int(is_f.sum())
+
+
+def _three_a_line(text: bytes, lines: int) -> bool:
+    """True if each of the ``lines`` lines of ``text`` (those of one keyword, ended by newlines
+    but perhaps the last), which hold ``3 * lines`` words in all, holds three:
+    line k's third word lies before its newline and word 3k + 3 after it."""
+    buf = np.frombuffer(text, np.uint8)
+    word = buf > _SPACE                         # (whitespace is at most b" ")
+    begins = word.copy()
+    begins[1:] &= ~word[:-1]
+    first = np.flatnonzero(begins)             # each word's first byte
+    newline = np.flatnonzero(buf == ord("\n"))
+    if len(first) != 3 * lines or len(newline) > lines:
+        return False
+    m = len(newline)
+    return bool(np.all(first[2::3][:m] < newline) and np.all(first[3::3] > newline[:lines - 1]))
 
 
 def _numbers(text: bytes, dtype, count: int):

@@ -7,6 +7,7 @@ value. See the README's "Scene files" section for the format.
 
 from __future__ import annotations
 
+import io
 import math
 import numbers
 import os
@@ -338,7 +339,14 @@ def load_with_trimesh(path: Path, **kwargs):
     if path.stat().st_size == 0:
         raise ValueError("the file is empty")
     import trimesh
+    absolute = None
+    if path.suffix.lower() == ".obj":
+        from .objfile import absolute_indices
+        absolute = absolute_indices(path.read_bytes())   # (trimesh counts them from the end)
     try:
+        if absolute is not None:
+            return trimesh.load(io.BytesIO(absolute), file_type="obj", process=False,
+                                resolver=trimesh.resolvers.FilePathResolver(str(path)), **kwargs)
         return trimesh.load(str(path), process=False, **kwargs)
     except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
         module = repr(exc.name) if exc.name else f"({exc})"

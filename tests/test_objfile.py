@@ -48,7 +48,6 @@ def test_richer_files_are_left_to_trimesh(tmp_path):
         "uv": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvt 0 0\nf 1/1 2/1 3/1\n",
         "normals": "v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 1\nf 1//1 2//1 3//1\n",
         "quad": "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n",
-        "negative": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -3 -2 -1\n",
         "colours": "v 0 0 0 1 0 0\nv 1 0 0 1 0 0\nv 0 1 0 1 0 0\nf 1 2 3\n",
         "line": "v 0 0 0\nv 1 0 0\nl 1 2\n",
         "out_of_range": "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 4\n",
@@ -73,7 +72,7 @@ def test_an_index_0_is_refused(tmp_path):
         path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
         with pytest.raises(ValueError, match=f"line {line}: a face has the index 0"):
             read_simple_obj(path)
-    for text in ["vn 0 0 1\nf 1//1 2//1 3//1\n", "v 0 0 10\nf 1 2 3 4\n", "f -3 -2 -1\n",
+    for text in ["vn 0 0 1\nf 1//1 2//1 3//1\n", "v 0 0 10\nf 1 2 3 4\n",
                  "vt 0.0 0\nf 1/1 2/1 3/1\n"]:
         path.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + text)
         assert read_simple_obj(path) is None  # (left to trimesh, and no error)
@@ -131,3 +130,65 @@ def test_lines_of_other_kinds_are_left_to_trimesh(tmp_path):
         path = tmp_path / f"{name}.obj"
         path.write_bytes(text.encode())
         assert read_simple_obj(path) is None, name
+
+
+# two triangles, each written after its own three vertices; "{a}" is a face corner's suffix
+_TWO_OBJECTS = ("v 0 0 0\nv 1 0 0\nv 0 1 0\n{vt}f {r1}{a} {r2}{b} {r3}{c}\n"
+                "v 5 5 5\nv 6 5 5\nv 5 6 5\n{vt}f {s1}{a} {s2}{b} {s3}{c}\n")
+
+
+@pytest.mark.parametrize("with_uv", [False, True])
+def test_relative_indices_count_back_from_the_line_they_are_on(tmp_path, with_uv):
+    """OBJ's -1 is the latest vertex written before the face: in a file of several objects
+    each after its own vertices, not the file's last vertex (which trimesh takes it for)."""
+    from rasterkern.scenefile import load_with_trimesh
+    corner = dict(vt="vt 0 0\n" if with_uv else "", a="/-1" if with_uv else "",
+                  b="/-1" if with_uv else "", c="/-1" if with_uv else "")
+    relative = tmp_path / "relative.obj"
+    relative.write_text(_TWO_OBJECTS.format(r1=-3, r2=-2, r3=-1, s1=-3, s2=-2, s3=-1, **corner))
+    absolute = tmp_path / "absolute.obj"
+    corner.update(a="/1" if with_uv else "", b="/1" if with_uv else "", c="/1" if with_uv else "")
+    absolute.write_text(_TWO_OBJECTS.format(r1=1, r2=2, r3=3, s1=4, s2=5, s3=6, **corner)
+                        .replace("f 4/1 5/1 6/1", "f 4/2 5/2 6/2"))
+    expected = np.array([[0, 1, 2], [3, 4, 5]])
+    fast = read_simple_obj(relative)
+    if with_uv:
+        assert fast is None                      # (texture coordinates: left to trimesh)
+    else:
+        np.testing.assert_array_equal(fast[1], expected)
+        np.testing.assert_array_equal(fast[0], read_simple_obj(absolute)[0])
+    for path in (relative, absolute):
+        loaded = load_with_trimesh(path)
+        tri = np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
+        np.testing.assert_array_equal(tri[:, 0], [[0, 0, 0], [5, 5, 5]])
+        np.testing.assert_array_equal(tri[:, 2], [[0, 1, 0], [5, 6, 5]])
+
+
+def test_a_relative_index_before_the_first_vertex_is_refused(tmp_path):
+    path = tmp_path / "before.obj"
+    path.write_text("v 0 0 0\nv 1 0 0\nf -1 -2 -3\nv 0 1 0\n")
+    with pytest.raises(ValueError, match=r"line 3: the relative index -3 reaches back before the "
+                                         r"first vertex \(only 2 written before it\)"):
+        read_simple_obj(path)
+
+
+@pytest.mark.parametrize("lines", [
+    ["f 1 2 3 4", "f 5 6"],                  # a quad, then a face of two indices
+    ["f 1 2 3 4 5 6", "f "],                 # a hexagon, then an empty face
+    ["f 1 2", "f 3 4 5 6"],
+])
+def test_faces_of_other_sizes_are_not_recut_into_triangles(tmp_path, lines):
+    """The fast reader counts three indices on every face line, not three a line on average."""
+    path = tmp_path / "mixed.obj"
+    path.write_text("".join(f"v {i} {i * i} 0\n" for i in range(6)) + "\n".join(lines) + "\n")
+    assert read_simple_obj(path) is None
+
+
+def test_vertices_of_other_sizes_are_not_recut(tmp_path):
+    path = tmp_path / "mixed.obj"
+    path.write_text("v 0 0 0 1\nv 1 0\nv 0 1 0\nf 1 2 3\n")
+    assert read_simple_obj(path) is None
+    path.write_text("  v 0 0 0 1\n  v 1 0\n  v 0 1 0\n  f 1 2 3\n")   # (the indented reader)
+    assert read_simple_obj(path) is None
+    path.write_text("  v 0 0 0\n  v 1 0 0\n  v 0 1 0\n  f 1 2 3")
+    np.testing.assert_array_equal(read_simple_obj(path)[1], [[0, 1, 2]])
