@@ -305,6 +305,30 @@ class Mesh:
             self._bounds = cached
         return cached.copy()
 
+    def world_bounds(self, transform: np.ndarray) -> np.ndarray:
+        """(2, 3) minimum and maximum corner of the vertices the faces use, placed by the
+        (4, 4) affine ``transform`` (a SceneObject's). The last few asked for are kept."""
+        transform = np.asarray(transform, dtype=np.float64)
+        if np.array_equal(transform, np.eye(4)):
+            return self.bounds
+        key = transform.tobytes()
+        kept = self.__dict__.setdefault("_world_bounds", {})
+        cached = kept.get(key)
+        if cached is None:
+            used = self.__dict__.get("_used_vertices")
+            if used is None:
+                mask = np.zeros(len(self.vertices), dtype=bool)
+                mask[self.faces.ravel()] = True
+                used = self.vertices if mask.all() else self.vertices[mask]
+                self._used_vertices = used
+            placed = used @ transform[:3, :3].T + transform[:3, 3]
+            cached = np.array([[placed[:, i].min() for i in range(3)],
+                               [placed[:, i].max() for i in range(3)]])
+            if len(kept) >= 8:
+                kept.pop(next(iter(kept)))
+            kept[key] = cached
+        return cached.copy()
+
     @property
     def faces_reversed(self) -> np.ndarray:
         """(F, 3) int32 read-only: the faces wound the other way round, (a, c, b) for (a, b, c)
@@ -522,16 +546,12 @@ class Scene:
 
     @property
     def bounds(self) -> np.ndarray:
-        """(2, 3) world-space bounds of every object."""
-        corners = []
-        for obj in self.objects:
-            b = obj.mesh.bounds
-            box = np.array([[x, y, z, 1.0] for x in b[:, 0] for y in b[:, 1] for z in b[:, 2]])
-            corners.append((box @ obj.transform.T)[:, :3])
-        if not corners:
+        """(2, 3) world-space bounds of every object: of its vertices that faces use, placed
+        by its transform (not its box's corners, which a rotation would take outside them)."""
+        if not self.objects:
             return np.zeros((2, 3))
-        allc = np.concatenate(corners)
-        return np.stack([allc.min(axis=0), allc.max(axis=0)])
+        each = np.array([obj.mesh.world_bounds(obj.transform) for obj in self.objects])
+        return np.stack([each[:, 0].min(axis=0), each[:, 1].max(axis=0)])
 
     @classmethod
     def from_trimesh_scene(cls, tscene, material: Material | None = None, shading: str = "phong",

@@ -104,3 +104,21 @@ def test_a_scene_too_small_to_frame_is_refused_naming_its_size():
     v = np.array([[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]]) * 1e-30
     with pytest.raises(ValueError, match="too small to frame: its bounding sphere's radius is 7.07e-31"):
         rk.render((v, np.array([[0, 1, 2]])), lights=LIGHTS)
+
+
+def test_a_transformed_object_is_framed_by_its_vertices_not_its_box():
+    """The default camera and lights frame where the vertices are: a rotated object is framed
+    as the same object rotated in its own coordinates (its box's corners, rotated, lie
+    outside it, and framed it smaller)."""
+    mesh = trimesh.creation.icosphere(subdivisions=2)
+    mesh.apply_scale((2.0, 0.5, 0.3))
+    transform = trimesh.transformations.euler_matrix(0.5, 0.8, 0.2)
+    transform[:3, 3] = (1.0, -2.0, 0.5)
+    baked = mesh.copy().apply_transform(transform)
+    placed = rk.Scene([rk.SceneObject(mesh, transform=transform)])
+    np.testing.assert_allclose(placed.bounds, baked.bounds, atol=1e-12)
+    a = rk.render(placed, rk.camera_for(placed, 48, 48))
+    b = rk.render(rk.Scene([rk.SceneObject(baked)]), rk.camera_for(baked, 48, 48))
+    np.testing.assert_array_equal(a.mask, b.mask)
+    unplaced = rk.Scene([rk.SceneObject(mesh)])
+    np.testing.assert_allclose(unplaced.bounds, mesh.bounds, atol=0)
