@@ -55,8 +55,8 @@ from .camera import MAX_PIXELS, MAX_SIDE, Camera, OrthographicCamera
 from .output import FORMATS, encode_image, to_uint8
 from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for,
                     framing_distance, framing_view_height)
-from .scenefile import (SceneError, _camera, _Context, _light, _material, _object, _transform, load_scene,
-                        tomllib)
+from .scenefile import (NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light, _material, _object,
+                        _transform, load_scene, tomllib)
 from .validate import positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
@@ -166,6 +166,10 @@ def load_job(path) -> Job:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise JobError(f"{p}: not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise JobError(f"{p}: not valid TOML: not UTF-8 text") from None
+    except RecursionError:
+        raise JobError(f"{p}: not valid TOML: {NESTED_TOO_DEEPLY}") from None
     except OSError as exc:
         raise JobError(f"{p}: cannot read: {exc.strerror}") from None
     return job_from_dict(data, base_dir=p.parent, source=str(p))
@@ -190,6 +194,9 @@ def job_from_dict(data: dict, base_dir=".", source: str = "job") -> Job:
         inputs.extend(_inputs(ctx, table, f"inputs[{i}]"))
     if not inputs:
         ctx.fail("inputs", "empty")
+    if data.get("cameras", None) == []:
+        ctx.fail("cameras", "empty: list at least one camera, or leave 'cameras' out for each "
+                            "input's own (its scene's camera, or one framing it)")
     cameras = [_camera_desc(ctx, t, f"cameras[{i}]", i)
                for i, t in enumerate(ctx.table_list(data.get("cameras", [{"kind": "scene", "name": "default"}]),
                                                     "cameras"))]
@@ -212,6 +219,8 @@ def job_from_dict(data: dict, base_dir=".", source: str = "job") -> Job:
                 ctx.fail(where, f"applies to primitive inputs only; {inp['key']} ({inp['name']}) is a "
                                 f"{inp['kind']} input")
             _check_primitive_params(ctx, inp["table"]["primitive"], params, where)
+    # (counted before the overrides are made: a sweep of a few long lists is billions of them)
+    _check_job_size(ctx, len(inputs), max(len(listed), 1) * math.prod(len(v) for _, v in axes), cameras)
     overrides = []
     for (lname, lparams), point in itertools.product(listed or [("", {})],
                                                      itertools.product(*[range(len(v)) for _, v in axes])):
@@ -225,13 +234,17 @@ def job_from_dict(data: dict, base_dir=".", source: str = "job") -> Job:
     return _expand(job)
 
 
-def _expand(job: Job, forced_size=None) -> Job:
-    ctx = _JobContext(job.source, job.base_dir)
-    ext = Path(job.output).suffix.lower()
-    total = len(job.inputs) * len(job.overrides) * sum(cam["frames"] for cam in job.cameras)
+def _check_job_size(ctx, inputs: int, overrides: int, cameras: list) -> None:
+    total = inputs * overrides * sum(cam["frames"] for cam in cameras)
     if total > MAX_JOB_FRAMES:
         ctx.fail("cameras", f"the job makes {total:,} frames (inputs x overrides x camera "
                             f"frames), more than {MAX_JOB_FRAMES:,}")
+
+
+def _expand(job: Job, forced_size=None) -> Job:
+    ctx = _JobContext(job.source, job.base_dir)
+    ext = Path(job.output).suffix.lower()
+    _check_job_size(ctx, len(job.inputs), len(job.overrides), job.cameras)
     specs, seen = [], {}
     for inp in job.inputs:
         for oname, oparams in job.overrides:
@@ -358,6 +371,8 @@ def _inputs(ctx, t, key) -> list:
             scene_data = tomllib.loads(raw.decode("utf-8"))
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             ctx.fail(f"{key}.scene", f"{rel}: not valid TOML: {exc}")
+        except RecursionError:
+            ctx.fail(f"{key}.scene", f"{rel}: not valid TOML: {NESTED_TOO_DEEPLY}")
         name = _name(ctx, t.get("name", path.stem), f"{key}.name")
         fingerprint = {"sha256": hashlib.sha256(raw).hexdigest(),
                        "meshes": _mesh_stats(scene_data, path.parent)}

@@ -46,6 +46,10 @@ _TRANSFORM_KEYS = {"translate", "rotate", "scale", "matrix"}
 MESH_SUFFIXES = (".obj", ".ply", ".stl", ".off", ".glb", ".gltf", ".dae", ".3mf")
 
 
+# (Python's TOML reader recurses into nested arrays and tables; a few hundred levels exhaust it)
+NESTED_TOO_DEEPLY = "arrays or tables nested too deeply"
+
+
 def load_scene(path, size: tuple | None = None) -> Scene:
     """Read a TOML scene file into an :class:`rk.Scene`. Mesh paths are relative to the file.
     A mesh file (see MESH_SUFFIXES) gives a scene of that one mesh, default everything else.
@@ -70,6 +74,8 @@ def load_scene(path, size: tuple | None = None) -> Scene:
         raise SceneError(f"{p}: not valid TOML: {exc}{hint}") from None
     except UnicodeDecodeError:
         raise SceneError(f"{p}: not valid TOML: not UTF-8 text") from None
+    except RecursionError:
+        raise SceneError(f"{p}: not valid TOML: {NESTED_TOO_DEEPLY}") from None
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc.strerror}") from None
     return scene_from_dict(data, base_dir=p.parent, source=str(p), size=size)

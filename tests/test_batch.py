@@ -127,6 +127,11 @@ def obj_files(folder: Path) -> None:
      "cameras"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\n"
      "keyframes = [{ eye = [0, 0, 4], frame = 0 }, { eye = [4, 0, 0], frame = 10 }]\n", "cameras[0].keyframes"),
+    ("cameras = []\n[[inputs]]\nprimitive = 'icosphere'\n", "cameras"),
+    # 40**4 = 2.56M overrides: refused before they are made (which took 25 s and 770 MB)
+    ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nmaterial = { " + ", ".join(
+        f"{k} = [{', '.join(str(0.01 * j) for j in range(1, 41))}]" for k in ("ka", "kd", "ks", "shininess"))
+     + " }\n", "cameras"),
 ])
 def test_bad_job_names_the_key(tmp_path, text, key):
     obj_files(tmp_path / "meshes")

@@ -312,6 +312,8 @@ BAD_SCENES = {
                                                         'primitive = "icosphere"\nmesh = "meshes/oct.obj"')),
                            ["objects[1]", "mesh", "primitive"]),
     "invalid toml": (dict(text="ambient = [0.2,\n[camera\n"), ["scene.toml", "not valid TOML"]),
+    "nested too deeply": (dict(text="ambient = " + "[" * 2000 + "]" * 2000 + "\n"),
+                          ["scene.toml", "not valid TOML", "nested too deeply"]),
 }
 
 
