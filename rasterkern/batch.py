@@ -1623,6 +1623,12 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
         _require("imageio_ffmpeg", "--mp4 needs imageio-ffmpeg: pip install 'rasterkern[video]'")
     if dask is not None:
         _require("distributed", "--dask needs dask.distributed: pip install 'rasterkern[dask]'")
+    assembled = _assembled_names(job, gif, mp4, contact_sheet)
+    for spec in specs:
+        if spec.id in assembled:
+            raise BatchError(f"frame {spec.id!r} has the name of the {assembled[spec.id]} the job "
+                             "writes: give the frames, animations or contact sheets other "
+                             "patterns (output, animation, contact_sheet) or other names")
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise BatchError(f"output folder {str(outdir)!r} is a file")
@@ -1638,7 +1644,8 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
         folders = {outdir} | {(outdir / s.id).parent for s in specs}
         for d in sorted(folders):
             d.mkdir(parents=True, exist_ok=True)
-        removed = _clean_temp(folders)
+        # (and where the animations and sheets go, made when they are written)
+        removed = _clean_temp(folders | {(outdir / name).parent for name in assembled})
         manifest = Manifest(outdir / MANIFEST)
         if manifest.dropped:
             reporter.note(f"manifest: ignored {manifest.dropped} incomplete line(s)")
@@ -1788,6 +1795,23 @@ def _groups(specs, key) -> OrderedDict:
     for s in specs:
         groups.setdefault(key(s), []).append(s)
     return groups
+
+
+def _assembled_names(job, gif: bool, mp4: bool, contact_sheet: bool) -> dict:
+    """{path in the output folder: "animation NAME" or "contact sheet NAME"} of the files the
+    run assembles from the frames: animations (gif, mp4) of every camera of more than one
+    frame, and contact sheets."""
+    names = {}
+    for (inp, cam, override), group in _groups(job.specs, lambda s: s.animation).items():
+        name = job.animation.format(input=inp, camera=cam, override=override)
+        for ext, wanted in ((".gif", gif), (".mp4", mp4)):
+            if wanted and len(group) > 1:
+                names[Path(name + ext).as_posix()] = f"animation {name + ext!r}"
+    if contact_sheet:
+        for s in job.specs:
+            name = job.sheet.format(input=s.input, camera=s.camera, override=s.override) + ".png"
+            names[Path(name).as_posix()] = f"contact sheet {name!r}"
+    return names
 
 
 def _animations(job, outdir, manifest, reporter, gif, mp4, fps) -> list:
