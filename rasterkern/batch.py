@@ -433,7 +433,8 @@ def _glob_names(matches: list) -> list:
     """The names of a glob's files: each file's stem, or where stems repeat (dataset/chair/
     model.obj, dataset/table/model.obj) the stem after the folders that tell the files apart,
     joined by '-' (chair-model, table-model); files that differ by their suffix alone get it
-    too (suzanne-obj, suzanne-ply)."""
+    too (suzanne-obj, suzanne-ply); names that still repeat are numbered (chair-model-obj-1,
+    chair-model-obj-2)."""
     stems = [m.stem for m in matches]
     if len(set(stems)) == len(stems):
         return stems
@@ -443,8 +444,18 @@ def _glob_names(matches: list) -> list:
         common += 1
     names = ["-".join(p[common:] + (m.stem,)) if stems.count(m.stem) > 1 else m.stem
              for m, p in zip(matches, parents)]
-    return [f"{n}-{m.suffix.lstrip('.').lower()}" if names.count(n) > 1 else n
-            for n, m in zip(names, matches)]
+    names = [f"{n}-{m.suffix.lstrip('.').lower()}" if names.count(n) > 1 else n
+             for n, m in zip(names, matches)]
+    # a joined name can still be another file's stem (chair/model.obj beside chair-model.obj):
+    # those files are numbered, in the glob's sorted order
+    for n in sorted({n for n in names if names.count(n) > 1}):
+        at = [i for i, other in enumerate(names) if other == n]
+        for k, i in enumerate(at, start=1):
+            numbered = f"{n}-{k}"
+            while numbered in names:
+                numbered += "-"
+            names[i] = numbered
+    return names
 
 
 def _resolve(ctx, rel: str) -> Path:

@@ -372,6 +372,15 @@ mesh = "data/**/*.obj"
         ["chair-model-obj", "chair-model-off", "lamp", "table-model"]
     path = write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "data/chair/*"\n')
     assert sorted(inp["name"] for inp in batch.load_job(path).inputs) == ["model-obj", "model-off"]
+    # a joined name that is another file's stem (data/chair-model.obj): numbered, in the order
+    # of the paths sorted (by folder, then name)
+    (tmp_path / "data" / "chair" / "model.off").unlink()
+    (tmp_path / "data" / "chair-model.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    path = write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "data/**/*.obj"\n')
+    named = {Path(inp["table"]["mesh"]).relative_to(tmp_path / "data").as_posix(): inp["name"]
+             for inp in batch.load_job(path).inputs}
+    assert named == {"chair/model.obj": "chair-model-obj-1", "chair-model.obj": "chair-model-obj-2",
+                     "lamp.obj": "lamp", "table/model.obj": "table-model"}
 
 
 def test_an_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
