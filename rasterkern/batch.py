@@ -556,6 +556,7 @@ def _camera_desc(ctx, t, key, index) -> dict:
             ctx.fail(f"{key}.eye", "missing (units = \"object\" places the eye in object radii from the centre)")
         for k in ("eye", "target", "up"):
             ctx.vector(t, k, key)
+        _check_view(ctx, t["eye"], t.get("target"), t.get("up", (0.0, 1.0, 0.0)), units, key)
         t = {"frames": 1, "interpolation": "linear", "units": "object",
              "keyframes": [{k: t[k] for k in ("eye", "target", "up", "fov_y", "view_height") if k in t}],
              **{k: t[k] for k in ("type", "near", "far")  if k in t}}
@@ -613,6 +614,7 @@ def _camera_desc(ctx, t, key, index) -> dict:
                  "up": list(ctx.vector(kf, "up", kk, (0.0, 1.0, 0.0)))}
         if not np.linalg.norm(k_out["up"]) > 0:
             ctx.fail(f"{kk}.up", "must not be zero")
+        _check_view(ctx, k_out["eye"], k_out["target"], k_out["up"], units, kk)
         for k in ("fov_y", "view_height"):
             v = ctx.number(kf, k, kk)
             if v is not None:
@@ -635,6 +637,17 @@ def _camera_desc(ctx, t, key, index) -> dict:
                                          f"camera's frames), got {times!r}")
     d["keyframes"] = out
     return d
+
+
+def _check_view(ctx, eye, target, up, units: str, key: str) -> None:
+    """Refuse an eye at the target, or an up along the view, where the target is known before
+    the scene is: given, or the centre in object units (there the same in every scene)."""
+    if target is None and units == "object":
+        target = (0.0, 0.0, 0.0)
+    if target is not None:
+        from .camera import _look_at
+        ctx.call(lambda: _look_at(np.asarray(eye, dtype=np.float64), np.asarray(target, dtype=np.float64),
+                                  np.asarray(up, dtype=np.float64)), key)
 
 
 # -- overrides

@@ -128,6 +128,11 @@ def obj_files(folder: Path) -> None:
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\n"
      "keyframes = [{ eye = [0, 0, 4], frame = 0 }, { eye = [4, 0, 0], frame = 10 }]\n", "cameras[0].keyframes"),
     ("cameras = []\n[[inputs]]\nprimitive = 'icosphere'\n", "cameras"),
+    # an eye at the target, an up along the view, where the target is known before the scene
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 0, 0]\n", "cameras[0]"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 3, 0]\n", "cameras[0]"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 2\nkeyframes = "
+     "[{ eye = [0, 0, 4] }, { eye = [1, 2, 3], target = [1, 2, 3] }]\n", "cameras[0].keyframes[1]"),
     # 40**4 = 2.56M overrides: refused before they are made (which took 25 s and 770 MB)
     ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nmaterial = { " + ", ".join(
         f"{k} = [{', '.join(str(0.01 * j) for j in range(1, 41))}]" for k in ("ka", "kd", "ks", "shininess"))
