@@ -249,6 +249,8 @@ def _expand(job: Job, forced_size=None) -> Job:
     for inp in job.inputs:
         for oname, oparams in job.overrides:
             params = _merge(job.defaults, oparams)
+            if inp["kind"] == "primitive":
+                _check_primitive_values(ctx, inp, params.get("params"), oname)
             for cam in job.cameras:
                 size = forced_size or params.get("size") or cam.get("size") or job.size
                 for n in range(cam["frames"]):
@@ -487,6 +489,17 @@ def _check_primitive_params(ctx, prim, params, key, prim_key=None) -> None:
     for k in params:
         if k not in allowed:
             ctx.fail(f"{key}.{k}", f"unknown parameter of primitive {prim!r} (allowed: {', '.join(allowed)})")
+
+
+def _check_primitive_values(ctx, inp: dict, params, override: str) -> None:
+    """Refuse the parameters a primitive input is built with for an override (its own, the
+    job's defaults', the override's and the sweep's) where the primitive would refuse them
+    (a value out of range, vertices beyond the float32 range), before anything renders."""
+    from . import primitives
+    table = inp["table"]
+    given = {**table.get("params", {}), **(params or {})}
+    where = f"{inp['key']}.params" + (f" (with override {override!r})" if params else "")
+    ctx.call(lambda: primitives.check(table["primitive"], **given), where)
 
 
 # -- cameras

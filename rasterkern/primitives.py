@@ -36,6 +36,8 @@ from typing import Any, Callable, NamedTuple, Sequence
 
 import numpy as np
 
+from .validate import MAX_MAGNITUDE
+
 __all__ = [
     "Tessellation",
     "icosphere",
@@ -46,6 +48,7 @@ __all__ = [
     "MAX_FACES",
     "MAX_SUBDIVISIONS",
     "make",
+    "check",
     "defaults",
 ]
 
@@ -130,6 +133,10 @@ def _check_faces(name: str, n_faces: int, **counts: int) -> None:
         )
 
 
+def _reach(center: np.ndarray) -> float:
+    return float(np.linalg.norm(center))
+
+
 def _normalize_rows(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=1, keepdims=True)
 
@@ -172,11 +179,17 @@ def icosphere(
         Tessellation with vertices (V, 3) exactly on the sphere (to rounding), faces (F, 3)
         CCW outward, normals (V, 3) = (vertex - center) / radius (exact, unit).
     """
+    subdivisions, radius, c, _ = _icosphere_params(subdivisions, radius, center)
+    unit, faces = _unit_icosphere(subdivisions)
+    return _finish(c + radius * unit, faces, unit)
+
+
+def _icosphere_params(subdivisions, radius, center) -> tuple:
+    """The parameters checked, and last how far the vertices reach from the origin (at most)."""
     subdivisions = _check_int("subdivisions", subdivisions, 0, MAX_SUBDIVISIONS)
     radius = _check_positive("radius", radius)
     c = _check_vec3("center", center)
-    unit, faces = _unit_icosphere(subdivisions)
-    return _finish(c + radius * unit, faces, unit)
+    return subdivisions, radius, c, radius + _reach(c)
 
 
 def uv_sphere(
@@ -202,11 +215,7 @@ def uv_sphere(
         Tessellation with V = cols * (rows - 1) + 2 vertices and F = 2 * cols * (rows - 1)
         faces (CCW outward); normals are exact unit radial directions.
     """
-    rows = _check_int("rows", rows, 2, MAX_SEGMENTS)
-    cols = _check_int("cols", cols, 3, MAX_SEGMENTS)
-    radius = _check_positive("radius", radius)
-    c = _check_vec3("center", center)
-    _check_faces("uv_sphere", 2 * cols * (rows - 1), rows=rows, cols=cols)
+    rows, cols, radius, c, _ = _uv_sphere_params(rows, cols, radius, center)
 
     theta = np.pi * np.arange(1, rows, dtype=np.float64) / rows  # (rows-1,)
     phi = 2.0 * np.pi * np.arange(cols, dtype=np.float64) / cols  # (cols,)
@@ -246,6 +255,15 @@ def uv_sphere(
     return _finish(c + radius * unit, faces, unit)
 
 
+def _uv_sphere_params(rows, cols, radius, center) -> tuple:
+    rows = _check_int("rows", rows, 2, MAX_SEGMENTS)
+    cols = _check_int("cols", cols, 3, MAX_SEGMENTS)
+    radius = _check_positive("radius", radius)
+    c = _check_vec3("center", center)
+    _check_faces("uv_sphere", 2 * cols * (rows - 1), rows=rows, cols=cols)
+    return rows, cols, radius, c, radius + _reach(c)
+
+
 def torus(
     major_radius: float = 1.0,
     minor_radius: float = 0.35,
@@ -271,16 +289,7 @@ def torus(
         Tessellation with V = major * minor vertices and F = 2 * major * minor faces
         (CCW outward).
     """
-    R = _check_positive("major_radius", major_radius)
-    r = _check_positive("minor_radius", minor_radius)
-    if not r < R:
-        raise ValueError(
-            f"parameter 'minor_radius' must be < major_radius ({major_radius!r}), got {minor_radius!r}"
-        )
-    M = _check_int("major_segments", major_segments, 3, MAX_SEGMENTS)
-    Nm = _check_int("minor_segments", minor_segments, 3, MAX_SEGMENTS)
-    c = _check_vec3("center", center)
-    _check_faces("torus", 2 * M * Nm, major_segments=M, minor_segments=Nm)
+    R, r, M, Nm, c, _ = _torus_params(major_radius, minor_radius, major_segments, minor_segments, center)
 
     u = 2.0 * np.pi * np.arange(M, dtype=np.float64) / M
     v = 2.0 * np.pi * np.arange(Nm, dtype=np.float64) / Nm
@@ -311,6 +320,20 @@ def torus(
     return _finish(c + verts, faces, normals)
 
 
+def _torus_params(major_radius, minor_radius, major_segments, minor_segments, center) -> tuple:
+    R = _check_positive("major_radius", major_radius)
+    r = _check_positive("minor_radius", minor_radius)
+    if not r < R:
+        raise ValueError(
+            f"parameter 'minor_radius' must be < major_radius ({major_radius!r}), got {minor_radius!r}"
+        )
+    M = _check_int("major_segments", major_segments, 3, MAX_SEGMENTS)
+    Nm = _check_int("minor_segments", minor_segments, 3, MAX_SEGMENTS)
+    c = _check_vec3("center", center)
+    _check_faces("torus", 2 * M * Nm, major_segments=M, minor_segments=Nm)
+    return R, r, M, Nm, c, R + r + _reach(c)
+
+
 def ellipsoid(
     radii: Sequence[float] = (1.0, 0.7, 0.5),
     subdivisions: int = 3,
@@ -328,12 +351,17 @@ def ellipsoid(
         outward, and exact unit normals ``normalize((x/a^2, y/b^2, z/c^2))`` with
         (x, y, z) = vertex - center.
     """
-    ab = _check_vec3("radii", radii, positive=True)
-    subdivisions = _check_int("subdivisions", subdivisions, 0, MAX_SUBDIVISIONS)
-    c = _check_vec3("center", center)
+    ab, subdivisions, c, _ = _ellipsoid_params(radii, subdivisions, center)
     unit, faces = _unit_icosphere(subdivisions)
     normals = _normalize_rows(unit / ab)  # (a u / a^2, ...) = u / a
     return _finish(c + unit * ab, faces, normals)
+
+
+def _ellipsoid_params(radii, subdivisions, center) -> tuple:
+    ab = _check_vec3("radii", radii, positive=True)
+    subdivisions = _check_int("subdivisions", subdivisions, 0, MAX_SUBDIVISIONS)
+    c = _check_vec3("center", center)
+    return ab, subdivisions, c, float(ab.max()) + _reach(c)
 
 
 def plane(
@@ -351,9 +379,7 @@ def plane(
     Returns:
         Tessellation with 2 * segments**2 faces, CCW seen from +Y, normals all +Y.
     """
-    size = _check_positive("size", size)
-    segments = _check_int("segments", segments, 1, 4096)
-    c = _check_vec3("center", center)
+    size, segments, c, _ = _plane_params(size, segments, center)
     ticks = np.linspace(-size / 2.0, size / 2.0, segments + 1)
     xs, zs = np.meshgrid(ticks, ticks, indexing="ij")
     vertices = np.stack([xs.ravel(), np.zeros(xs.size), zs.ravel()], axis=1) + c
@@ -369,6 +395,13 @@ def plane(
     return _finish(vertices, faces, normals)
 
 
+def _plane_params(size, segments, center) -> tuple:
+    size = _check_positive("size", size)
+    segments = _check_int("segments", segments, 1, 4096)
+    c = _check_vec3("center", center)
+    return size, segments, c, size / math.sqrt(2.0) + _reach(c)
+
+
 # --------------------------------------------------------------------------- registry
 
 #: name -> generator; every generator returns a Tessellation.
@@ -379,6 +412,37 @@ PRIMITIVES: dict[str, Callable[..., Tessellation]] = {
     "ellipsoid": ellipsoid,
     "plane": plane,
 }
+
+
+# name -> the check of its parameters (the generator's own), whose last value is how far the
+# vertices reach from the origin at most
+_PARAMS: dict[str, Callable[..., tuple]] = {
+    "icosphere": _icosphere_params,
+    "uv_sphere": _uv_sphere_params,
+    "torus": _torus_params,
+    "ellipsoid": _ellipsoid_params,
+    "plane": _plane_params,
+}
+
+
+def check(name: str, **params: Any) -> None:
+    """Raise what :func:`make` would for these parameters, without building anything (cheap
+    for any tessellation level): the same ValueError, naming the parameter."""
+    fn = _lookup(name)
+    allowed = list(inspect.signature(fn).parameters)
+    for key in params:
+        if key not in allowed:
+            raise ValueError(
+                f"unknown parameter {key!r} for primitive {name!r} (value {params[key]!r}); "
+                f"expected some of {allowed}"
+            )
+    bound = inspect.signature(fn).bind(**params)
+    bound.apply_defaults()
+    reach = _PARAMS[name](**bound.arguments)[-1]
+    if not reach <= MAX_MAGNITUDE:
+        given = ", ".join(f"{k}={v!r}" for k, v in params.items()) or "its defaults"
+        raise ValueError(f"{name} with {given} reaches {reach:.3g} from the origin; vertices "
+                         f"must lie within ±{MAX_MAGNITUDE:g} (float32 range)")
 
 
 def defaults(name: str) -> dict[str, Any]:
@@ -407,12 +471,5 @@ def make(name: str, **params: Any) -> Tessellation:
             wrong type / out of range. The message names the primitive or parameter and
             the offending value.
     """
-    fn = _lookup(name)
-    allowed = list(inspect.signature(fn).parameters)
-    for key in params:
-        if key not in allowed:
-            raise ValueError(
-                f"unknown parameter {key!r} for primitive {name!r} (value {params[key]!r}); "
-                f"expected some of {allowed}"
-            )
-    return fn(**params)
+    check(name, **params)
+    return _lookup(name)(**params)

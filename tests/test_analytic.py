@@ -416,11 +416,17 @@ def test_registry_and_defaults():
         ("ellipsoid", {"radii": 1.0}, "radii"),
         ("ellipsoid", {"subdivisions": 12}, "subdivisions"),
         ("uv_sphere", {"rows": 40000, "cols": 40000}, "MAX_FACES"),
+        ("icosphere", {"radius": 1e300}, r"reaches 1e\+300 from the origin"),
+        ("plane", {"center": (0.0, -1e31, 0.0)}, r"reaches 1e\+31"),
+        ("torus", {"major_radius": 6e29, "minor_radius": 5e29}, r"reaches 1.1e\+30"),
     ],
 )
 def test_make_rejects_bad_input(name, params, needle):
+    """And check, which builds nothing, refuses the same with the same message."""
     with pytest.raises(ValueError, match=needle):
         P.make(name, **params)
+    with pytest.raises(ValueError, match=needle):
+        P.check(name, **params)
 
 
 # --------------------------------------------------------------------------- metrics

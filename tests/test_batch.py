@@ -128,6 +128,13 @@ def obj_files(folder: Path) -> None:
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\n"
      "keyframes = [{ eye = [0, 0, 4], frame = 0 }, { eye = [4, 0, 0], frame = 10 }]\n", "cameras[0].keyframes"),
     ("cameras = []\n[[inputs]]\nprimitive = 'icosphere'\n", "cameras"),
+    # primitive parameter values, as the primitive would refuse them, before any frame renders
+    ("[[inputs]]\nprimitive = 'icosphere'\nparams = { subdivisions = -1 }\n", "inputs[0].params"),
+    ("[[inputs]]\nprimitive = 'icosphere'\nparams = { radius = 1e300 }\n", "inputs[0].params"),
+    ("[[inputs]]\nprimitive = 'torus'\n[sweep]\nparams = { minor_radius = [0.2, 2.0] }\n",
+     "inputs[0].params (with override 'minor_radius2')"),
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[overrides]]\nname = 'fine'\nparams = { subdivisions = 40 }\n",
+     "inputs[0].params (with override 'fine')"),
     # an eye at the target, an up along the view, where the target is known before the scene
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 0, 0]\n", "cameras[0]"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 3, 0]\n", "cameras[0]"),

@@ -312,6 +312,8 @@ BAD_SCENES = {
                                                         'primitive = "icosphere"\nmesh = "meshes/oct.obj"')),
                            ["objects[1]", "mesh", "primitive"]),
     "invalid toml": (dict(text="ambient = [0.2,\n[camera\n"), ["scene.toml", "not valid TOML"]),
+    "primitive beyond the float32 range": (dict(objects=OBJECTS.replace("radius = 0.6", "radius = 1e300")),
+                                           ["objects[1].primitive", "reaches 1e+300", "±1e+30"]),
     "nested too deeply": (dict(text="ambient = " + "[" * 2000 + "]" * 2000 + "\n"),
                           ["scene.toml", "not valid TOML", "nested too deeply"]),
 }
