@@ -56,7 +56,7 @@ from .output import FORMATS, encode_image, to_uint8
 from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for,
                     framing_distance, framing_view_height)
 from .scenefile import (NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light, _material, _object,
-                        _transform, load_scene, tomllib)
+                        _transform, load_scene, scene_from_dict, tomllib)
 from .validate import positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
@@ -375,6 +375,10 @@ def _inputs(ctx, t, key) -> list:
             ctx.fail(f"{key}.scene", f"{rel}: not valid TOML: {exc}")
         except RecursionError:
             ctx.fail(f"{key}.scene", f"{rel}: not valid TOML: {NESTED_TOO_DEEPLY}")
+        try:  # everything but the meshes' contents, before anything renders
+            scene_from_dict(scene_data, base_dir=path.parent, source=rel, check_only=True)
+        except SceneError as exc:
+            ctx.fail(f"{key}.scene", str(exc))
         name = _name(ctx, t.get("name", path.stem), f"{key}.name")
         fingerprint = {"sha256": hashlib.sha256(raw).hexdigest(),
                        "meshes": _mesh_stats(scene_data, path.parent)}

@@ -82,9 +82,13 @@ def load_scene(path, size: tuple | None = None) -> Scene:
 
 
 def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
-                    size: tuple | None = None) -> Scene:
-    """Build a Scene from the parsed TOML tables (see :func:`load_scene`)."""
+                    size: tuple | None = None, check_only: bool = False) -> Scene:
+    """Build a Scene from the parsed TOML tables (see :func:`load_scene`). ``check_only``:
+    validate everything but what a mesh file holds, reading none and building no primitive
+    (each object's mesh is then a stand-in, a tetrahedron in the unit cube): the check of a
+    scene a batch job renders later."""
     ctx = _Context(source, Path(base_dir))
+    ctx.check_only = check_only
     ctx.check_keys(data, _TOP_KEYS, "")
     objects_data = data.get("objects")
     if objects_data is None or (isinstance(objects_data, list) and not objects_data):
@@ -111,6 +115,7 @@ class _Context:
     def __init__(self, source: str, base_dir: Path) -> None:
         self.source = source
         self.base_dir = base_dir
+        self.check_only = False   # (see scene_from_dict)
 
     def fail(self, key: str, message: str):
         where = f"{self.source}: {key}: " if key else f"{self.source}: "
@@ -327,15 +332,29 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
         params = od.get("params", {})
         if not isinstance(params, dict):
             ctx.fail(f"{key}.params", f"must be a table, got {params!r}")
-        tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
-        mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
+        if ctx.check_only:
+            ctx.call(lambda: primitives.check(prim, **params), f"{key}.primitive")
+            mesh = _stand_in_mesh()
+        else:
+            tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
+            mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
         return [ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key)]
     if "params" in od:
         ctx.fail(f"{key}.params", "applies to primitives only")
     rel = ctx.string(od, "mesh", key)
     path = (ctx.base_dir / rel) if not Path(rel).is_absolute() else Path(rel)
+    if ctx.check_only:
+        if not path.is_file():
+            ctx.fail(f"{key}.mesh", f"mesh file {str(path)!r} not found")
+        return [ctx.call(lambda: SceneObject(_stand_in_mesh(), material, shading, transform, name), key)]
     return [ctx.call(lambda: SceneObject(m, material, shading, transform @ t, f"{name}/{n}" if n else name), key)
             for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
+
+
+def _stand_in_mesh() -> Mesh:
+    """The mesh of an object whose mesh is not read (scene_from_dict's check_only)."""
+    return Mesh([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+                [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 
 
 def load_with_trimesh(path: Path, **kwargs):

@@ -128,6 +128,10 @@ def obj_files(folder: Path) -> None:
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\n"
      "keyframes = [{ eye = [0, 0, 4], frame = 0 }, { eye = [4, 0, 0], frame = 10 }]\n", "cameras[0].keyframes"),
     ("cameras = []\n[[inputs]]\nprimitive = 'icosphere'\n", "cameras"),
+    # a scene file's contents, as rendering it would refuse them (its meshes are not read)
+    ("[[inputs]]\nscene = 'odd.toml'\n", "inputs[0].scene"),
+    ("[[inputs]]\nscene = 'far.toml'\n", "inputs[0].scene"),
+    ("[[inputs]]\nscene = 'gone.toml'\n", "inputs[0].scene"),
     # primitive parameter values, as the primitive would refuse them, before any frame renders
     ("[[inputs]]\nprimitive = 'icosphere'\nparams = { subdivisions = -1 }\n", "inputs[0].params"),
     ("[[inputs]]\nprimitive = 'icosphere'\nparams = { radius = 1e300 }\n", "inputs[0].params"),
@@ -147,6 +151,10 @@ def obj_files(folder: Path) -> None:
 ])
 def test_bad_job_names_the_key(tmp_path, text, key):
     obj_files(tmp_path / "meshes")
+    (tmp_path / "odd.toml").write_text("[[objects]]\nprimitive = 'icosphere'\nsheen = 1\n")
+    (tmp_path / "far.toml").write_text("[[objects]]\nmesh = 'meshes/box.obj'\n"
+                                       "[camera]\neye = [0, 0, 5]\nnear = 2.0\nfar = 1.0\n")
+    (tmp_path / "gone.toml").write_text("[[objects]]\nmesh = 'meshes/none.obj'\n")
     path = write_job(tmp_path, text)
     with pytest.raises(SceneError) as info:
         batch.load_job(path)
