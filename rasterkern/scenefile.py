@@ -20,6 +20,7 @@ from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
                     SceneObject, camera_for, check_matrix, default_lights_for,
                     fitted_depth_range, framing_radius, framing_view_height, transform_matrix)
+from .validate import MAX_MAGNITUDE
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -103,11 +104,11 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
     scene = ctx.call(lambda: Scene(objects=objects, lights=lights, ambient=ambient, background=background),
                      "ambient/background")
     if "lights" not in data:
-        scene.lights = default_lights_for(scene.bounds)
+        scene.lights = ctx.call(lambda: default_lights_for(scene.bounds), "")
     if "camera" in data:
         scene.camera = _camera(ctx, data["camera"], "camera", scene, size)
     else:
-        scene.camera = camera_for(scene.bounds, *(size or (640, 480)))
+        scene.camera = ctx.call(lambda: camera_for(scene.bounds, *(size or (640, 480))), "")
     return scene
 
 
@@ -322,6 +323,11 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
     material = _material(ctx, od.get("material", {}), f"{key}.material")
     transform = _transform(ctx, od.get("transform", {}), f"{key}.transform")
     crease = ctx.number(od, "crease_angle", key)
+    if crease is not None and not 0.0 <= crease <= 180.0:
+        ctx.fail(f"{key}.crease_angle", f"must be in [0, 180] degrees, got {crease!r}")
+    if material.shader is not None and shading in ("flat", "auto"):
+        ctx.fail(f"{key}.shading", f"a shader (material.shader) runs per pixel (phong) or per "
+                                   f"vertex (gouraud), not with shading = {shading!r}")
     if ("mesh" in od) == ("primitive" in od):
         ctx.fail(key, "needs exactly one of 'mesh' (a file) or 'primitive'")
     if "primitive" in od:
@@ -338,7 +344,8 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
         else:
             tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
             mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
-        return [ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key)]
+        return [_placed(ctx, ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key),
+                        f"{key}.transform")]
     if "params" in od:
         ctx.fail(f"{key}.params", "applies to primitives only")
     rel = ctx.string(od, "mesh", key)
@@ -347,8 +354,19 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
         if not path.is_file():
             ctx.fail(f"{key}.mesh", f"mesh file {str(path)!r} not found")
         return [ctx.call(lambda: SceneObject(_stand_in_mesh(), material, shading, transform, name), key)]
-    return [ctx.call(lambda: SceneObject(m, material, shading, transform @ t, f"{name}/{n}" if n else name), key)
+    return [_placed(ctx, ctx.call(lambda: SceneObject(m, material, shading, transform @ t,
+                                                      f"{name}/{n}" if n else name), key), f"{key}.transform")
             for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
+
+
+def _placed(ctx: _Context, obj: SceneObject, key: str) -> SceneObject:
+    """``obj``, refused at ``key`` if its transform places a vertex beyond the float32 range
+    the kernels compute in."""
+    reach = float(np.abs(obj.mesh.world_bounds(obj.transform)).max())
+    if not reach <= MAX_MAGNITUDE:
+        ctx.fail(key, f"places the mesh up to {reach:.3g} from the origin; world coordinates "
+                      f"must lie within ±{MAX_MAGNITUDE:g} (float32 range)")
+    return obj
 
 
 def _stand_in_mesh() -> Mesh:

@@ -314,6 +314,19 @@ BAD_SCENES = {
     "invalid toml": (dict(text="ambient = [0.2,\n[camera\n"), ["scene.toml", "not valid TOML"]),
     "primitive beyond the float32 range": (dict(objects=OBJECTS.replace("radius = 0.6", "radius = 1e300")),
                                            ["objects[1].primitive", "reaches 1e+300", "±1e+30"]),
+    "crease angle out of range": (dict(objects=OBJECTS.replace('shading = "flat"', 'shading = "flat"\ncrease_angle = 200')),
+                                  ["objects[0].crease_angle", "200"]),
+    "object placed beyond float32": (dict(objects=OBJECTS.replace("translate = [-0.9, 0.0, 0.0]",
+                                                                  "translate = [-1e35, 0.0, 0.0]")),
+                                     ["objects[0].transform", "1e+35", "±1e+30"]),
+    "scene too small to frame": (dict(camera="", objects='[[objects]]\nprimitive = "icosphere"\n'
+                                                         'params = { radius = 1e-40 }\n'),
+                                 ["scene.toml: ", "too small to frame"]),
+    "shader with flat shading": (dict(objects=OBJECTS.replace('shading = "flat"', 'shading = "flat"\n'
+                                                              'material = { shader = "toon" }')
+                                      .replace('material = { ka = 0.2, kd = 0.7, ks = 0.1, shininess = 8.0, '
+                                               'color = [0.9, 0.3, 0.2] }\n', '', 1)),
+                                 ["objects[0].shading", "'flat'"]),
     "nested too deeply": (dict(text="ambient = " + "[" * 2000 + "]" * 2000 + "\n"),
                           ["scene.toml", "not valid TOML", "nested too deeply"]),
 }
