@@ -1137,8 +1137,28 @@ def _rss_bytes() -> int | None:
             return None
 
 
-def _render_task(spec: FrameSpec, threads=None) -> dict:
-    """Render and encode one frame; never raises for a frame's own failure (returns it)."""
+# What a worker returns for a frame it was given after the batch began to stop: not rendered,
+# not recorded (a frame queued for a worker cannot be taken back from it)
+NOT_STARTED = "not started"
+_STOP_EVENT = None   # a local worker's: the multiprocessing Event its parent sets when stopping
+
+
+def _stopping(stop_name) -> bool:
+    """Whether the batch has begun to stop: the local pool's event, or on a Dask worker the
+    ``distributed.Event`` named ``stop_name``."""
+    if _STOP_EVENT is not None and _STOP_EVENT.is_set():
+        return True
+    if stop_name is not None:
+        from distributed import Event
+        return Event(stop_name).is_set()
+    return False
+
+
+def _render_task(spec: FrameSpec, threads=None, stop_name: str | None = None) -> dict:
+    """Render and encode one frame; never raises for a frame's own failure (returns it).
+    A frame given after the batch began to stop is not rendered (status NOT_STARTED)."""
+    if _stopping(stop_name):
+        return {"id": spec.id, "status": NOT_STARTED}
     if threads is None:
         threads = _DEFAULT_THREADS
     t0 = time.perf_counter()
@@ -1168,13 +1188,15 @@ def _error_text(exc: BaseException) -> str:
 PARENT_CHECK_INTERVAL = 1.0
 
 
-def _worker_init(threads) -> None:
-    """Initializer of local worker processes: Ctrl-C goes to the parent, which stops cleanly;
-    a worker whose parent is gone (killed, by SIGKILL or the OOM killer, with no chance to
-    stop its workers) exits within PARENT_CHECK_INTERVAL instead of living on, blocked."""
-    global _DEFAULT_THREADS
+def _worker_init(threads, stop_event=None) -> None:
+    """Initializer of local worker processes: Ctrl-C goes to the parent, which stops cleanly
+    (setting ``stop_event``: the frames queued for the workers then start nothing); a worker
+    whose parent is gone (killed, by SIGKILL or the OOM killer, with no chance to stop its
+    workers) exits within PARENT_CHECK_INTERVAL instead of living on, blocked."""
+    global _DEFAULT_THREADS, _STOP_EVENT
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _DEFAULT_THREADS = threads
+    _STOP_EVENT = stop_event
     import threading
     parent = os.getppid()
 
@@ -1401,8 +1423,11 @@ class _Pool:
     def _start(self):
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
-        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_worker_init, initargs=(self.threads,))
+        context = multiprocessing.get_context("spawn")
+        if getattr(self, "stop_event", None) is None:
+            self.stop_event = context.Event()
+        self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=context,
+                                        initializer=_worker_init, initargs=(self.threads, self.stop_event))
 
     def submit(self, spec):
         from concurrent.futures.process import BrokenProcessPool
@@ -1419,6 +1444,9 @@ class _Pool:
         return done
 
     def cancel(self, futures):
+        """Stop: the frames not yet handed to a worker are cancelled, and those handed to one
+        but not begun (a worker's queue) return NOT_STARTED."""
+        self.stop_event.set()
         return [f for f in futures if f.cancel()]
 
     def result(self, f):
@@ -1452,9 +1480,11 @@ class _Dask:
         self.description = (f"Dask cluster {self.client.scheduler.address} "
                             f"({len(self.client.nthreads())} workers, {total} threads)")
         self._distributed = distributed
+        import uuid
+        self.stop = distributed.Event(f"rasterkern-stop-{uuid.uuid4().hex}", client=self.client)
 
     def submit(self, spec):
-        return self.client.submit(_render_task, spec, self.threads, pure=False)
+        return self.client.submit(_render_task, spec, self.threads, self.stop.name, pure=False)
 
     def wait(self, futures, timeout):
         try:
@@ -1467,9 +1497,10 @@ class _Dask:
         return [f for f in futures if f.done()]
 
     def cancel(self, futures):
-        futures = list(futures)
-        self.client.cancel(futures)
-        return futures
+        """Stop: every frame the cluster has not begun returns NOT_STARTED, and those it is
+        rendering finish (cancelling them would throw their work away unrecorded)."""
+        self.stop.set()
+        return []
 
     def result(self, f):
         return f.result()
@@ -1772,6 +1803,8 @@ def _loop(executor, todo, outdir, manifest, reporter, stopper, summary) -> None:
                     continue  # abandoned while stopping: not recorded, rendered on the next run
                 result = {"status": "failed", "error": f"worker failed: {_error_text(exc)}", "seconds": 0.0,
                           "camera": None, "worker": None}
+            if result["status"] == NOT_STARTED:
+                continue  # given to a worker as the batch stopped: rendered on the next run
             finished.append((spec, _finish(spec, result, outdir)))
         if finished:
             manifest.append([e for _, e in finished])

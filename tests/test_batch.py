@@ -709,6 +709,29 @@ def test_local_cluster_gives_the_same_bytes(reference_run, tmp_path):
     assert_complete(tmp_path / "dask", batch.load_job(path))
 
 
+@pytest.mark.parametrize("kind", ["pool", "dask"])
+def test_frames_given_to_workers_do_not_start_once_the_batch_stops(tmp_path, kind):
+    """Ctrl-C: nothing new starts. A frame a worker takes up after the stop (from a process
+    pool's queue, or a cluster's, where it cannot be taken back) returns NOT_STARTED and is not
+    recorded; one a cluster is rendering is not cancelled (its work was lost, unrecorded)."""
+    job = batch.load_job(write_job(tmp_path, KILL_JOB))
+    if kind == "dask":
+        pytest.importorskip("distributed", reason="dask.distributed not installed")
+        executor = batch._Dask("local", 1, 1)
+    else:
+        executor = batch._Pool(1, 1)
+    try:
+        assert executor.result(executor.submit(job.specs[0]))["status"] == "ok"
+        begun = executor.submit(job.specs[1])
+        cancelled = executor.cancel([begun])
+        if kind == "dask":
+            assert cancelled == [] and executor.result(begun)["status"] in ("ok", batch.NOT_STARTED)
+        for spec in job.specs[2:4]:
+            assert executor.result(executor.submit(spec))["status"] == batch.NOT_STARTED
+    finally:
+        executor.close()
+
+
 def test_memory_is_flat_over_a_200_frame_turntable(tmp_path):
     path = write_job(tmp_path, f"""
 size = [32, 24]
