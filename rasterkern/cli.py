@@ -12,6 +12,7 @@ import gc
 import importlib
 import os
 import sys
+import warnings
 
 # name -> (module, one-line help)
 COMMANDS = {
@@ -61,6 +62,9 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help()
         return 2
+    shown = warnings.showwarning
+    if not getattr(args, "debug", False):
+        warnings.showwarning = _one_line_warning
     try:
         return int(importlib.import_module(args._module).run(args) or 0)
     except KeyboardInterrupt:
@@ -78,6 +82,15 @@ def main(argv=None) -> int:
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         print(f"rasterkern: error: {message}", file=sys.stderr)
         return 2
+    finally:
+        warnings.showwarning = shown
+
+
+def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A warning as the command line gives it: one line, without the Python source line."""
+    text = str(message).strip()
+    print(f"rasterkern: warning: {text.splitlines()[0] if text else category.__name__}",
+          file=sys.stderr if file is None else file)
 
 
 def console_main() -> int:

@@ -353,6 +353,21 @@ def test_bad_scene_file_gives_one_line(case, tmp_path, capsys):
     assert not out.exists(), "no image may be written for a bad scene"
 
 
+def test_a_warning_is_one_line(tmp_path, capsys):
+    """A mesh file with vertex colours (which rasterkern does not use) renders, with one line
+    saying so, as the command line gives its errors (not Python's two, naming the script)."""
+    import trimesh
+    mesh = trimesh.creation.icosphere(subdivisions=1)
+    mesh.visual.vertex_colors = np.tile([255, 0, 0, 255], (len(mesh.vertices), 1))
+    mesh.export(tmp_path / "red.ply")
+    out = tmp_path / "out.png"
+    assert cli_main(["render", str(tmp_path / "red.ply"), "--size", "24x16", "-o", str(out)]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("rasterkern: warning: "), lines
+    assert "vertex colours are not used" in lines[0]
+    assert out.is_file()
+
+
 def test_a_scene_file_that_is_not_text_names_the_file(tmp_path, capsys):
     path = tmp_path / "binary.toml"
     path.write_bytes(bytes(range(256)) * 8)
