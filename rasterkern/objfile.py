@@ -56,7 +56,7 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
     The lines are sorted by their first two bytes with numpy and their numbers parsed by
     numpy, all in C (a Python loop over the bunny's lines took half of its 0.12 s); a file
     with indented lines is sorted by regular expressions instead."""
-    data = Path(path).read_bytes()
+    data = without_bom(Path(path).read_bytes())
     mesh = _read_simple(data)
     if mesh is None:  # (left to trimesh: its faces are checked here, from the bytes read)
         _refuse_zero_index_line(data)
@@ -64,6 +64,12 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
         if absolute is not None:  # a negative index: made absolute, the file may be simple
             mesh = _read_simple(absolute)
     return mesh
+
+
+def without_bom(data: bytes) -> bytes:
+    """``data`` without the UTF-8 byte-order mark some editors write first (``data`` itself
+    if it has none)."""
+    return data[3:] if data.startswith(b"\xef\xbb\xbf") else data
 
 
 def absolute_indices(data: bytes) -> bytes | None:

@@ -382,13 +382,18 @@ def load_with_trimesh(path: Path, **kwargs):
     if path.stat().st_size == 0:
         raise ValueError("the file is empty")
     import trimesh
-    absolute = None
+    rewritten = None
     if path.suffix.lower() == ".obj":
-        from .objfile import absolute_indices
-        absolute = absolute_indices(path.read_bytes())   # (trimesh counts them from the end)
+        # (trimesh drops a first line that starts with a byte-order mark, and counts relative
+        # indices from the file's end)
+        from .objfile import absolute_indices, without_bom
+        data = path.read_bytes()
+        rewritten = absolute_indices(without_bom(data)) or without_bom(data)
+        if rewritten is data:
+            rewritten = None
     try:
-        if absolute is not None:
-            return trimesh.load(io.BytesIO(absolute), file_type="obj", process=False,
+        if rewritten is not None:
+            return trimesh.load(io.BytesIO(rewritten), file_type="obj", process=False,
                                 resolver=trimesh.resolvers.FilePathResolver(str(path)), **kwargs)
         return trimesh.load(str(path), process=False, **kwargs)
     except ModuleNotFoundError as exc:  # a reader trimesh has but whose module is not installed
@@ -410,6 +415,8 @@ def load_with_trimesh(path: Path, **kwargs):
 
 def _load_meshes(ctx: _Context, path: Path, key: str, crease):
     """(Mesh, node transform, node name) for each triangle mesh a file holds."""
+    if path.is_dir():
+        ctx.fail(key, f"{str(path)!r} is a folder, not a mesh file")
     if not path.is_file():
         ctx.fail(key, f"mesh file {str(path)!r} not found")
     if path.suffix.lower() == ".obj":

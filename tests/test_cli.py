@@ -314,6 +314,8 @@ BAD_SCENES = {
     "invalid toml": (dict(text="ambient = [0.2,\n[camera\n"), ["scene.toml", "not valid TOML"]),
     "primitive beyond the float32 range": (dict(objects=OBJECTS.replace("radius = 0.6", "radius = 1e300")),
                                            ["objects[1].primitive", "reaches 1e+300", "±1e+30"]),
+    "mesh that is a folder": (dict(objects=OBJECTS.replace('mesh = "meshes/oct.obj"', 'mesh = "meshes"')),
+                              ["objects[0].mesh", "is a folder, not a mesh file"]),
     "crease angle out of range": (dict(objects=OBJECTS.replace('shading = "flat"', 'shading = "flat"\ncrease_angle = 200')),
                                   ["objects[0].crease_angle", "200"]),
     "object placed beyond float32": (dict(objects=OBJECTS.replace("translate = [-0.9, 0.0, 0.0]",

@@ -192,3 +192,20 @@ def test_vertices_of_other_sizes_are_not_recut(tmp_path):
     assert read_simple_obj(path) is None
     path.write_text("  v 0 0 0\n  v 1 0 0\n  v 0 1 0\n  f 1 2 3")
     np.testing.assert_array_equal(read_simple_obj(path)[1], [[0, 1, 2]])
+
+
+@pytest.mark.parametrize("uv", [False, True])
+def test_a_byte_order_mark_is_not_a_line(tmp_path, uv):
+    """Some editors write a UTF-8 byte-order mark first: the first vertex is still read
+    (trimesh dropped its line, and a face then named a vertex the file did not have)."""
+    from rasterkern.scenefile import load_with_trimesh
+    text = "v 0 0 0\nv 1 0 0\nv 0 1 0\n" + ("vt 0 0\nf 1/1 2/1 3/1\n" if uv else "f 1 2 3\n")
+    (tmp_path / "plain.obj").write_text(text)
+    (tmp_path / "marked.obj").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    if not uv:
+        np.testing.assert_array_equal(read_simple_obj(tmp_path / "marked.obj")[0],
+                                      read_simple_obj(tmp_path / "plain.obj")[0])
+    for name in ("plain.obj", "marked.obj"):
+        loaded = load_with_trimesh(tmp_path / name)
+        np.testing.assert_array_equal(np.asarray(loaded.vertices)[np.asarray(loaded.faces)][0],
+                                      [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
