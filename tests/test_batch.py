@@ -841,15 +841,13 @@ material = { shininess = [4.0, 32.0, 256.0] }
     assert sheet[gap + 24:gap + 24 + label].max() > 150                          # labels are drawn
 
 
+_BALL = 'size = [16, 12]\n[[inputs]]\nname = "ball"\nprimitive = "icosphere"\n'
+
+
 def test_a_frame_named_as_a_sheet_or_animation_is_refused_before_rendering(tmp_path):
     """The assembled files go where the frames are: one of the same name would overwrite the
     frame (and have it rendered again at every run)."""
-    path = write_job(tmp_path, """
-size = [16, 12]
-output = "{input}_{camera}_{override}.png"
-[[inputs]]
-name = "ball"
-primitive = "icosphere"
+    path = write_job(tmp_path, 'output = "{input}_{camera}_{override}.png"\n' + _BALL + """
 [[cameras]]
 name = "front"
 eye = [0.0, 0.3, 2.8]
@@ -864,17 +862,8 @@ name = "smooth"
                                                r"contact sheet 'ball_front_sheet.png'"):
         batch.run(path, out, contact_sheet=True, progress="quiet")
     assert not out.exists()
-    clip = write_job(tmp_path, """
-size = [16, 12]
-output = "{input}_{frame}.gif"
-animation = "{input}_1"
-[[inputs]]
-name = "ball"
-primitive = "icosphere"
-[[cameras]]
-kind = "turntable"
-frames = 3
-""", name="clip.toml")
+    clip = write_job(tmp_path, 'output = "{input}_{frame}.gif"\nanimation = "{input}_1"\n' + _BALL
+                     + '[[cameras]]\nkind = "turntable"\nframes = 3\n', name="clip.toml")
     with pytest.raises(batch.BatchError, match=r"frame 'ball_1.gif' has the name of the "
                                                r"animation 'ball_1.gif'"):
         batch.run(clip, out, gif=True, progress="quiet")
@@ -882,16 +871,8 @@ frames = 3
 
 
 def test_temporary_files_where_the_animations_go_are_removed(tmp_path):
-    path = write_job(tmp_path, """
-size = [16, 12]
-animation = "clips/{input}_{camera}"
-[[inputs]]
-name = "ball"
-primitive = "icosphere"
-[[cameras]]
-kind = "turntable"
-frames = 2
-""")
+    path = write_job(tmp_path, 'animation = "clips/{input}_{camera}"\n' + _BALL
+                     + '[[cameras]]\nkind = "turntable"\nframes = 2\n')
     out = tmp_path / "out"
     stale = out / "clips" / ".ball_turntable.gif.4242.tmp.gif"   # what a kill mid-write leaves
     stale.parent.mkdir(parents=True)
