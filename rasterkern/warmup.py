@@ -16,7 +16,9 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+_PACKAGE_DIR = Path(__file__).resolve().parent
 # How long the raster stage waits for the background compile before compiling on its own.
 BACKGROUND_WAIT_S = 300.0
 # Set to 1 to compile everything in this process (no background process).
@@ -208,8 +210,12 @@ def start_background_compile(wireframe: bool = False) -> bool:
     if wireframe:
         cmd.append("--wireframe")
     try:
+        # started in the folder this package is imported from: `-m` puts the current folder
+        # first on the path, and from a checkout of the sources (as the quick start runs) it
+        # compiled that copy's kernels, into that copy's cache, while this process compiled
+        # its own again
         _background = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                                       stderr=subprocess.DEVNULL)
+                                       stderr=subprocess.DEVNULL, cwd=str(_PACKAGE_DIR.parent))
     except OSError:
         return False
     return True

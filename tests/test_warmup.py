@@ -63,6 +63,25 @@ def test_no_background_compile_when_cached_or_turned_off(monkeypatch):
     warmup.wait_for_background_compile()  # nothing to wait for
 
 
+def test_the_background_compile_imports_this_package_not_one_in_the_current_folder(monkeypatch, tmp_path):
+    """`python -m` puts the current folder first on the path: started in a checkout of the
+    sources (as the quick start runs), the background process imported that copy, compiled
+    its kernels into that copy's cache, and this process compiled its own all the same."""
+    started = []
+    monkeypatch.setattr(warmup, "_raster_cached", lambda: False)
+    monkeypatch.delenv(warmup.NO_BACKGROUND_ENV, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 2)
+    monkeypatch.setattr(warmup, "_background", None)
+    monkeypatch.setattr(subprocess, "Popen", lambda cmd, **kwargs: started.append((cmd, kwargs)) or "process")
+    (tmp_path / "rasterkern").mkdir()
+    (tmp_path / "rasterkern" / "__init__.py").write_text("raise SystemExit('the wrong copy')\n")
+    monkeypatch.chdir(tmp_path)
+    assert warmup.start_background_compile() is True
+    (cmd, kwargs), = started
+    assert cmd[1:3] == ["-m", "rasterkern.warmup"]
+    assert Path(kwargs["cwd"]) == Path(rk.__file__).resolve().parent.parent
+
+
 class _StillRunning:
     """Stands for a background compile that is still running."""
 
