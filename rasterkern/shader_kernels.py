@@ -32,6 +32,7 @@ import importlib.util
 import inspect
 import os
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -75,6 +76,27 @@ def cache_dir() -> Path:
         return Path(base) / "shaders"
     xdg = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(xdg) / "rasterkern" / "shaders"
+
+
+def _writable_cache_dir() -> Path:
+    """:func:`cache_dir`, made; where the user's cache folder cannot be written (no writable
+    home), a folder of this user's under the temporary directory. A RASTERKERN_CACHE_DIR that
+    cannot be written is a ValueError saying so."""
+    folder = cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        tempfile.TemporaryFile(dir=folder).close()
+        return folder
+    except OSError as exc:
+        if os.environ.get("RASTERKERN_CACHE_DIR"):
+            raise ValueError(f"RASTERKERN_CACHE_DIR: shader kernels cannot be kept in "
+                             f"{str(folder)!r} ({exc.strerror or exc}): set it to a folder "
+                             "you can write") from None
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    fallback = Path(tempfile.gettempdir()) / f"rasterkern-cache-{uid}"
+    fallback.mkdir(mode=0o700, exist_ok=True)
+    (fallback / "shaders").mkdir(exist_ok=True)
+    return fallback / "shaders"
 
 
 # The argument types every kernel passes to a shader (see rasterkern.shaders).
@@ -416,8 +438,7 @@ def _generate(shader, key: str) -> ShaderKernels:
                   and "." not in py.__qualname__
                   and getattr(sys.modules.get(module), py.__name__, None) is shader)
     safe = "".join(c if c.isalnum() else "_" for c in py.__name__)[:40]
-    folder = cache_dir()
-    folder.mkdir(parents=True, exist_ok=True)
+    folder = _writable_cache_dir()
     stem = f"rk_{safe}_{key}"
     if not importable:
         _REGISTRY[key] = shader
