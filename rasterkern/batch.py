@@ -1855,8 +1855,9 @@ def read_rgb8(path) -> np.ndarray:
         from .output import decode_exr
         return to_uint8(decode_exr(p.read_bytes()))
     import imageio.v3 as iio
-    # (a GIF is read as a stack of frames, and imageio's default reader for .exr is not one)
-    img = np.asarray(iio.imread(p, index=0) if suffix == ".gif" else iio.imread(p))
+    # (read by Pillow, which wrote it: imageio's own choice for a TIFF is its vendored tifffile,
+    # deprecated; a GIF is read as a stack of frames)
+    img = np.asarray(iio.imread(p, plugin="pillow", index=0 if suffix == ".gif" else None))
     if img.dtype != np.uint8:
         img = to_uint8(img.astype(np.float32))
     if img.ndim == 2:

@@ -952,3 +952,21 @@ view_height = 1.5
     np.testing.assert_allclose(cam.target, c + r * np.array([0.0, 0.5, 0.0]))
     assert cam.orthographic and math.isclose(cam.view_height, 1.5 * r)
     assert cam.near < 2.0 * r < 4.0 * r < cam.far      # the whole box lies between the planes
+
+
+@pytest.mark.parametrize("ext", [".png", ".tif", ".gif", ".webp", ".bmp", ".jpg"])
+def test_frames_are_read_back_by_the_library_that_wrote_them(tmp_path, ext):
+    """Animations and contact sheets read the frames back: by Pillow, which wrote them, not by
+    imageio's vendored TIFF reader (deprecated, to be removed: a warning, then an error)."""
+    import warnings
+    from rasterkern.output import encode_image
+    rng = np.random.default_rng(3)
+    image = rng.random((12, 16, 3)).astype(np.float32)
+    path = tmp_path / f"frame{ext}"
+    path.write_bytes(encode_image(image, ext))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        got = batch.read_rgb8(path)
+    assert got.shape == (12, 16, 3) and got.dtype == np.uint8
+    if ext in (".png", ".tif", ".bmp"):
+        np.testing.assert_array_equal(got, to_uint8(image))
