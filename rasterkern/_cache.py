@@ -129,7 +129,10 @@ def _copy_warmed(source: Path, target: Path, digest: str) -> None:
         present = {f.name for f in target.iterdir()}
         for f in source.iterdir():
             if f.suffix in (".nbi", ".nbc") and f.name not in present:
-                shutil.copy2(f, target / f.name)
+                # (whole or not at all: another process may be loading from ``target``)
+                part = target / f".{f.name}.{os.getpid()}.part"
+                shutil.copy2(f, part)
+                os.replace(part, target / f.name)
     except OSError:
         pass
 

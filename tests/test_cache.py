@@ -68,6 +68,7 @@ def test_a_warmed_cache_that_cannot_be_written_is_copied_where_numba_now_caches(
     _run_again(monkeypatch)
     assert (user_wide / "raster.fill-130.py311.nbi").read_bytes() == b"index"
     assert (user_wide / "raster.fill-130.py311.1.nbc").read_bytes() == b"code"
+    assert not list(user_wide.glob(".*.part"))           # (copied under other names, then renamed)
     # a writable package folder Numba passed over (NUMBA_CACHE_DIR given): nothing is copied
     monkeypatch.setattr(os, "access", real_access)
     for f in user_wide.iterdir():
