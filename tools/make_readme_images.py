@@ -111,8 +111,12 @@ def auto_images(scene) -> None:
 def main(argv=None) -> None:
     """All images, or with the argument ``shaders`` only toon.png and rim.png, with ``auto``
     only auto_choice.png."""
-    import sys
-    args = sys.argv[1:] if argv is None else argv
+    import argparse
+    parser = argparse.ArgumentParser(description=f"Render the README's images into tools/{OUT.name}/ "
+                                                 "(overwriting those there).")
+    parser.add_argument("only", nargs="?", choices=["shaders", "auto"],
+                        help="only the shader images (toon.png, rim.png) or auto_choice.png")
+    args = [a for a in [parser.parse_args(argv).only] if a]
     OUT.mkdir(exist_ok=True)
     scene = rk.load_scene(default_scene_path())
     if args == ["shaders"]:
