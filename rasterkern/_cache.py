@@ -91,23 +91,32 @@ def _cache_dirs() -> list:
     return dirs
 
 
-def _use_a_writable_cache() -> None:
+def user_temp_dir(name: str) -> Path:
+    """A folder of this user's alone under the temporary directory, ``rasterkern-NAME-UID``
+    (made): the caches' last resort where the user's cache folder cannot be written."""
+    import tempfile
+    uid = os.getuid() if hasattr(os, "getuid") else "user"
+    folder = Path(tempfile.gettempdir()) / f"rasterkern-{name}-{uid}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    return folder
+
+
+def _use_a_temporary_cache() -> bool:
     """Where neither the package's folder nor the user's cache folder can be written (a
     read-only install run with no writable home), Numba has nowhere to cache a kernel and
     refuses to define one: cache in a folder of this user's under the temporary directory
-    instead (NUMBA_CACHE_DIR, which the processes this one starts inherit)."""
+    instead (NUMBA_CACHE_DIR, which the processes this one starts inherit). Returns whether
+    it did."""
     from numba.core import config
-    if config.CACHE_DIR or all(_chosen_dir(d) is not None for d in _source_dirs()):
-        return
-    import tempfile
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    folder = Path(tempfile.gettempdir()) / f"rasterkern-numba-cache-{uid}"
+    if config.CACHE_DIR:
+        return False
     try:
-        folder.mkdir(mode=0o700, exist_ok=True)
+        folder = user_temp_dir("numba-cache")
     except OSError:
-        return  # (nowhere at all: Numba's own error says so)
+        return False  # (nowhere at all: Numba's own error says so)
     config.CACHE_DIR = str(folder)
     os.environ["NUMBA_CACHE_DIR"] = str(folder)
+    return True
 
 
 def _stamp_is(folder: Path, digest: str) -> bool:
@@ -147,8 +156,9 @@ def invalidate_stale() -> None:
         return
     _done = True
     digest = source_hash()
-    _use_a_writable_cache()
     chosen = {source_dir: _chosen_dir(source_dir) for source_dir in _source_dirs()}
+    if None in chosen.values() and _use_a_temporary_cache():
+        chosen = {source_dir: _chosen_dir(source_dir) for source_dir in chosen}
     for d in dict.fromkeys(_cache_dirs() + [c for c in chosen.values() if c is not None]):
         if not d.is_dir() or _stamp_is(d, digest):
             continue

@@ -92,11 +92,10 @@ def _writable_cache_dir() -> Path:
             raise ValueError(f"RASTERKERN_CACHE_DIR: shader kernels cannot be kept in "
                              f"{str(folder)!r} ({exc.strerror or exc}): set it to a folder "
                              "you can write") from None
-    uid = os.getuid() if hasattr(os, "getuid") else "user"
-    fallback = Path(tempfile.gettempdir()) / f"rasterkern-cache-{uid}"
-    fallback.mkdir(mode=0o700, exist_ok=True)
-    (fallback / "shaders").mkdir(exist_ok=True)
-    return fallback / "shaders"
+    from ._cache import user_temp_dir
+    fallback = user_temp_dir("cache") / "shaders"
+    fallback.mkdir(exist_ok=True)
+    return fallback
 
 
 # The argument types every kernel passes to a shader (see rasterkern.shaders).
@@ -232,22 +231,18 @@ def _source_key(shader) -> str:
         file_text = Path(inspect.getsourcefile(py)).read_bytes()
     except (OSError, TypeError):
         file_text = b""
-    closure = b""
-    if py.__closure__:
-        try:
-            closure = pickle.dumps([c.cell_contents for c in py.__closure__], protocol=4)
-        except Exception:  # unpicklable captured values: never share these kernels
-            closure = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
-    # the values of the globals it reads (Numba compiles them in as constants: G = 0.9 set
-    # after G = 0.3, in a notebook cell, is another shader, though its file is the same)
+    # the values it captures and those of the module globals it reads: Numba compiles both in
+    # as constants (G = 0.9 set after G = 0.3, in a notebook cell, is another shader, though
+    # its file is the same)
     try:
-        global_values = pickle.dumps(sorted(_global_values(py).items()), protocol=4)
-    except Exception:
-        global_values = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
+        captured = pickle.dumps(([c.cell_contents for c in py.__closure__ or ()],
+                                 sorted(_global_values(py).items())), protocol=4)
+    except Exception:  # unpicklable values: never share these kernels
+        captured = f"unshareable {os.getpid()} {id(shader)} {id(py)}".encode()
     h = hashlib.sha1()
     for part in (py.__module__, py.__qualname__, src, hashlib.sha1(file_text).hexdigest(),
-                 hashlib.sha1(closure).hexdigest(), hashlib.sha1(global_values).hexdigest(),
-                 sorted(shader.targetoptions.items()), _package_hash(), sys.version):
+                 hashlib.sha1(captured).hexdigest(), sorted(shader.targetoptions.items()),
+                 _package_hash(), sys.version):
         h.update(str(part).encode())
         h.update(b"\0")
     return h.hexdigest()[:16]
@@ -271,8 +266,7 @@ def _global_values(py, depth: int = 2) -> dict:
         if inner is not None and depth > 0 and isinstance(inner, pytypes.FunctionType):
             for k, v in _global_values(inner, depth - 1).items():
                 out[f"{name}.{k}"] = v
-        elif not isinstance(value, (pytypes.ModuleType, pytypes.FunctionType, type)) \
-                and inner is None and not callable(value):
+        elif inner is None and not callable(value) and not isinstance(value, pytypes.ModuleType):
             out[name] = value
     return out
 
