@@ -273,12 +273,14 @@ class Mesh:
             # a file's vertex is copied wherever its texture coordinates differ (a UV seam):
             # normals computed on the copies apart would crease the surface along the seam,
             # so they are computed over the positions, and each copy takes its position's
+            # (with a crease angle, the copies are joined and the split made anew)
             welded, at = np.unique(vertices, axis=0, return_inverse=True)
             at = at.reshape(-1)
             if crease_angle is not None:
-                return cls(welded, at[faces], crease_angle=crease_angle)
-            from .normals import vertex_normals
-            held = vertex_normals(welded, at[faces])[at]
+                vertices, faces = welded, at[faces]
+            else:
+                from .normals import vertex_normals
+                held = vertex_normals(welded, at[faces])[at]
         if crease_angle is not None:
             return cls(vertices, faces, crease_angle=crease_angle)
         return cls(vertices, faces, normals=held)
@@ -295,14 +297,7 @@ class Mesh:
         vertices no face uses are not drawn, and do not move the framing)."""
         cached = self.__dict__.get("_bounds")
         if cached is None:
-            v = self.vertices
-            used = np.zeros(len(v), dtype=bool)
-            used[self.faces.ravel()] = True
-            if not used.all():
-                v = v[used]
-            # column by column: several times faster than min(axis=0) on an (V, 3) array
-            cached = np.array([[v[:, i].min() for i in range(3)], [v[:, i].max() for i in range(3)]])
-            self._bounds = cached
+            cached = self._bounds = _corners(self._used_vertices())
         return cached.copy()
 
     def world_bounds(self, transform: np.ndarray) -> np.ndarray:
@@ -315,19 +310,20 @@ class Mesh:
         kept = self.__dict__.setdefault("_world_bounds", {})
         cached = kept.get(key)
         if cached is None:
-            used = self.__dict__.get("_used_vertices")
-            if used is None:
-                mask = np.zeros(len(self.vertices), dtype=bool)
-                mask[self.faces.ravel()] = True
-                used = self.vertices if mask.all() else self.vertices[mask]
-                self._used_vertices = used
-            placed = used @ transform[:3, :3].T + transform[:3, 3]
-            cached = np.array([[placed[:, i].min() for i in range(3)],
-                               [placed[:, i].max() for i in range(3)]])
+            cached = _corners(self._used_vertices() @ transform[:3, :3].T + transform[:3, 3])
             if len(kept) >= 8:
                 kept.pop(next(iter(kept)))
             kept[key] = cached
         return cached.copy()
+
+    def _used_vertices(self) -> np.ndarray:
+        """(U, 3) the vertices the faces use (kept)."""
+        used = self.__dict__.get("_used")
+        if used is None:
+            mask = np.zeros(len(self.vertices), dtype=bool)
+            mask[self.faces.ravel()] = True
+            used = self._used = self.vertices if mask.all() else self.vertices[mask]
+        return used
 
     @property
     def faces_reversed(self) -> np.ndarray:
@@ -342,6 +338,12 @@ class Mesh:
 
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+
+def _corners(points: np.ndarray) -> np.ndarray:
+    """(2, 3) minimum and maximum corner of (N, 3) ``points`` (column by column: several times
+    faster than min(axis=0) on an (N, 3) array)."""
+    return np.array([[points[:, i].min() for i in range(3)], [points[:, i].max() for i in range(3)]])
 
 
 def _split_for_texture(mesh) -> bool:
