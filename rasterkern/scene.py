@@ -217,11 +217,8 @@ class Mesh:
                 from .normals import vertex_normals
                 n = np.where(no_direction[:, None], vertex_normals(v, f), n)
         elif crease_angle is not None:
-            angle = finite_number(crease_angle, "mesh crease_angle")
-            if not 0.0 <= angle <= 180.0:
-                raise ValueError(f"mesh crease_angle must be in [0, 180] degrees, got {crease_angle!r}")
             from .normals import crease_split
-            v, f, n = crease_split(v, f, angle)
+            v, f, n = crease_split(v, f, check_crease_angle(crease_angle))
         else:
             from .normals import vertex_normals
             n = vertex_normals(v, f)
@@ -338,6 +335,14 @@ class Mesh:
 
     def __repr__(self) -> str:
         return f"Mesh({len(self.vertices)} vertices, {len(self.faces)} faces)"
+
+
+def check_crease_angle(value) -> float:
+    """``value`` as a crease angle in degrees, [0, 180] (ValueError otherwise)."""
+    angle = finite_number(value, "mesh crease_angle")
+    if not 0.0 <= angle <= 180.0:
+        raise ValueError(f"mesh crease_angle must be in [0, 180] degrees, got {value!r}")
+    return angle
 
 
 def _corners(points: np.ndarray) -> np.ndarray:

@@ -18,9 +18,9 @@ import numpy as np
 
 from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
-                    SceneObject, camera_for, check_matrix, default_lights_for,
-                    fitted_depth_range, framing_radius, framing_view_height, transform_matrix)
-from .validate import MAX_MAGNITUDE
+                    SceneObject, camera_for, check_crease_angle, check_matrix, check_shader_mode,
+                    default_lights_for, fitted_depth_range, framing_radius, framing_view_height,
+                    transform_matrix)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -323,11 +323,8 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
     material = _material(ctx, od.get("material", {}), f"{key}.material")
     transform = _transform(ctx, od.get("transform", {}), f"{key}.transform")
     crease = ctx.number(od, "crease_angle", key)
-    if crease is not None and not 0.0 <= crease <= 180.0:
-        ctx.fail(f"{key}.crease_angle", f"must be in [0, 180] degrees, got {crease!r}")
-    if material.shader is not None and shading in ("flat", "auto"):
-        ctx.fail(f"{key}.shading", f"a shader (material.shader) runs per pixel (phong) or per "
-                                   f"vertex (gouraud), not with shading = {shading!r}")
+    if crease is not None:
+        ctx.call(lambda: check_crease_angle(crease), f"{key}.crease_angle")
     if ("mesh" in od) == ("primitive" in od):
         ctx.fail(key, "needs exactly one of 'mesh' (a file) or 'primitive'")
     if "primitive" in od:
@@ -344,28 +341,29 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
         else:
             tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
             mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
-        return [_placed(ctx, ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key),
-                        f"{key}.transform")]
+        return [_checked(ctx, ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key),
+                         key)]
     if "params" in od:
         ctx.fail(f"{key}.params", "applies to primitives only")
     rel = ctx.string(od, "mesh", key)
     path = (ctx.base_dir / rel) if not Path(rel).is_absolute() else Path(rel)
     if ctx.check_only:
-        if not path.is_file():
-            ctx.fail(f"{key}.mesh", f"mesh file {str(path)!r} not found")
-        return [ctx.call(lambda: SceneObject(_stand_in_mesh(), material, shading, transform, name), key)]
-    return [_placed(ctx, ctx.call(lambda: SceneObject(m, material, shading, transform @ t,
-                                                      f"{name}/{n}" if n else name), key), f"{key}.transform")
+        _check_mesh_file(ctx, path, f"{key}.mesh")
+        return [_checked(ctx, ctx.call(lambda: SceneObject(_stand_in_mesh(), material, shading,
+                                                           transform, name), key), key)]
+    return [_checked(ctx, ctx.call(lambda: SceneObject(m, material, shading, transform @ t,
+                                                       f"{name}/{n}" if n else name), key), key)
             for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
 
 
-def _placed(ctx: _Context, obj: SceneObject, key: str) -> SceneObject:
-    """``obj``, refused at ``key`` if its transform places a vertex beyond the float32 range
-    the kernels compute in."""
-    reach = float(np.abs(obj.mesh.world_bounds(obj.transform)).max())
-    if not reach <= MAX_MAGNITUDE:
-        ctx.fail(key, f"places the mesh up to {reach:.3g} from the origin; world coordinates "
-                      f"must lie within ±{MAX_MAGNITUDE:g} (float32 range)")
+def _checked(ctx: _Context, obj: SceneObject, key: str) -> SceneObject:
+    """``obj``, refused at ``key`` where rendering it would refuse it with any camera: a shader
+    its shading cannot call, vertices placed beyond the float32 range the kernels compute in
+    (not checked on check_only's stand-in mesh)."""
+    from .render import _world_box
+    ctx.call(lambda: check_shader_mode(obj, obj.name), f"{key}.shading")
+    if not ctx.check_only:
+        ctx.call(lambda: _world_box(obj, obj.name), f"{key}.transform")
     return obj
 
 
@@ -388,9 +386,9 @@ def load_with_trimesh(path: Path, **kwargs):
         # indices from the file's end)
         from .objfile import absolute_indices, without_bom
         data = path.read_bytes()
-        rewritten = absolute_indices(without_bom(data)) or without_bom(data)
-        if rewritten is data:
-            rewritten = None
+        text = without_bom(data)
+        text = absolute_indices(text) or text
+        rewritten = text if text is not data else None
     try:
         if rewritten is not None:
             return trimesh.load(io.BytesIO(rewritten), file_type="obj", process=False,
@@ -413,12 +411,16 @@ def load_with_trimesh(path: Path, **kwargs):
         raise ValueError(f"damaged, or not a valid {kind} file (the reader said: {exc})") from None
 
 
-def _load_meshes(ctx: _Context, path: Path, key: str, crease):
-    """(Mesh, node transform, node name) for each triangle mesh a file holds."""
+def _check_mesh_file(ctx: _Context, path: Path, key: str) -> None:
     if path.is_dir():
         ctx.fail(key, f"{str(path)!r} is a folder, not a mesh file")
     if not path.is_file():
         ctx.fail(key, f"mesh file {str(path)!r} not found")
+
+
+def _load_meshes(ctx: _Context, path: Path, key: str, crease):
+    """(Mesh, node transform, node name) for each triangle mesh a file holds."""
+    _check_mesh_file(ctx, path, key)
     if path.suffix.lower() == ".obj":
         from .objfile import read_simple_obj
         simple = ctx.call(lambda: read_simple_obj(path), key)
