@@ -280,7 +280,7 @@ def _expand(job: Job, forced_size=None) -> Job:
     names = {}
     for s in specs:
         if s.frames > 1:
-            name = job.animation.format(input=s.input, camera=s.camera, override=s.override)
+            name = _animation_name(job, s.animation)
             if names.setdefault(name, s.animation) != s.animation:
                 ctx.fail("animation", f"pattern {job.animation!r} names two animations {name!r}; "
                                       "include {input}, {camera} and {override}")
@@ -1872,19 +1872,30 @@ def _groups(specs, key) -> OrderedDict:
     return groups
 
 
+def _animation_name(job, animation: tuple) -> str:
+    """The file name, without its extension, of the animation of ``FrameSpec.animation``."""
+    inp, camera, override = animation
+    return job.animation.format(input=inp, camera=camera, override=override)
+
+
+def _sheet_name(job, spec) -> str:
+    """The file name, without its extension, of the contact sheet showing ``spec``."""
+    return job.sheet.format(input=spec.input, camera=spec.camera, override=spec.override)
+
+
 def _assembled_names(job, gif: bool, mp4: bool, contact_sheet: bool) -> dict:
     """{path in the output folder: "animation NAME" or "contact sheet NAME"} of the files the
     run assembles from the frames: animations (gif, mp4) of every camera of more than one
     frame, and contact sheets."""
     names = {}
-    for (inp, cam, override), group in _groups(job.specs, lambda s: s.animation).items():
-        name = job.animation.format(input=inp, camera=cam, override=override)
+    for anim, group in _groups(job.specs, lambda s: s.animation).items():
+        name = _animation_name(job, anim)
         for ext, wanted in ((".gif", gif), (".mp4", mp4)):
             if wanted and len(group) > 1:
                 names[Path(name + ext).as_posix()] = f"animation {name + ext!r}"
     if contact_sheet:
         for s in job.specs:
-            name = job.sheet.format(input=s.input, camera=s.camera, override=s.override) + ".png"
+            name = _sheet_name(job, s) + ".png"
             names[Path(name).as_posix()] = f"contact sheet {name!r}"
     return names
 
@@ -1894,7 +1905,7 @@ def _animations(job, outdir, manifest, reporter, gif, mp4, fps) -> list:
     for anim, specs in _groups(job.specs, lambda s: s.animation).items():
         if len(specs) < 2:
             continue
-        name = job.animation.format(input=anim[0], camera=anim[1], override=anim[2])
+        name = _animation_name(job, anim)
         bad = [s.id for s in specs if manifest.entries.get(s.id, {}).get("status") != "ok"]
         if bad:
             reporter.note(f"not assembling {name}: {len(bad)} of its frames failed (first: {bad[0]})", always=True)
@@ -1939,8 +1950,7 @@ def _write_mp4(tmp: Path, paths, fps) -> None:
 def _contact_sheets(job, outdir, manifest, reporter) -> list:
     written = []
     last_axis = len(job.sweep_axes[-1][1]) if len(job.sweep_axes) >= 2 else None
-    for name, specs in _groups(job.specs, lambda s: job.sheet.format(input=s.input, camera=s.camera,
-                                                                     override=s.override)).items():
+    for name, specs in _groups(job.specs, lambda s: _sheet_name(job, s)).items():
         if len(specs) > MAX_SHEET_CELLS:
             reporter.note(f"contact sheet {name}: showing the first {MAX_SHEET_CELLS} of {len(specs)} frames")
             specs = specs[:MAX_SHEET_CELLS]
