@@ -28,6 +28,9 @@ Arguments: arrays and scalars.
 
 from __future__ import annotations
 
+import contextlib
+import threading
+
 import numba
 import numpy as np
 from llvmlite import ir
@@ -170,17 +173,21 @@ def share(part, parts, n):
 
 _ADDRESSES: dict = {}
 _THREADS_READY = False
+# Held around each launch where the threading layer is Numba's workqueue, which aborts the
+# process when two Python threads launch at once ("Concurrent access has been detected"); the
+# OpenMP and TBB layers take launches from several threads, and launch without it.
+_LAUNCH_LOCK: threading.Lock | contextlib.nullcontext = contextlib.nullcontext()
 
 
 def _start_threads() -> None:
     """Start Numba's threading layer (which makes its ``numba_parallel_for`` known to the JIT
     linker); Numba itself does this the first time it compiles a parallel loop."""
-    global _THREADS_READY
+    global _THREADS_READY, _LAUNCH_LOCK
     from numba.np.ufunc.parallel import _launch_threads
     _launch_threads()
+    if numba.threading_layer() == "workqueue":
+        _LAUNCH_LOCK = threading.Lock()
     _THREADS_READY = True
-
-
 
 
 def _address(kernel, args: tuple) -> int:
@@ -206,7 +213,9 @@ def _launch_parts(kernel, parts: int, args: tuple) -> np.ndarray:
     if not _THREADS_READY:
         _start_threads()
     status = np.full(parts, -1, np.int32)
-    _launch(_address(kernel, args), np.int64(parts), status, args)
+    address = _address(kernel, args)
+    with _LAUNCH_LOCK:
+        _launch(address, np.int64(parts), status, args)
     return status
 
 

@@ -104,3 +104,52 @@ def test_every_part_runs_once_on_the_workqueue_layer(tmp_path):
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.split() == ["[1,", "1,", "1]", "0", "2", "True"]
+
+
+_LAYER_THREADS_SCRIPT = '''
+import threading
+import numba, numpy as np
+from rasterkern.parallel import KERNEL_OPTIONS, run_parts, share
+
+@numba.njit(**KERNEL_OPTIONS)
+def fill(part, parts, out, value):
+    lo, hi = share(part, parts, out.shape[0])
+    for i in range(lo, hi):
+        out[i] = value
+
+numba.set_num_threads(3)
+wrong = []
+
+def launches(k):
+    numba.set_num_threads(3)
+    out = np.zeros(1000, np.int64)
+    for n in range(300):
+        run_parts(fill, out, np.int64(k * 1000 + n))
+        if not np.all(out == k * 1000 + n):
+            wrong.append((k, n))
+
+threads = [threading.Thread(target=launches, args=(k,)) for k in range(3)]
+for t in threads:
+    t.start()
+for t in threads:
+    t.join()
+assert numba.threading_layer() == "workqueue", numba.threading_layer()
+print("wrong", len(wrong))
+'''
+
+
+def test_python_threads_launch_at_once_on_the_workqueue_layer(tmp_path):
+    """Numba's workqueue layer (its fallback where neither OpenMP nor TBB loads) aborts the
+    process when two Python threads launch at once; the launches then take turns, so that
+    several Python threads may render at once on any layer."""
+    import os
+    import subprocess
+    import sys
+    script = tmp_path / "layer_threads.py"
+    script.write_text(_LAYER_THREADS_SCRIPT)
+    env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue", NUMBA_NUM_THREADS="3",
+               NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert proc.stdout.split() == ["wrong", "0"]
