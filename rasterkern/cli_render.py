@@ -53,8 +53,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         ".dae .3mf with pycollada / networkx and lxml installed: that mesh, "
                         "default material, lights and camera); default: the built-in scene")
     p.add_argument("-o", "--output", default="out.png",
-                   help="output image; format from the extension: .png .jpg .bmp .tif (8-bit), "
-                        ".npy .exr (float32) (default: out.png)")
+                   help="output image; format from the extension: .png .jpg .bmp .tif .webp "
+                        ".gif (8-bit; .gif 256 colours), .npy .exr (float32) (default: out.png)")
     p.add_argument("--shading", choices=SHADING_CHOICES, help="shade every object with this algorithm")
     p.add_argument("--size", type=parse_size, metavar="WxH", help="image size, e.g. 1920x1080")
     p.add_argument("--interpolation", choices=("perspective", "affine"), default="perspective",

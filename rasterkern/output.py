@@ -13,6 +13,9 @@ import numpy as np
 # The 8-bit formats, each with Pillow's name for it (see encode_image)
 _PILLOW_FORMATS = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".bmp": "BMP", ".tif": "TIFF",
                    ".tiff": "TIFF", ".gif": "GIF", ".webp": "WEBP"}
+# (WebP lossless, as the other 8-bit formats but JPEG are; Pillow's default is lossy. A GIF
+# holds 256 colours: Pillow picks them for the image, the nearest standing in for the rest.)
+_PILLOW_OPTIONS = {".webp": {"lossless": True}}
 IMAGE_FORMATS = tuple(_PILLOW_FORMATS)
 FLOAT_FORMATS = (".npy", ".exr")
 FORMATS = IMAGE_FORMATS + FLOAT_FORMATS
@@ -70,7 +73,8 @@ def encode_image(color: np.ndarray, ext: str) -> bytes:
     if ext in _PILLOW_FORMATS:
         from PIL import Image
         buf = io.BytesIO()
-        Image.fromarray(to_uint8(color)).save(buf, format=_PILLOW_FORMATS[ext])
+        Image.fromarray(to_uint8(color)).save(buf, format=_PILLOW_FORMATS[ext],
+                                              **_PILLOW_OPTIONS.get(ext, {}))
         return buf.getvalue()
     if ext == ".exr":
         return encode_exr(color)

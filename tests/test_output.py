@@ -32,7 +32,7 @@ def test_to_uint8_of_an_empty_frame():
     assert to_uint8(np.zeros((0, 4, 3), np.float32)).shape == (0, 4, 3)
 
 
-@pytest.mark.parametrize("ext", [".png", ".bmp", ".tif", ".tiff"])
+@pytest.mark.parametrize("ext", [".png", ".bmp", ".tif", ".tiff", ".webp"])
 def test_lossless_formats_hold_the_8_bit_colour(tmp_path, ext):
     rng = np.random.default_rng(3)
     color = rng.random((2 * _ROWS_AT_A_TIME + 5, 21, 3)).astype(np.float32)
@@ -45,9 +45,12 @@ def test_lossless_formats_hold_the_8_bit_colour(tmp_path, ext):
 @pytest.mark.parametrize("ext", sorted(set(IMAGE_FORMATS) - {".tif", ".tiff"}))
 def test_8_bit_files_are_those_imageio_writes(ext):
     """The 8-bit formats are written by Pillow directly; imageio (through Pillow) gives the
-    same file. (Its TIFF writer fails under numpy 2: TIFF is checked by reading it back.)"""
+    same file (WebP written lossless, as the other formats but JPEG are). (Its TIFF writer
+    fails under numpy 2: TIFF is checked by reading it back.)"""
     color = np.random.default_rng(4).random((70, 30, 3)).astype(np.float32)
-    assert encode_image(color, ext) == iio.imwrite("<bytes>", one_piece(color), extension=ext)
+    options = {"lossless": True} if ext == ".webp" else {}
+    assert encode_image(color, ext) == iio.imwrite("<bytes>", one_piece(color), extension=ext,
+                                                   **options)
 
 
 def test_every_image_format_is_written():
