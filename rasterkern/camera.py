@@ -28,9 +28,10 @@ def _look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     f = forward / dist
     if not np.any(up != 0.0):
         raise ValueError("camera: up must not be the zero vector")
+    up = up / float(np.max(np.abs(up)))  # (its length is free: 1e-200 and 1e200 would not square)
     side = np.cross(f, up)
     side_len = float(np.linalg.norm(side))
-    if not side_len > 1e-9 * max(float(np.linalg.norm(up)), 1e-300):
+    if not side_len > 1e-9 * float(np.linalg.norm(up)):
         raise ValueError(f"camera: up {_fmt(up)} is parallel to the view direction {_fmt(f)}")
     s = side / side_len
     u = np.cross(s, f)
