@@ -250,10 +250,11 @@ class Renderer:
             lights: a list of lights, or one light (for a bare mesh; overrides a scene's);
                 ``[]`` for none. None: the scene's own, and for a bare mesh (or a scene whose
                 lights are None) two default lights framing the scene.
-            material: material for a bare mesh (default ``Material()``).
+            material: the material of a bare mesh (default ``Material()``), or, given with a
+                scene, the one that replaces every object's own.
             ambient: Ia, scalar or RGB (default: the scene's, or 1.0).
-            shading: "wireframe", "flat", "gouraud" or "phong" — for a bare mesh, or to override
-                every object's own mode.
+            shading: "wireframe", "flat", "gouraud", "phong" or "auto" — for a bare mesh, or to
+                override every object's own mode.
             interpolation: "perspective" (perspective-correct) or "affine" (screen-linear).
             cull_backfaces: drop faces seen from behind; if False they are lit with flipped normals.
             wireframe: "hidden" (edges depth-tested against the object's own surface) or "all".

@@ -16,7 +16,8 @@ import numpy as np
 
 from .camera import Camera, OrthographicCamera
 from .validate import (MAX_MAGNITUDE, MIN_NEAR, at_most, coordinate, finite_number,
-                       finite_vector, nonnegative_number, positive_int, positive_number, rgb)
+                       finite_vector, flag, nonnegative_number, positive_int, positive_number,
+                       rgb)
 
 SHADING_MODES = ("wireframe", "flat", "gouraud", "phong", "auto")
 INTERPOLATIONS = ("perspective", "affine")
@@ -104,6 +105,7 @@ class Material:
         ka = at_most(nonnegative_number(self.ka, "material ka"), "material ka")
         kd = at_most(nonnegative_number(self.kd, "material kd"), "material kd")
         ks = at_most(nonnegative_number(self.ks, "material ks"), "material ks")
+        object.__setattr__(self, "normalize", flag(self.normalize, "material normalize"))
         if self.normalize:
             total = ka + kd + ks
             if not total > 0.0:
@@ -482,10 +484,10 @@ class SceneObject:
     Args:
         mesh: an ``rk.Mesh``, ``trimesh.Trimesh`` or ``(vertices, faces)`` pair.
         material: the reflection coefficients.
-        shading: "wireframe", "flat", "gouraud" or "phong".
+        shading: "wireframe", "flat", "gouraud", "phong" or "auto" (see :mod:`rasterkern.auto`).
         transform: (4, 4) object-to-world matrix (affine), or None for the identity;
             see :func:`transform_matrix`.
-        name: for error messages and frame info.
+        name: a string, for error messages and frame info ("" for none).
     """
 
     mesh: object
@@ -495,6 +497,10 @@ class SceneObject:
     name: str = ""
 
     def __post_init__(self) -> None:
+        if self.name is None:
+            self.name = ""
+        if not isinstance(self.name, str):
+            raise TypeError(f"object name must be a string, got {self.name!r}")
         self.mesh = as_mesh(self.mesh)
         label = f"object {self.name!r}" if self.name else "object (unnamed)"
         if not isinstance(self.material, Material):

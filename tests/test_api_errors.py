@@ -89,6 +89,9 @@ BAD_INPUT = [
     ("negative kd", lambda: rk.Material(kd=-1.0), ValueError, ["kd", "-1"]),
     ("nan shininess", lambda: rk.Material(shininess=np.nan), ValueError, ["shininess"]),
     ("normalize zero", lambda: rk.Material(ka=0, kd=0, ks=0, normalize=True), ValueError, ["normalize"]),
+    ("normalize a string", lambda: rk.Material(normalize="no"), TypeError, ["normalize", "'no'"]),
+    ("normalize a number", lambda: rk.Material(normalize=1), TypeError, ["normalize", "True or False"]),
+    ("object name a number", lambda: rk.SceneObject((V, F), name=5), TypeError, ["name", "string"]),
     ("unknown shading", lambda: rk.render((V, F), camera=CAM, shading="toon"), ValueError, ["shading", "toon"]),
     ("unknown object shading", lambda: rk.SceneObject((V, F), shading="cel"), ValueError, ["cel"]),
     ("unknown interpolation", lambda: rk.render((V, F), camera=CAM, interpolation="linear"), ValueError,
@@ -615,6 +618,21 @@ def test_camera_for_frames_a_plan_view_from_straight_above():
     assert rk.camera_for(scene, 64, 64, direction=(0, 1, 0), up=(1, 0, 0)).up == (1.0, 0.0, 0.0)
     with pytest.raises(ValueError, match="parallel"):
         rk.camera_for(scene, 64, 64, direction=(0, 0, 1), up=(0, 0, 2))
+
+
+def test_camera_up_of_any_finite_length():
+    """Up gives a direction only: lengths whose squares underflow or overflow float64 make
+    the same camera as a unit one (they were refused as parallel to the view)."""
+    unit = rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), up=(0, 1, 0))
+    for up in ((0.0, 1e-200, 0.0), (0.0, 1e200, 0.0), (1e-300, 1e-300, 0.0)):
+        cam = rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), up=up)
+        np.testing.assert_allclose(cam.view_matrix, rk.Camera(eye=(0, 0, 3), target=(0, 0, 0),
+                                   up=(up[0] / up[1], 1.0, 0.0)).view_matrix, atol=1e-15)
+        assert cam.up == up
+    np.testing.assert_allclose(rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), up=(0, 1e200, 0)).view_matrix,
+                               unit.view_matrix, atol=1e-15)
+    with pytest.raises(ValueError, match="parallel"):
+        rk.Camera(eye=(0, 0, 3), target=(0, 0, 0), up=(0.0, 1e-300, 1e-200))
 
 
 def test_directional_light_direction_of_any_finite_length():
