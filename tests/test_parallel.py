@@ -93,17 +93,23 @@ def test_every_part_runs_once_on_the_workqueue_layer(tmp_path):
     """The launch goes through the threading layer's own entry point: on workqueue (which
     splits the work its own way, omp being the default here) every part still runs once,
     with its own index."""
+    assert _on_workqueue(tmp_path, _LAYER_SCRIPT) == ["[1,", "1,", "1]", "0", "2", "True"]
+
+
+def _on_workqueue(tmp_path, script_text: str) -> list:
+    """The words ``script_text`` prints, run in a new process on Numba's workqueue layer
+    with 3 threads (and a cache of its own); the process must exit normally."""
     import os
     import subprocess
     import sys
-    script = tmp_path / "layer_check.py"
-    script.write_text(_LAYER_SCRIPT)
+    script = tmp_path / "on_workqueue.py"
+    script.write_text(script_text)
     env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue", NUMBA_NUM_THREADS="3",
                NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == ["[1,", "1,", "1]", "0", "2", "True"]
+    return proc.stdout.split()
 
 
 _LAYER_THREADS_SCRIPT = '''
@@ -142,14 +148,4 @@ def test_python_threads_launch_at_once_on_the_workqueue_layer(tmp_path):
     """Numba's workqueue layer (its fallback where neither OpenMP nor TBB loads) aborts the
     process when two Python threads launch at once; the launches then take turns, so that
     several Python threads may render at once on any layer."""
-    import os
-    import subprocess
-    import sys
-    script = tmp_path / "layer_threads.py"
-    script.write_text(_LAYER_THREADS_SCRIPT)
-    env = dict(os.environ, NUMBA_THREADING_LAYER="workqueue", NUMBA_NUM_THREADS="3",
-               NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    proc = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
-                          text=True, timeout=300)
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    assert proc.stdout.split() == ["wrong", "0"]
+    assert _on_workqueue(tmp_path, _LAYER_THREADS_SCRIPT) == ["wrong", "0"]
