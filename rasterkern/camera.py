@@ -29,16 +29,23 @@ def _look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     if not np.any(up != 0.0):
         raise ValueError("camera: up must not be the zero vector")
     up = up / float(np.max(np.abs(up)))  # (its length is free: 1e-200 and 1e200 would not square)
-    side = np.cross(f, up)
+    side = _cross(f, up)
     side_len = float(np.linalg.norm(side))
     if not side_len > 1e-9 * float(np.linalg.norm(up)):
         raise ValueError(f"camera: up {_fmt(up)} is parallel to the view direction {_fmt(f)}")
     s = side / side_len
-    u = np.cross(s, f)
+    u = _cross(s, f)
     m = np.eye(4)
     m[0, :3], m[1, :3], m[2, :3] = s, u, -f
     m[0, 3], m[1, 3], m[2, 3] = -s @ eye, -u @ eye, f @ eye
     return m
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(3,) a × b, as np.cross computes it (the same products and differences) at a fraction
+    of its cost on two vectors: cameras are made at every frame of a turntable."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _fmt(v) -> tuple:

@@ -10,7 +10,8 @@ from __future__ import annotations
 import math
 import sys
 from dataclasses import dataclass, field
-from typing import Iterable, Sequence, Union
+from collections.abc import Iterable, Sequence
+from typing import Union
 
 import numpy as np
 
@@ -467,11 +468,15 @@ def check_matrix(value, name: str) -> np.ndarray:
     m = _as_array(value, np.float64, name)
     if m.shape != (4, 4):
         raise ValueError(f"{name} must be a 4x4 matrix, got shape {m.shape}")
-    if not np.all(np.isfinite(m)):
+    if not np.isfinite(m).all():
         raise ValueError(f"{name} must be finite")
-    if not np.allclose(m[3], (0.0, 0.0, 0.0, 1.0)):
-        raise ValueError(f"{name} must be affine (last row 0 0 0 1), got {m[3].tolist()}")
-    if abs(np.linalg.det(m[:3, :3])) < 1e-300:
+    # (in plain floats: checked again at every render, where numpy's allclose and det of a
+    # 4x4 took ~40 us; the same tolerances as allclose's)
+    rows = m.tolist()
+    if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(rows[3], (0.0, 0.0, 0.0, 1.0))):
+        raise ValueError(f"{name} must be affine (last row 0 0 0 1), got {rows[3]}")
+    (a, b, c, _), (d, e, f, _), (g, h, i, _) = rows[:3]
+    if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) < 1e-300:
         raise ValueError(f"{name} is singular")
     return m
 

@@ -78,7 +78,7 @@ def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
         raise TypeError(f"{name} must be {size} numbers, got {value!r}") from None
     if arr.shape != (size,):
         raise ValueError(f"{name} must have {size} components, got {value!r}")
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():
         raise ValueError(f"{name} must be finite, got {value!r}")
     return arr
 
@@ -90,9 +90,9 @@ def rgb(value, name: str) -> np.ndarray:
         arr = np.full(3, finite_number(value, name))
     else:
         arr = finite_vector(value, name, 3)
-    if np.any(arr < 0.0):
+    if (arr < 0.0).any():
         raise ValueError(f"{name} must not be negative, got {value!r}")
-    if np.any(arr > MAX_MAGNITUDE):
+    if (arr > MAX_MAGNITUDE).any():
         raise ValueError(f"{name} must be at most {MAX_MAGNITUDE:g} (float32 range), got {value!r}")
     return arr
 
@@ -107,7 +107,7 @@ def at_most(value: float, name: str, limit: float = MAX_MAGNITUDE) -> float:
 def coordinate(value, name: str) -> np.ndarray:
     """A finite (3,) position whose components are at most MAX_MAGNITUDE in magnitude."""
     arr = finite_vector(value, name)
-    if np.any(np.abs(arr) > MAX_MAGNITUDE):
+    if (np.abs(arr) > MAX_MAGNITUDE).any():
         raise ValueError(f"{name} must lie within ±{MAX_MAGNITUDE:g} (float32 range), "
                          f"got {tuple(float(x) for x in arr)}")
     return arr

@@ -352,6 +352,31 @@ def test_renderer_reuse_equals_fresh_renders():
             assert reused.mask.sum() > 100
 
 
+def test_a_reused_renderer_frames_each_scene_anew():
+    """Without a camera or lights, a Renderer keeps the framing camera and lights it made for
+    the last bounds: a scene moved (even its transform changed in place), grown or swapped
+    gets its own, as a fresh Renderer would make them, and one given lights keeps them."""
+    ball = rk.SceneObject(icosphere_mesh(2), rk.Material(), "phong")
+    bead = rk.SceneObject(icosphere_mesh(1, radius=0.2), transform=rk.transform_matrix(
+        translate=(2.6, 0.0, 0.0)))
+    renderer = rk.Renderer(80, 64)
+    frames = []
+    for step in range(6):
+        if step == 2:
+            ball.transform[0, 3] = -0.5         # in place: the same array, other bounds
+        if step == 3:
+            ball.transform = rk.transform_matrix(scale=2.0)
+        objects = [ball, bead] if step != 4 else [ball]
+        lights = [rk.PointLight((0, 5, 5))] if step == 5 else None
+        scene = rk.Scene(objects=objects, lights=lights)
+        reused = renderer.render(scene).copy()
+        _assert_same(reused, rk.Renderer(80, 64).render(scene), f"step {step}")
+        frames.append(reused.color)
+    assert np.array_equal(frames[0], frames[1])
+    for a, b in zip(frames[1:], frames[2:]):
+        assert not np.array_equal(a, b)
+
+
 def test_both_ways_of_clearing_give_the_fresh_frame():
     """A reused Renderer clears what the last frame wrote inside the frame's first raster call,
     band by band, or in a pass of its own when there is no such call (nothing drawn, or
