@@ -132,12 +132,10 @@ class Algorithm:
 
     def scene(self, mesh, material, camera, lights, ambient):
         """The scene to render, built once per measured point (outside the timed region)."""
-        import dataclasses
-
         import rasterkern as rk
         if self.shader is not None:
-            material = dataclasses.replace(material, shader=self.shader,
-                                           shader_params=tuple(self.shader_params))
+            material = material.with_changes(shader=self.shader,
+                                             shader_params=tuple(self.shader_params))
         obj = rk.SceneObject(mesh, material, self.shading)
         return rk.Scene(objects=[obj], lights=lights, ambient=ambient, camera=camera)
 

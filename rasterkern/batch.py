@@ -53,11 +53,11 @@ import numpy as np
 from . import __version__
 from .camera import MAX_PIXELS, MAX_SIDE, Camera, OrthographicCamera
 from .output import FORMATS, encode_image, to_uint8
-from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, default_lights_for,
-                    framing_distance, framing_view_height)
+from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, check_crease_angle,
+                    default_lights_for, framing_distance, framing_view_height)
 from .scenefile import (NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light, _material, _object,
                         _transform, load_scene, scene_from_dict, tomllib)
-from .validate import positive_int, rgb, thread_count
+from .validate import MAX_MAGNITUDE, MIN_NEAR, positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
 LOCK_FILE = ".rasterkern-batch.lock"
@@ -93,8 +93,12 @@ class FrameError(RuntimeError):
 
 
 class _JobContext(_Context):
+    def __init__(self, source: str, base_dir: Path, suffix: str = "") -> None:
+        super().__init__(source, base_dir)
+        self.suffix = suffix  # after every key named (" (with override 'x')")
+
     def fail(self, key: str, message: str):
-        where = f"{self.source}: {key}: " if key else f"{self.source}: "
+        where = f"{self.source}: {key}{self.suffix}: " if key else f"{self.source}: "
         raise JobError(where + message)
 
 
@@ -251,6 +255,8 @@ def _expand(job: Job, forced_size=None) -> Job:
             params = _merge(job.defaults, oparams)
             if inp["kind"] == "primitive":
                 _check_primitive_values(ctx, inp, params.get("params"), oname)
+            if inp["kind"] != "scene":
+                _check_object(job, inp, params, oname)
             for cam in job.cameras:
                 size = forced_size or params.get("size") or cam.get("size") or job.size
                 for n in range(cam["frames"]):
@@ -392,7 +398,9 @@ def _inputs(ctx, t, key) -> list:
     _material(ctx, obj.get("material", {}), f"{key}.material")
     _transform(ctx, obj.get("transform", {}), f"{key}.transform")
     ctx.string(obj, "shading", key, None, SHADING_MODES)
-    ctx.number(obj, "crease_angle", key)
+    crease = ctx.number(obj, "crease_angle", key)
+    if crease is not None:
+        ctx.call(lambda: check_crease_angle(crease), f"{key}.crease_angle")
     if kind == "primitive":
         prim = ctx.string(t, "primitive", key)
         if "crease_angle" in t:
@@ -506,6 +514,31 @@ def _check_primitive_values(ctx, inp: dict, params, override: str) -> None:
     ctx.call(lambda: primitives.check(table["primitive"], **given), where)
 
 
+def _check_object(job, inp: dict, params: dict, override: str) -> None:
+    """Refuse a mesh or primitive input's object as an override makes it (its material with
+    the override's keys, its shading, its primitive's parameters; the job's defaults, the
+    override's and the sweep's) where a scene file would refuse that object, checked as a
+    scene file's [[objects]] table (its mesh not read): a material normalize cannot scale, a
+    shader its shading cannot call, a primitive placed beyond the float32 range."""
+    table = dict(inp["table"])
+    targets = params.get("objects")
+    changed = False
+    if targets is None or inp["name"] in targets:
+        if "material" in params:
+            table["material"] = {**table.get("material", {}), **params["material"]}
+            changed = True
+        if "shading" in params:
+            table["shading"] = params["shading"]
+            changed = True
+    if "params" in params:
+        table["params"] = {**table.get("params", {}), **params["params"]}
+        changed = True
+    ctx = _JobContext(job.source, job.base_dir,
+                      f" (with override {override!r})" if changed and override != "base" else "")
+    ctx.check_only = True
+    _object(ctx, table, inp["key"])
+
+
 # -- cameras
 _COMMON_CAM = {"name", "kind", "type", "width", "height", "near", "far", "fov_y", "view_height"}
 _CAM_KEYS = {
@@ -564,7 +597,15 @@ def _camera_desc(ctx, t, key, index) -> dict:
     units = ctx.string(t, "units", key, "world", ("world", "object"))
     if kind == "fixed" and units == "world":
         table = {k: v for k, v in t.items() if k not in ("name", "kind", "units")}
-        ctx.call(lambda: _camera(ctx, dict(table), key, _DUMMY_SCENE), key)
+        # (checked with a stand-in scene; a plane not given is fitted around the real input
+        # at render, so here it is one the given plane admits, not the stand-in's)
+        probe = dict(table)
+        if ("near" in probe) != ("far" in probe):
+            if "near" in probe:
+                probe["far"] = min(2.0 * probe["near"], MAX_MAGNITUDE)
+            else:
+                probe["near"] = max(probe["far"] / 2.0, MIN_NEAR)
+        ctx.call(lambda: _camera(ctx, probe, key, _DUMMY_SCENE), key)
         d["table"] = table
         return d
     if kind == "fixed":
@@ -1102,7 +1143,7 @@ def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
         hit = targets is None or o.name in targets or o.name.split("/")[0] in targets
         material, shading = o.material, o.shading
         if hit and "material" in p:
-            material = replace(material, **p["material"])  # (Material makes shader_params a tuple)
+            material = material.with_changes(**p["material"])  # (Material makes shader_params a tuple)
         if hit and "shading" in p:
             shading = p["shading"]
         objects.append(SceneObject(o.mesh, material, shading, o.transform, o.name))

@@ -48,6 +48,7 @@ __all__ = [
     "MAX_FACES",
     "MAX_SUBDIVISIONS",
     "make",
+    "reach",
     "check",
     "defaults",
 ]
@@ -425,9 +426,10 @@ _PARAMS: dict[str, Callable[..., tuple]] = {
 }
 
 
-def check(name: str, **params: Any) -> None:
-    """Raise what :func:`make` would for these parameters, without building anything (cheap
-    for any tessellation level): the same ValueError, naming the parameter."""
+def reach(name: str, **params: Any) -> float:
+    """How far from the origin the vertices of primitive ``name`` with these parameters lie
+    at most (its centre's distance plus its extent about it), without building anything;
+    raises what :func:`make` would for a bad parameter, but not for the reach itself."""
     fn = _lookup(name)
     allowed = list(inspect.signature(fn).parameters)
     for key in params:
@@ -438,10 +440,16 @@ def check(name: str, **params: Any) -> None:
             )
     bound = inspect.signature(fn).bind(**params)
     bound.apply_defaults()
-    reach = _PARAMS[name](**bound.arguments)[-1]
-    if not reach <= MAX_MAGNITUDE:
+    return _PARAMS[name](**bound.arguments)[-1]
+
+
+def check(name: str, **params: Any) -> None:
+    """Raise what :func:`make` would for these parameters, without building anything (cheap
+    for any tessellation level): the same ValueError, naming the parameter."""
+    reach_ = reach(name, **params)
+    if not reach_ <= MAX_MAGNITUDE:
         given = ", ".join(f"{k}={v!r}" for k, v in params.items()) or "its defaults"
-        raise ValueError(f"{name} with {given} reaches {reach:.3g} from the origin; vertices "
+        raise ValueError(f"{name} with {given} reaches {reach_:.3g} from the origin; vertices "
                          f"must lie within ±{MAX_MAGNITUDE:g} (float32 range)")
 
 

@@ -747,12 +747,11 @@ def _as_scene(scene, *, camera, lights, material, ambient, shading, shader=None,
         raise TypeError(f"material must be an rk.Material, got {material!r}")
     is_tscene = _is_trimesh_scene(scene)
     if shader is not None:
-        from dataclasses import replace
         from .shader_kernels import check_shader
         shader = check_shader(shader)
         base = _as_scene(scene, camera=camera, lights=lights, material=material, ambient=ambient,
                          shading=shading, size=size)
-        base.objects = [SceneObject(o.mesh, replace(o.material, shader=shader), o.shading,
+        base.objects = [SceneObject(o.mesh, o.material.with_changes(shader=shader), o.shading,
                                     o.transform, o.name) for o in base.objects]
         return base
     if isinstance(scene, Scene):

@@ -101,11 +101,14 @@ class Material:
     normalize: bool = False
     shader: object = None
     shader_params: tuple = ()
+    # (ka, kd, ks) as given, before normalize rescaled them (see with_changes)
+    given_coefficients: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ka = at_most(nonnegative_number(self.ka, "material ka"), "material ka")
         kd = at_most(nonnegative_number(self.kd, "material kd"), "material kd")
         ks = at_most(nonnegative_number(self.ks, "material ks"), "material ks")
+        object.__setattr__(self, "given_coefficients", (ka, kd, ks))
         object.__setattr__(self, "normalize", flag(self.normalize, "material normalize"))
         if self.normalize:
             total = ka + kd + ks
@@ -138,6 +141,16 @@ class Material:
     @property
     def is_specular(self) -> bool:
         return self.ks > 0.0 and any(c > 0.0 for c in self.specular_color)
+
+    def with_changes(self, **changes) -> "Material":
+        """A copy with ``changes`` (keyword arguments as Material's own) made, and only those:
+        ka, kd and ks not among them keep the values this material was given, before
+        ``normalize`` rescaled them (``dataclasses.replace`` would rescale the rescaled
+        values: ka=0.5 on ka, kd, ks = 1, 2, 1 normalised gave 0.4, 0.4, 0.2, not the
+        0.143, 0.571, 0.286 of ka, kd, ks = 0.5, 2, 1)."""
+        from dataclasses import replace
+        ka, kd, ks = self.given_coefficients
+        return replace(self, **{"ka": ka, "kd": kd, "ks": ks, **changes})
 
 
 # ------------------------------------------------------------------------------------------- mesh

@@ -7,6 +7,7 @@ value. See the README's "Scene files" section for the format.
 
 from __future__ import annotations
 
+import functools
 import io
 import math
 import numbers
@@ -337,12 +338,13 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
             ctx.fail(f"{key}.params", f"must be a table, got {params!r}")
         if ctx.check_only:
             ctx.call(lambda: primitives.check(prim, **params), f"{key}.primitive")
-            mesh = _stand_in_mesh()
+            # (a box about the origin holding every vertex: placed as it would be, unbuilt)
+            mesh = _stand_in_box(primitives.reach(prim, **params))
         else:
             tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
             mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
         return [_checked(ctx, ctx.call(lambda: SceneObject(mesh, material, shading, transform, name), key),
-                         key)]
+                         key, placed=True)]
     if "params" in od:
         ctx.fail(f"{key}.params", "applies to primitives only")
     rel = ctx.string(od, "mesh", key)
@@ -356,21 +358,32 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
             for m, t, n in _load_meshes(ctx, path, f"{key}.mesh", crease)]
 
 
-def _checked(ctx: _Context, obj: SceneObject, key: str) -> SceneObject:
+def _checked(ctx: _Context, obj: SceneObject, key: str, placed: bool = False) -> SceneObject:
     """``obj``, refused at ``key`` where rendering it would refuse it with any camera: a shader
     its shading cannot call, vertices placed beyond the float32 range the kernels compute in
-    (not checked on check_only's stand-in mesh)."""
+    (with check_only, only for a primitive, by the box about the origin that holds its
+    vertices, ``placed``: a mesh file is not read)."""
     from .render import _world_box
     ctx.call(lambda: check_shader_mode(obj, obj.name), f"{key}.shading")
-    if not ctx.check_only:
+    if placed or not ctx.check_only:
         ctx.call(lambda: _world_box(obj, obj.name), f"{key}.transform")
     return obj
 
 
+@functools.lru_cache(maxsize=1)
 def _stand_in_mesh() -> Mesh:
     """The mesh of an object whose mesh is not read (scene_from_dict's check_only)."""
     return Mesh([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
                 [[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+@functools.lru_cache(maxsize=64)
+def _stand_in_box(reach: float) -> Mesh:
+    """A mesh of the cube [-reach, reach]^3's corners (scene_from_dict's check_only stand-in
+    for a primitive whose vertices lie within ``reach`` of the origin)."""
+    corners = [[x, y, z] for x in (-reach, reach) for y in (-reach, reach) for z in (-reach, reach)]
+    return Mesh(corners, [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
+                          [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
 
 
 def load_with_trimesh(path: Path, **kwargs):

@@ -139,6 +139,17 @@ def obj_files(folder: Path) -> None:
      "inputs[0].params (with override 'minor_radius2')"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[overrides]]\nname = 'fine'\nparams = { subdivisions = 40 }\n",
      "inputs[0].params (with override 'fine')"),
+    # an object as an override makes it, where a scene file would refuse that object
+    ("[[inputs]]\nmesh = 'meshes/box.obj'\ncrease_angle = -30\n", "inputs[0].crease_angle"),
+    ("[[inputs]]\nprimitive = 'icosphere'\nmaterial = { shader = 'toon' }\n[[overrides]]\nname = 'f'\n"
+     "shading = 'flat'\n", "inputs[0].shading (with override 'f')"),
+    ("[[inputs]]\nprimitive = 'icosphere'\nmaterial = { shader = 'toon' }\n[sweep]\n"
+     "shading = ['phong', 'flat']\n", "inputs[0].shading (with override 'flat')"),
+    ("[[inputs]]\nprimitive = 'icosphere'\nmaterial = { ka = 0.0, kd = 0.0, normalize = true }\n"
+     "[[overrides]]\nname = 'z'\nmaterial = { ks = 0.0 }\n", "inputs[0].material (with override 'z')"),
+    ("[[inputs]]\nprimitive = 'icosphere'\ntransform = { scale = 1e300 }\n", "inputs[0].transform"),
+    ("[[inputs]]\nprimitive = 'icosphere'\ntransform = { scale = 1e29 }\n[[overrides]]\nname = 'big'\n"
+     "params = { radius = 100.0 }\n", "inputs[0].transform (with override 'big')"),
     # an eye at the target, an up along the view, where the target is known before the scene
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 0, 0]\n", "cameras[0]"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 3, 0]\n", "cameras[0]"),
@@ -344,6 +355,61 @@ material = {{ shader = "toon", shader_params = [3.0] }}
     bad = write_job(tmp_path, by_override.read_text().replace('shader = "toon"', 'shader = "os:system"'))
     with pytest.raises(SceneError, match="overrides\\[1\\].material.shader: must be a built-in shader"):
         batch.load_job(bad)
+
+
+def test_a_material_override_changes_only_its_keys_of_a_normalised_material(tmp_path):
+    """An override's ka on a material normalize rescales is the job's material with that ka,
+    normalised: ka, kd, ks = 0.5, 2, 1 (0.143, 0.571, 0.286), not the input's rescaled values
+    rescaled again (0.4, 0.4, 0.2); also where the override turns normalize off."""
+    path = write_job(tmp_path, """
+size = [40, 30]
+[[inputs]]
+primitive = "icosphere"
+material = { ka = 1.0, kd = 2.0, ks = 1.0, normalize = true }
+[[cameras]]
+name = "c"
+eye = [0.0, 0.0, 4.0]
+[[overrides]]
+name = "ka"
+material = { ka = 0.5 }
+[[overrides]]
+name = "raw"
+material = { normalize = false }
+""")
+    assert batch.run(batch.load_job(path), tmp_path / "out", progress="quiet").ok
+    cam = rk.Camera(eye=(0.0, 0.0, 4.0), target=(0.0, 0.0, 0.0), width=40, height=30)
+    ball = rk.load_scene(write_job(tmp_path, '[[objects]]\nprimitive = "icosphere"\n', "ball.toml"))
+    mesh = ball.objects[0].mesh
+    lights = rk.scene.default_lights_for(ball.bounds)
+    cam = rk.load_scene(write_job(tmp_path, '[camera]\neye = [0.0, 0.0, 4.0]\nwidth = 40\nheight = 30\n'
+                                  '[[objects]]\nprimitive = "icosphere"\n', "cam.toml")).camera
+    for name, material in (("ka", rk.Material(ka=0.5, kd=2.0, ks=1.0, normalize=True)),
+                           ("raw", rk.Material(ka=1.0, kd=2.0, ks=1.0))):
+        frame = rk.render(mesh, cam, lights=lights, material=material, ambient=0.2)
+        np.testing.assert_array_equal(iio.imread(tmp_path / "out" / f"icosphere_c_{name}_0000.png"),
+                                      to_uint8(frame.color), err_msg=name)
+    m = rk.Material(ka=1.0, kd=2.0, ks=1.0, normalize=True).with_changes(ka=0.5)
+    assert (m.ka, m.kd, m.ks) == pytest.approx((0.5 / 3.5, 2.0 / 3.5, 1.0 / 3.5))
+
+
+def test_a_fixed_camera_with_one_plane_given_is_checked_with_the_other_fitted(tmp_path):
+    """near without far (or far without near) is a camera the job's inputs fit the other plane
+    for, as a scene file's camera: not refused for the far plane of the stand-in scene the
+    camera is checked with."""
+    for planes in ("near = 40.0", "far = 45.0"):   # (the ball lies 40 to 60 from the eye)
+        path = write_job(tmp_path, f"""
+size = [32, 24]
+[[inputs]]
+primitive = "icosphere"
+params = {{ radius = 10.0 }}
+[[cameras]]
+name = "c"
+eye = [0.0, 0.0, 50.0]
+{planes}
+""")
+        out = tmp_path / planes[:3]
+        assert batch.run(batch.load_job(path), out, progress="quiet").ok
+        assert iio.imread(out / "icosphere_c_base_0000.png").any()
 
 
 @pytest.mark.parametrize("camera", ['kind = "turntable"\nframes = 1',

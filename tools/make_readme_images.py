@@ -5,7 +5,6 @@ for the automatic-shading image only)."""
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -54,7 +53,7 @@ def _with_material(scene, index, **changes):
     """The scene with object ``index``'s material changed (the others keep theirs)."""
     objects = list(scene.objects)
     o = objects[index]
-    objects[index] = rk.SceneObject(o.mesh, replace(o.material, **changes), o.shading, o.transform, o.name)
+    objects[index] = rk.SceneObject(o.mesh, o.material.with_changes(**changes), o.shading, o.transform, o.name)
     return rk.Scene(objects=objects, lights=scene.lights, ambient=scene.ambient, camera=scene.camera,
                     background=scene.background)
 
