@@ -417,9 +417,14 @@ def _inputs(ctx, t, key) -> list:
         ctx.fail(f"{key}.params", "applies to primitives only")
     pattern = ctx.string(t, "mesh", key)
     full = _resolve(ctx, pattern)
-    if any(c in pattern for c in "*?["):
+    # (a file whose name holds [ ] is itself, and the job's folder is never a pattern)
+    if any(c in pattern for c in "*?[") and not full.is_file():
         import glob
-        matches = sorted(Path(m) for m in glob.glob(str(full), recursive=True) if Path(m).is_file())
+        rel = Path(pattern).expanduser()
+        where = str(rel) if rel.is_absolute() else os.path.join(
+            glob.escape(os.path.abspath(ctx.base_dir)), str(rel))
+        matches = sorted(Path(os.path.abspath(m)) for m in glob.glob(where, recursive=True)
+                         if Path(m).is_file())
         if not matches:
             ctx.fail(f"{key}.mesh", f"no file matches {pattern!r}")
         if "name" in t and len(matches) > 1:

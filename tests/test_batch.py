@@ -377,7 +377,6 @@ name = "raw"
 material = { normalize = false }
 """)
     assert batch.run(batch.load_job(path), tmp_path / "out", progress="quiet").ok
-    cam = rk.Camera(eye=(0.0, 0.0, 4.0), target=(0.0, 0.0, 0.0), width=40, height=30)
     ball = rk.load_scene(write_job(tmp_path, '[[objects]]\nprimitive = "icosphere"\n', "ball.toml"))
     mesh = ball.objects[0].mesh
     lights = rk.scene.default_lights_for(ball.bounds)
@@ -434,6 +433,21 @@ primitive = "torus"
     assert mask.shape == (80, 24)
     assert not (mask[0].any() or mask[-1].any() or mask[:, 0].any() or mask[:, -1].any())
     assert np.nonzero(mask.any(axis=0))[0].size >= 14
+
+
+def test_a_mesh_named_with_brackets_is_that_file_and_the_job_folder_is_no_pattern(tmp_path):
+    """A mesh file whose name holds [ ] is read as that file (it was taken for a glob that
+    matched nothing), and a glob in a job whose folder's name holds [ ] matches in that folder
+    (the folder's name was part of the pattern)."""
+    folder = tmp_path / "proj [2024]"
+    folder.mkdir()
+    obj_files(folder / "meshes")
+    (folder / "meshes" / "box.obj").rename(folder / "meshes" / "box [v2].obj")
+    one = batch.load_job(write_job(folder, "[[inputs]]\nmesh = 'meshes/box [v2].obj'\n"))
+    assert [(i["name"], Path(i["table"]["mesh"]).name) for i in one.inputs] == [("box [v2]", "box [v2].obj")]
+    every = batch.load_job(write_job(folder, "[[inputs]]\nmesh = 'meshes/*.obj'\n"))
+    assert sorted(i["name"] for i in every.inputs) == ["ball", "box [v2]"]
+    assert batch.run(one, tmp_path / "out", size=(24, 18), progress="quiet").ok
 
 
 def test_a_recursive_glob_names_files_of_one_stem_by_their_folders(tmp_path):
