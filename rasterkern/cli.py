@@ -79,11 +79,20 @@ def main(argv=None) -> int:
     except (UserError, ValueError, TypeError, OSError) as exc:
         if getattr(args, "debug", False):
             raise
-        message = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        print(f"rasterkern: error: {message}", file=sys.stderr)
+        print(f"rasterkern: error: {_first_line(exc)}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # (an image or mesh larger than this machine holds)
+        if getattr(args, "debug", False):
+            raise
+        print(f"rasterkern: error: out of memory: {_first_line(exc)}", file=sys.stderr)
+        return 1
     finally:
         warnings.showwarning = shown
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__
 
 
 def _one_line_warning(message, category, filename, lineno, file=None, line=None) -> None:

@@ -162,6 +162,21 @@ def test_a_mesh_file_renders_as_a_scene_of_that_mesh(tmp_path, capsys):
     assert not (tmp_path / "bad.png").exists()
 
 
+def test_an_image_too_large_for_memory_is_one_line(tmp_path, capsys, monkeypatch):
+    """A size within the limits that this machine cannot hold (numpy's MemoryError when the
+    frame buffer is allocated) is one line and exit status 1, not a traceback."""
+    from rasterkern import framebuffer
+
+    def no_room(self, width, height):
+        raise MemoryError(f"Unable to allocate 2.86 GiB for an array with shape ({height}, "
+                          f"{width}, 3) and data type float32")
+    monkeypatch.setattr(framebuffer.Framebuffer, "__init__", no_room)
+    capsys.readouterr()
+    assert cli_main(["render", "--size", "16000x16000", "-o", str(tmp_path / "big.png")]) == 1
+    _one_error_line(capsys.readouterr().err, ["out of memory", "2.86 GiB", "16000, 16000"])
+    assert not (tmp_path / "big.png").exists()
+
+
 def test_mesh_formats_render_alike(tmp_path):
     """The same mesh as OBJ, PLY, OFF, GLB and STL gives the same smooth Phong frame (STL keeps
     each triangle's corners apart: they are joined on loading)."""
