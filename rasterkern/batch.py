@@ -1869,7 +1869,8 @@ def _utc_now() -> str:
 
 
 def _finish(spec: FrameSpec, result: dict, outdir: Path) -> dict:
-    """Write a worker's frame to its file (atomically) and make its manifest entry."""
+    """Write a worker's frame to its file (atomically) and make its manifest entry; a frame
+    that failed leaves no file (an earlier run's is removed)."""
     entry = {"id": spec.id, "status": result["status"], "error": result.get("error"),
              "sha256": None, "bytes": None, "input": spec.input, "source": spec.source.get("label"),
              "camera": spec.camera, "override": spec.override, "frame": spec.frame, "frames": spec.frames,
@@ -1887,6 +1888,15 @@ def _finish(spec: FrameSpec, result: dict, outdir: Path) -> dict:
             entry["sha256"], entry["bytes"] = sha, len(data)
         except OSError as exc:
             entry["status"], entry["error"] = "failed", f"cannot write {spec.id}: {exc}"
+    if entry["status"] != "ok":
+        # an earlier run's image under this name was rendered with other parameters: a folder
+        # read as a dataset must not show it as this frame's
+        try:
+            (outdir / spec.id).unlink()
+        except FileNotFoundError:
+            pass
+        except OSError as exc:
+            entry["error"] += f" (an earlier image {spec.id} is left: {exc})"
     return entry
 
 

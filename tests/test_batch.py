@@ -692,6 +692,11 @@ material = { shininess = 8.0 }
     assert sha256(out / "icosphere_turntable_shiny_0000.png") != before
     assert batch.run(path, out, progress="quiet", force=True).rendered == 4
     assert_complete(out, batch.load_job(path))
+    # the job changed so that its frames fail: the earlier images under their names go
+    write_job(tmp_path, path.read_text() + 'objects = ["bal"]\n')
+    s = batch.run(path, out, progress="quiet")
+    assert (s.failed, s.rendered) == (4, 0)
+    assert sorted(p.name for p in out.glob("*.png")) == []
 
 
 def test_manifest_ignores_a_torn_last_line(tmp_path):
