@@ -182,8 +182,15 @@ def _algorithm(a) -> Algorithm:
 
 def has_float64_reference(a) -> bool:
     """Whether algorithm ``a`` (a name or an Algorithm) takes part in :func:`precision_study`:
-    its float64 reference has flat, Gouraud and Phong (not auto)."""
-    return _algorithm(a).shading in ("flat", "gouraud", "phong")
+    its float64 reference has flat, Gouraud and Phong (not auto) with the built-in reflection
+    model (or the built-in "phong" shader, which is that model): a shader of another model
+    would be measured against this one, a difference of model and not of float32."""
+    alg = _algorithm(a)
+    if alg.shader is not None:
+        from .shaders import BUILTIN
+        if alg.shader not in ("phong", BUILTIN["phong"]):
+            return False
+    return alg.shading in ("flat", "gouraud", "phong")
 
 
 # -------------------------------------------------------------------------------- surfaces

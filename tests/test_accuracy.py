@@ -123,6 +123,13 @@ def test_precision_study_leaves_out_what_has_no_float64_reference():
     rows = acc.precision_study("sphere", levels=1, algorithms=["auto", "phong"], size=48,
                                cache=CACHE)
     assert [r.algorithm for r in rows] == ["phong"]
+    # a shader of another model than the reference's: its difference is one of model (a toon
+    # shader came out at 20 dB "float32 against float64"); the built-in phong shader is the model
+    toon = acc.Algorithm("toon-study", "phong", shader="toon", shader_params=(4.0,))
+    same = acc.Algorithm("phong-shader-study", "phong", shader="phong")
+    rows = acc.precision_study("sphere", levels=1, algorithms=[toon, same], size=48, cache=CACHE)
+    assert [r.algorithm for r in rows] == ["phong-shader-study"]
+    assert rows[0].f32_max_abs < 1e-4
 
 
 @pytest.mark.parametrize("surface", ["sphere", "torus"])
