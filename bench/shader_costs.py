@@ -355,18 +355,20 @@ def report(res: dict) -> str:
 
 
 def main() -> None:
+    from rasterkern.cli_render import parts_of, positive_int
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", type=int, default=1024)
-    ap.add_argument("--rounds", type=int, default=15)
-    ap.add_argument("--compile-repeats", type=int, default=3)
+    ap.add_argument("--size", type=positive_int, default=1024)
+    ap.add_argument("--rounds", type=positive_int, default=15)
+    ap.add_argument("--compile-repeats", type=positive_int, default=3)
     ap.add_argument("--baseline", type=Path, action="append", default=[],
                     help="also compare with this rasterkern tree (a folder holding rasterkern/); repeatable")
-    ap.add_argument("--tree-rounds", type=int, default=6)
-    ap.add_argument("--skip", default="", help="comma-separated parts to skip: per-pixel, compile")
+    ap.add_argument("--tree-rounds", type=positive_int, default=6)
+    ap.add_argument("--skip", type=parts_of("per-pixel", "compile"), default=set(),
+                    help="comma-separated parts to skip: per-pixel, compile")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
     res = {"size": args.size, "rounds": args.rounds, "load_start": [round(x, 2) for x in os.getloadavg()]}
-    skip = {x.strip() for x in args.skip.split(",") if x.strip()}
+    skip = args.skip
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         if "per-pixel" not in skip:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import gc
 import os
 import re
@@ -45,6 +46,28 @@ def positive_int(text: str) -> int:
 def nonnegative_int(text: str) -> int:
     """argparse type: a whole number >= 0."""
     return _int_at_least(text, 0)
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return v
+
+
+def parts_of(*names: str):
+    """argparse type: a comma-separated subset of ``names`` (a set; unknown names refused)."""
+    def parse(text: str) -> set:
+        given = {x.strip() for x in text.split(",") if x.strip()}
+        unknown = sorted(given - set(names))
+        if unknown:
+            raise argparse.ArgumentTypeError(f"unknown part {unknown[0]!r} (parts: {', '.join(names)})")
+        return given
+    return parse
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

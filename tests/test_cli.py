@@ -4,9 +4,11 @@ or file, exit status 2, no traceback (unless --debug)."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -160,6 +162,23 @@ def test_a_mesh_file_renders_as_a_scene_of_that_mesh(tmp_path, capsys):
     assert cli_main(["render", str(bad), "-o", str(tmp_path / "bad.png")]) == 2
     _one_error_line(capsys.readouterr().err, ["bad.obj"])
     assert not (tmp_path / "bad.png").exists()
+
+
+@pytest.mark.parametrize("script, args, named", [
+    ("auto_study.py", ["--skip", "analytc,meshes"], "unknown part 'analytc'"),
+    ("auto_study.py", ["--rounds", "0"], "--rounds"),
+    ("auto_study.py", ["--tau", "-1"], "--tau"),
+    ("shader_costs.py", ["--skip", "perpixel"], "unknown part 'perpixel'"),
+    ("shader_costs.py", ["--size", "0"], "--size"),
+])
+def test_the_bench_scripts_refuse_what_they_cannot_measure(script, args, named):
+    """A misspelt part to skip ran the whole study (minutes) and exited 0; zero rounds printed
+    nan; a size of 0 or a negative tau ended in a traceback."""
+    repo = Path(__file__).resolve().parents[1]
+    proc = subprocess.run([sys.executable, str(repo / "bench" / script), *args], capture_output=True,
+                          text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(repo)))
+    assert proc.returncode == 2, proc.stderr
+    assert named in proc.stderr.splitlines()[-1] and "Traceback" not in proc.stderr
 
 
 def test_an_image_too_large_for_memory_is_one_line(tmp_path, capsys, monkeypatch):
