@@ -133,10 +133,21 @@ def run(args) -> int:
     algorithms = list(dict.fromkeys(args.algorithms or acc.DEFAULT_ALGORITHMS))
     _check_names(cfg["surfaces"], list(acc.SURFACES), "surface")
     _check_names(algorithms, list(acc.ALGORITHMS), "algorithm")
+    if args.threads is not None:   # (before anything is measured)
+        from .validate import thread_count
+        try:
+            thread_count(args.threads, "--threads")
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
     out = args.out
     if os.path.exists(out) and not os.path.isdir(out):
         raise UserError(f"--out {out!r} exists and is not a directory")
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out!r}: cannot make the folder: {exc.strerror or exc}") from None
+    if args.from_csv and not os.path.isfile(args.from_csv):
+        raise UserError(f"--from-csv {args.from_csv!r}: no such file")
 
     log = []
 

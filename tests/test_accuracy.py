@@ -384,8 +384,14 @@ def test_points_csv_reads_back_the_floats_written(tmp_path):
 @pytest.mark.parametrize("argv,needle", [
     (["--surfaces", "cube"], "unknown surface 'cube'"),
     (["--algorithms", "raytrace"], "unknown algorithm 'raytrace'"),
+    # refused before anything is measured, naming the option
+    (["--threads", "9999"], "--threads must be at most"),
+    (["--from-csv", "no-such.csv"], "--from-csv 'no-such.csv': no such file"),
+    (["--out", "a-file/x"], "--out"),
 ])
 def test_chart_rejects_unknown_names(tmp_path, capsys, argv, needle):
+    (tmp_path / "a-file").write_text("")
+    argv = [str(tmp_path / a) if a.startswith("a-file") else a for a in argv]
     code = cli_main(["chart", "--quick", "--out", str(tmp_path / "x"), *argv])
     assert code == 2
     err = capsys.readouterr().err.strip().splitlines()
