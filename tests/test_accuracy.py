@@ -398,6 +398,17 @@ def test_chart_rejects_unknown_names(tmp_path, capsys, argv, needle):
     assert len(err) == 1 and err[0].startswith("rasterkern: error:") and needle in err[0]
 
 
+@pytest.mark.parametrize("lo, hi", [(0.6, 1.9), (0.9, 1.3), (1.05, 1.2), (3.0, 900.0), (0.011, 0.019)])
+def test_a_time_axis_has_at_least_three_labels(lo, hi):
+    """Ticks at 1, 2 and 5 times the powers of ten left a panel of 0.6-1.9 ms labelled "1"
+    alone; finer multiples are taken where the times span too little for three."""
+    subs = acc._log_ticks(lo, hi)
+    ticks = [k * 10.0 ** d for d in range(-4, 5) for k in subs]
+    assert sum(lo <= t <= hi for t in ticks) >= 3
+    if hi / lo > 100:
+        assert subs == (1.0, 2.0, 5.0)
+
+
 def test_chart_rejects_bad_sizes(capsys):
     with pytest.raises(SystemExit) as exc:
         cli_main(["chart", "--sizes", "12q"])
