@@ -56,7 +56,7 @@ from .output import FORMATS, encode_image, to_uint8
 from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, check_crease_angle,
                     default_lights_for, framing_distance, framing_view_height)
 from .scenefile import (NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light, _material, _object,
-                        _transform, load_scene, scene_from_dict, tomllib)
+                        _transform, load_scene, scene_from_dict, toml_of, tomllib)
 from .validate import MAX_MAGNITUDE, MIN_NEAR, positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
@@ -166,8 +166,7 @@ def load_job(path) -> Job:
     if not p.is_file():
         raise JobError(f"job file {str(p)!r} not found")
     try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
+        data = toml_of(p.read_bytes())
     except tomllib.TOMLDecodeError as exc:
         raise JobError(f"{p}: not valid TOML: {exc}") from None
     except UnicodeDecodeError:
@@ -376,7 +375,7 @@ def _inputs(ctx, t, key) -> list:
             ctx.fail(f"{key}.scene", f"scene file {rel!r} not found")
         raw = path.read_bytes()
         try:
-            scene_data = tomllib.loads(raw.decode("utf-8"))
+            scene_data = toml_of(raw)
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
             ctx.fail(f"{key}.scene", f"{rel}: not valid TOML: {exc}")
         except RecursionError:

@@ -68,8 +68,7 @@ def load_scene(path, size: tuple | None = None) -> Scene:
         return scene_from_dict({"objects": [{"mesh": p.name}]}, base_dir=p.parent, source=str(p),
                                size=size)
     try:
-        with open(p, "rb") as fh:
-            data = tomllib.load(fh)
+        data = toml_of(p.read_bytes())
     except tomllib.TOMLDecodeError as exc:
         hint = "" if p.suffix.lower() == ".toml" else (
             f" (a scene file is TOML; a mesh file must end in {', '.join(MESH_SUFFIXES)})")
@@ -81,6 +80,14 @@ def load_scene(path, size: tuple | None = None) -> Scene:
     except OSError as exc:
         raise SceneError(f"{p}: cannot read: {exc.strerror}") from None
     return scene_from_dict(data, base_dir=p.parent, source=str(p), size=size)
+
+
+def toml_of(raw: bytes) -> dict:
+    """The tables of a TOML file's bytes, UTF-8 with or without the byte-order mark some
+    editors write first (which TOML's reader refuses as an invalid statement). Raises what
+    ``tomllib.loads`` raises, and UnicodeDecodeError."""
+    from .objfile import without_bom
+    return tomllib.loads(without_bom(raw).decode("utf-8"))
 
 
 def scene_from_dict(data: dict, base_dir=".", source: str = "scene",

@@ -391,6 +391,18 @@ material = { normalize = false }
     assert (m.ka, m.kd, m.ks) == pytest.approx((0.5 / 3.5, 2.0 / 3.5, 1.0 / 3.5))
 
 
+def test_job_and_scene_files_with_a_byte_order_mark_are_read(tmp_path):
+    """Some editors begin a UTF-8 file with a byte-order mark, which TOML's reader refused as
+    "Invalid statement (at line 1, column 1)"."""
+    bom = b"\xef\xbb\xbf"
+    (tmp_path / "ball.toml").write_bytes(bom + b'[[objects]]\nprimitive = "icosphere"\n')
+    (tmp_path / "job.toml").write_bytes(bom + b'size = [24, 18]\n[[inputs]]\nscene = "ball.toml"\n')
+    job = batch.load_job(tmp_path / "job.toml")
+    assert [i["name"] for i in job.inputs] == ["ball"] and job.size == (24, 18)
+    assert len(rk.load_scene(tmp_path / "ball.toml").objects) == 1
+    assert batch.run(job, tmp_path / "out", progress="quiet").ok
+
+
 def test_a_fixed_camera_with_one_plane_given_is_checked_with_the_other_fitted(tmp_path):
     """near without far (or far without near) is a camera the job's inputs fit the other plane
     for, as a scene file's camera: not refused for the far plane of the stand-in scene the
