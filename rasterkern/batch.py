@@ -1740,15 +1740,8 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
         _require("imageio_ffmpeg", "--mp4 needs imageio-ffmpeg: pip install 'rasterkern[video]'")
     if dask is not None:
         _require("distributed", "--dask needs dask.distributed: pip install 'rasterkern[dask]'")
-    assembled = _assembled_names(job, gif, mp4, contact_sheet)
-    for spec in specs:
-        if spec.id in assembled:
-            raise BatchError(f"frame {spec.id!r} has the name of the {assembled[spec.id]} the job "
-                             "writes: give the frames, animations or contact sheets other "
-                             "patterns (output, animation, contact_sheet) or other names")
     outdir = Path(outdir)
-    if outdir.exists() and not outdir.is_dir():
-        raise BatchError(f"output folder {str(outdir)!r} is a file")
+    assembled = check_outputs(job, outdir, gif=gif, mp4=mp4, contact_sheet=contact_sheet)
     try:
         outdir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -1810,6 +1803,23 @@ def run(job, outdir, *, workers: int | None = None, dask: str | None = None, thr
         reporter.note("\n".join(lines), always=True)
     reporter.note(summary.text(), always=not summary.ok)
     return summary
+
+
+def check_outputs(job, outdir, *, gif: bool = False, mp4: bool = False,
+                  contact_sheet: bool = False) -> dict:
+    """Refuse (BatchError) a run of ``job`` into ``outdir`` whose files cannot be written as
+    named: a frame with the name of an animation or contact sheet the run writes, an output
+    folder that is a file. Returns the names of the animations and sheets ({name: what})."""
+    assembled = _assembled_names(job, gif, mp4, contact_sheet)
+    for spec in job.specs:
+        if spec.id in assembled:
+            raise BatchError(f"frame {spec.id!r} has the name of the {assembled[spec.id]} the job "
+                             "writes: give the frames, animations or contact sheets other "
+                             "patterns (output, animation, contact_sheet) or other names")
+    outdir = Path(outdir)
+    if outdir.exists() and not outdir.is_dir():
+        raise BatchError(f"output folder {str(outdir)!r} is a file")
+    return assembled
 
 
 def _make_executor(workers, dask, threads, n_todo):

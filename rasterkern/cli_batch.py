@@ -42,6 +42,7 @@ def run(args) -> int:
         job = job.with_size(*args.size)
     if args.dry_run:
         outdir = Path(args.output)
+        batch.check_outputs(job, outdir, gif=args.gif, mp4=args.mp4, contact_sheet=args.contact_sheet)
         manifest = batch.Manifest(outdir / batch.MANIFEST)
         complete = 0
         for spec in job.specs:

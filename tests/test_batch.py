@@ -964,6 +964,13 @@ name = "smooth"
     with pytest.raises(batch.BatchError, match=r"frame 'ball_1.gif' has the name of the "
                                                r"animation 'ball_1.gif'"):
         batch.run(clip, out, gif=True, progress="quiet")
+    # a dry run says so as the run would (it listed every frame as to do and exited 0), and
+    # of an output folder that is a file
+    r = cli(path, "-o", out, "--contact-sheet", "--dry-run")
+    assert r.returncode == 2 and "has the name of the contact sheet" in r.stderr
+    (tmp_path / "a-file").write_text("")
+    r = cli(path, "-o", tmp_path / "a-file", "--dry-run")
+    assert r.returncode == 2 and "is a file" in r.stderr and r.stderr.count("\n") == 1
     assert batch.run(clip, out, progress="quiet").rendered == 3      # (no animation: no clash)
 
 
