@@ -877,11 +877,11 @@ def _auto_name(flat) -> str:
 
 
 # ------------------------------------------------------------------------------------ cameras
-def resolve_camera(view: dict, frame: int, scene, size):
+def resolve_camera(view: dict, frame: int, scene, size, source: str = "job"):
     """The camera of frame ``frame`` for a camera description (``FrameSpec.view``) and a scene.
 
     ``size`` is (width, height). Turntables and paths frame the scene's bounding box: centre c,
-    radius r = half its diagonal.
+    radius r = half its diagonal. ``source`` names the job file in an error.
     """
     kind = view["kind"]
     width, height = size
@@ -889,7 +889,7 @@ def resolve_camera(view: dict, frame: int, scene, size):
         cam = scene.camera if scene.camera is not None else camera_for(scene.bounds)
         return cam.with_size(width, height)
     if kind == "fixed" and "keyframes" not in view:
-        ctx = _JobContext("job", Path("."))
+        ctx = _JobContext(source, Path("."))
         table = dict(view["table"], width=width, height=height)
         return _camera(ctx, table, view["key"], scene)
     bounds = np.asarray(scene.bounds, dtype=np.float64)
@@ -1103,7 +1103,7 @@ class _WorkerState:
         if spec.view["kind"] == "turntable" and spec.view["rotate_lights"]:
             scene.lights = _turntable_lights(spec.view, spec.frame, scene)
         size = spec.size or (scene.camera.width, scene.camera.height)
-        cam = resolve_camera(spec.view, spec.frame, scene, size)
+        cam = resolve_camera(spec.view, spec.frame, scene, size, spec.source.get("job", "job"))
         p = spec.params
         threads = self.threads
         if threads is not None:

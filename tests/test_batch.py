@@ -421,6 +421,11 @@ eye = [0.0, 0.0, 50.0]
         out = tmp_path / planes[:3]
         assert batch.run(batch.load_job(path), out, progress="quiet").ok
         assert iio.imread(out / "icosphere_c_base_0000.png").any()
+    # a near plane beyond the far one fitted to the input: the frame fails, named by the file
+    write_job(tmp_path, path.read_text().replace("far = 45.0", "near = 90.0"))
+    summary = batch.run(batch.load_job(path), tmp_path / "beyond", progress="quiet")
+    assert summary.failed == 1
+    assert summary.failures[0][1].startswith(f"{path}: cameras[0]: camera: far"), summary.failures
 
 
 @pytest.mark.parametrize("camera", ['kind = "turntable"\nframes = 1',
