@@ -686,6 +686,17 @@ def _camera_desc(ctx, t, key, index) -> dict:
         if "frame" in kf:
             k_out["frame"] = ctx.number(kf, "frame", kk)
         out.append(k_out)
+    # (a path's up is interpolated linearly: between opposite ups it passes through zero)
+    pairs = list(zip(range(len(out)), range(1, len(out))))
+    if d["loop"] and len(out) > 2:
+        pairs.append((len(out) - 1, 0))
+    for a, b in pairs:
+        ua, ub = np.asarray(out[a]["up"]), np.asarray(out[b]["up"])
+        ua, ub = ua / np.abs(ua).max(), ub / np.abs(ub).max()
+        if not np.cross(ua, ub).any() and float(ua @ ub) < 0.0:
+            ctx.fail(f"{key}.keyframes[{b}].up", f"is opposite keyframe {a}'s up: the up, "
+                                                 "interpolated between them, passes through zero; "
+                                                 "add a keyframe with an up between the two")
     has_frame = ["frame" in k for k in out]
     if any(has_frame) and not all(has_frame):
         ctx.fail(f"{key}.keyframes", "give 'frame' for every keyframe or for none (then they are evenly spaced)")

@@ -155,6 +155,9 @@ def obj_files(folder: Path) -> None:
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nunits = 'object'\neye = [0, 3, 0]\n", "cameras[0]"),
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 2\nkeyframes = "
      "[{ eye = [0, 0, 4] }, { eye = [1, 2, 3], target = [1, 2, 3] }]\n", "cameras[0].keyframes[1]"),
+    # a path's up interpolated through zero between opposite ups
+    ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\nkeyframes = "
+     "[{ eye = [0, 0, 4] }, { eye = [1, 0, 4], up = [0, -2, 0] }]\n", "cameras[0].keyframes[1].up"),
     # 40**4 = 2.56M overrides: refused before they are made (which took 25 s and 770 MB)
     ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nmaterial = { " + ", ".join(
         f"{k} = [{', '.join(str(0.01 * j) for j in range(1, 41))}]" for k in ("ka", "kd", "ks", "shininess"))
