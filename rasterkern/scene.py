@@ -101,14 +101,14 @@ class Material:
     normalize: bool = False
     shader: object = None
     shader_params: tuple = ()
-    # (ka, kd, ks) as given, before normalize rescaled them (see with_changes)
-    given_coefficients: tuple = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         ka = at_most(nonnegative_number(self.ka, "material ka"), "material ka")
         kd = at_most(nonnegative_number(self.kd, "material kd"), "material kd")
         ks = at_most(nonnegative_number(self.ks, "material ks"), "material ks")
-        object.__setattr__(self, "given_coefficients", (ka, kd, ks))
+        # (ka, kd, ks) as given, before normalize rescales them (see with_changes); not a
+        # field: asdict, astuple and equality see the material's own values only
+        object.__setattr__(self, "_given", (ka, kd, ks))
         object.__setattr__(self, "normalize", flag(self.normalize, "material normalize"))
         if self.normalize:
             total = ka + kd + ks
@@ -147,9 +147,10 @@ class Material:
         ka, kd and ks not among them keep the values this material was given, before
         ``normalize`` rescaled them (``dataclasses.replace`` would rescale the rescaled
         values: ka=0.5 on ka, kd, ks = 1, 2, 1 normalised gave 0.4, 0.4, 0.2, not the
-        0.143, 0.571, 0.286 of ka, kd, ks = 0.5, 2, 1)."""
+        0.143, 0.571, 0.286 of ka, kd, ks = 0.5, 2, 1). Two equal materials made from other
+        coefficients (1, 2, 1 and 2, 4, 2, normalised) may give other copies."""
         from dataclasses import replace
-        ka, kd, ks = self.given_coefficients
+        ka, kd, ks = getattr(self, "_given", (self.ka, self.kd, self.ks))
         return replace(self, **{"ka": ka, "kd": kd, "ks": ks, **changes})
 
 
@@ -489,7 +490,14 @@ def check_matrix(value, name: str) -> np.ndarray:
     if not all(abs(a - b) <= 1e-8 + 1e-5 * abs(b) for a, b in zip(rows[3], (0.0, 0.0, 0.0, 1.0))):
         raise ValueError(f"{name} must be affine (last row 0 0 0 1), got {rows[3]}")
     (a, b, c, _), (d, e, f, _), (g, h, i, _) = rows[:3]
-    if abs(a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)) < 1e-300:
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    scale = max(abs(a), abs(b), abs(c), abs(d), abs(e), abs(f), abs(g), abs(h), abs(i))
+    if not abs(det) > 1e-8 * scale * scale * scale or abs(det) < 1e-280:
+        # (near singular, or tiny: numpy's LU determinant decides, as it always did; the
+        # cofactors round, and underflow, otherwise than it does)
+        with np.errstate(over="ignore", under="ignore"):
+            det = float(np.linalg.det(m[:3, :3]))
+    if abs(det) < 1e-300:
         raise ValueError(f"{name} is singular")
     return m
 

@@ -645,6 +645,35 @@ def test_camera_for_frames_a_plan_view_from_straight_above():
         rk.camera_for(scene, 64, 64, direction=(0, 0, 1), up=(0, 0, 2))
 
 
+def test_a_transform_is_refused_as_singular_where_numpy_s_determinant_says_so():
+    """The check of a transform, done on plain floats, refuses and accepts what the numpy
+    version did (|det| of the 3x3 part below 1e-300 by LU): on random, rank-2, integer,
+    diagonal and widely scaled matrices, and on the edges where cofactors round or underflow
+    otherwise (an integer matrix singular exactly, det 1e-290 from entries 1e50 and 1e-170)."""
+    from rasterkern.scene import check_matrix
+
+    def accepted(m):
+        try:
+            check_matrix(m, "m")
+            return True
+        except ValueError:
+            return False
+
+    rng = np.random.default_rng(7)
+    cases = [[[3, 1, -1], [-1, 2, -2], [-2, 1, -1]], np.diag([1e50, 1e-170, 1e-170]),
+             np.diag([1e-100] * 3), np.diag([1e-101] * 3), np.diag([1e200, 1e200, 1e-200])]
+    for _ in range(300):
+        a = rng.normal(size=(3, 2))
+        cases += [np.c_[a, a @ rng.normal(size=2)], rng.normal(size=(3, 3)) * 10.0 ** rng.integers(-120, 120),
+                  np.diag(10.0 ** rng.integers(-150, 150, size=3)), rng.integers(-3, 4, size=(3, 3))]
+    for a in cases:
+        m = np.eye(4)
+        m[:3, :3] = a
+        with np.errstate(over="ignore"):
+            singular = abs(np.linalg.det(m[:3, :3])) < 1e-300
+        assert accepted(m) == (not singular), a
+
+
 def test_camera_up_of_any_finite_length():
     """Up gives a direction only: lengths whose squares underflow or overflow float64 make
     the same camera as a unit one (they were refused as parallel to the view)."""
