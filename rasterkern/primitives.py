@@ -29,6 +29,7 @@ parameter and raises :class:`ValueError` naming the offending parameter and valu
 
 from __future__ import annotations
 
+import functools
 import inspect
 import math
 import numbers
@@ -49,6 +50,7 @@ __all__ = [
     "MAX_SUBDIVISIONS",
     "make",
     "reach",
+    "box",
     "check",
     "defaults",
 ]
@@ -426,21 +428,55 @@ _PARAMS: dict[str, Callable[..., tuple]] = {
 }
 
 
-def reach(name: str, **params: Any) -> float:
-    """How far from the origin the vertices of primitive ``name`` with these parameters lie
-    at most (its centre's distance plus its extent about it), without building anything;
-    raises what :func:`make` would for a bad parameter, but not for the reach itself."""
-    fn = _lookup(name)
-    allowed = list(inspect.signature(fn).parameters)
+@functools.lru_cache(maxsize=None)
+def _signature(name: str) -> inspect.Signature:
+    """The signature of primitive ``name``'s generator (made once: a job checks its
+    primitives' parameters once per override, and inspect takes ~60 us to make one)."""
+    return inspect.signature(_lookup(name))
+
+
+def _arguments(name: str, params: dict) -> dict:
+    """Every parameter of primitive ``name``, the given ones and the defaults; raises
+    ValueError for one it does not take."""
+    _lookup(name)  # (an unknown name refused by name)
+    signature = _signature(name)
+    allowed = list(signature.parameters)
     for key in params:
         if key not in allowed:
             raise ValueError(
                 f"unknown parameter {key!r} for primitive {name!r} (value {params[key]!r}); "
                 f"expected some of {allowed}"
             )
-    bound = inspect.signature(fn).bind(**params)
+    bound = signature.bind(**params)
     bound.apply_defaults()
-    return _PARAMS[name](**bound.arguments)[-1]
+    return bound.arguments
+
+
+def reach(name: str, **params: Any) -> float:
+    """How far from the origin the vertices of primitive ``name`` with these parameters lie
+    at most (its centre's distance plus its extent about it), without building anything;
+    raises what :func:`make` would for a bad parameter, but not for the reach itself."""
+    return _PARAMS[name](**_arguments(name, params))[-1]
+
+
+def box(name: str, **params: Any) -> np.ndarray:
+    """(2, 3) corners of an axis-aligned box holding every vertex of primitive ``name`` with
+    these parameters (its centre ± its extent along each axis), without building anything;
+    raises what :func:`make` would for a bad parameter, but not for the box's reach."""
+    checked = _PARAMS[name](**_arguments(name, params))   # (..., centre, reach)
+    c = np.asarray(checked[-2], dtype=np.float64)
+    if name == "icosphere":
+        half = np.full(3, checked[1])
+    elif name == "uv_sphere":
+        half = np.full(3, checked[2])
+    elif name == "ellipsoid":
+        half = checked[0]
+    elif name == "torus":
+        R, r = checked[0], checked[1]
+        half = np.array([R + r, R + r, r])         # (its axis along +Z)
+    else:  # plane, in XZ
+        half = np.array([checked[0] / 2.0, 0.0, checked[0] / 2.0])
+    return np.stack([c - half, c + half])
 
 
 def check(name: str, **params: Any) -> None:
@@ -455,8 +491,8 @@ def check(name: str, **params: Any) -> None:
 
 def defaults(name: str) -> dict[str, Any]:
     """Default parameters of primitive ``name`` (raises ValueError for an unknown name)."""
-    fn = _lookup(name)
-    return {p.name: p.default for p in inspect.signature(fn).parameters.values()}
+    _lookup(name)
+    return {p.name: p.default for p in _signature(name).parameters.values()}
 
 
 def _lookup(name: Any) -> Callable[..., Tessellation]:

@@ -345,8 +345,8 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
             ctx.fail(f"{key}.params", f"must be a table, got {params!r}")
         if ctx.check_only:
             ctx.call(lambda: primitives.check(prim, **params), f"{key}.primitive")
-            # (a box about the origin holding every vertex: placed as it would be, unbuilt)
-            mesh = _stand_in_box(primitives.reach(prim, **params))
+            # (the box that holds every vertex: placed as the primitive would be, unbuilt)
+            mesh = _stand_in_box(tuple(map(tuple, primitives.box(prim, **params).tolist())))
         else:
             tess = ctx.call(lambda: primitives.make(prim, **params), f"{key}.primitive")
             mesh = Mesh(tess.vertices, tess.faces, normals=tess.normals)
@@ -385,10 +385,11 @@ def _stand_in_mesh() -> Mesh:
 
 
 @functools.lru_cache(maxsize=64)
-def _stand_in_box(reach: float) -> Mesh:
-    """A mesh of the cube [-reach, reach]^3's corners (scene_from_dict's check_only stand-in
-    for a primitive whose vertices lie within ``reach`` of the origin)."""
-    corners = [[x, y, z] for x in (-reach, reach) for y in (-reach, reach) for z in (-reach, reach)]
+def _stand_in_box(box: tuple) -> Mesh:
+    """A mesh of the corners of ``box`` ((min corner, max corner)): scene_from_dict's
+    check_only stand-in for a primitive whose vertices it holds."""
+    (x0, y0, z0), (x1, y1, z1) = box
+    corners = [[x, y, z] for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
     return Mesh(corners, [[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
                           [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
 

@@ -336,6 +336,22 @@ CASES = [
 ]
 
 
+@pytest.mark.parametrize("name,params", [(n, p) for n, p, _ in CASES]
+                         + [("plane", dict()), ("plane", dict(size=3.0, segments=4, center=(1, 1, 1)))])
+def test_a_primitive_s_box_holds_its_vertices_and_they_reach_it(name, params):
+    """primitives.box, worked out from the parameters alone (what a job or scene file is
+    checked with before anything is built), against the vertices built: it holds them, and
+    for a fine tessellation they reach its sides (to 1 % of its size), so that a placement is
+    refused by the box about where it would be by the vertices."""
+    tess = P.make(name, **params)
+    v = tess.vertices
+    box = P.box(name, **params)
+    assert np.all(box[0] <= v.min(axis=0) + 1e-12) and np.all(v.max(axis=0) <= box[1] + 1e-12)
+    if len(tess.faces) >= 1000 or name == "plane":
+        np.testing.assert_allclose(box, [v.min(axis=0), v.max(axis=0)],
+                                   atol=0.01 * float(np.abs(box).max()))
+
+
 @pytest.mark.parametrize("name,params,euler", CASES)
 def test_primitive_topology_orientation_normals(name, params, euler):
     tess = P.make(name, **params)
