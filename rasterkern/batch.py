@@ -249,13 +249,14 @@ def _expand(job: Job, forced_size=None) -> Job:
     ext = Path(job.output).suffix.lower()
     _check_job_size(ctx, len(job.inputs), len(job.overrides), job.cameras)
     specs, seen = [], {}
+    checked_objects: set = set()   # (see _check_object)
     for inp in job.inputs:
         for oname, oparams in job.overrides:
             params = _merge(job.defaults, oparams)
             if inp["kind"] == "primitive":
                 _check_primitive_values(ctx, inp, params.get("params"), oname)
             if inp["kind"] != "scene":
-                _check_object(job, inp, params, oname)
+                _check_object(job, inp, params, oname, checked_objects)
             for cam in job.cameras:
                 size = forced_size or params.get("size") or cam.get("size") or job.size
                 for n in range(cam["frames"]):
@@ -422,7 +423,8 @@ def _inputs(ctx, t, key) -> list:
         rel = Path(pattern).expanduser()
         where = str(rel) if rel.is_absolute() else os.path.join(
             glob.escape(os.path.abspath(ctx.base_dir)), str(rel))
-        matches = sorted(Path(os.path.abspath(m)) for m in glob.glob(where, recursive=True)
+        # (absolute, not normalised: "link/.." goes through the link, as the glob did)
+        matches = sorted(Path(m).absolute() for m in glob.glob(where, recursive=True)
                          if Path(m).is_file())
         if not matches:
             ctx.fail(f"{key}.mesh", f"no file matches {pattern!r}")
@@ -518,29 +520,59 @@ def _check_primitive_values(ctx, inp: dict, params, override: str) -> None:
     ctx.call(lambda: primitives.check(table["primitive"], **given), where)
 
 
-def _check_object(job, inp: dict, params: dict, override: str) -> None:
+def _check_object(job, inp: dict, params: dict, override: str, checked: set) -> None:
     """Refuse a mesh or primitive input's object as an override makes it (its material with
     the override's keys, its shading, its primitive's parameters; the job's defaults, the
     override's and the sweep's) where a scene file would refuse that object, checked as a
     scene file's [[objects]] table (its mesh not read): a material normalize cannot scale, a
-    shader its shading cannot call, a primitive placed beyond the float32 range."""
+    shader its shading cannot call, a primitive placed beyond the float32 range.
+
+    What was checked is not checked again (``checked``, the keys of what passed): an object
+    whose geometry the override leaves as the input's has that checked once, and then only
+    its material and shading (a sweep of materials does not place a primitive 1000 times)."""
     table = dict(inp["table"])
     targets = params.get("objects")
-    changed = False
-    if targets is None or inp["name"] in targets:
-        if "material" in params:
-            table["material"] = {**table.get("material", {}), **params["material"]}
-            changed = True
-        if "shading" in params:
-            table["shading"] = params["shading"]
-            changed = True
+    hit = targets is None or inp["name"] in targets
+    looks = {}
+    if hit and "material" in params:
+        looks["material"] = {**table.get("material", {}), **params["material"]}
+    if hit and "shading" in params:
+        looks["shading"] = params["shading"]
     if "params" in params:
         table["params"] = {**table.get("params", {}), **params["params"]}
-        changed = True
     ctx = _JobContext(job.source, job.base_dir,
-                      f" (with override {override!r})" if changed and override != "base" else "")
+                      f" (with override {override!r})" if (looks or "params" in params)
+                      and override != "base" else "")
     ctx.check_only = True
-    _object(ctx, table, inp["key"])
+
+    def once(what, check) -> None:
+        key = json.dumps(what, sort_keys=True, default=str)
+        if key not in checked:
+            check()
+            checked.add(key)
+
+    if "params" in params or not looks:
+        # (the mesh file is no part of what is checked: the inputs of a glob share it)
+        geometry = {k: v for k, v in table.items() if k not in ("mesh", "name")}
+        once(["object", inp["kind"], geometry, looks],
+             lambda: _object(ctx, {**table, **looks}, inp["key"]))
+        return
+    base = ("input", inp["key"], inp["name"])   # (the input's own object, once)
+    if base not in checked:
+        _check_object(job, inp, {}, override, checked)
+        checked.add(base)
+    look = {"material": table.get("material", {}), "shading": table.get("shading", "phong"), **looks}
+    once(["look", look], lambda: _check_look(ctx, look, inp["key"], inp["name"]))
+
+
+def _check_look(ctx, look: dict, key: str, name: str) -> None:
+    """Refuse object ``name``'s material and shading where a scene file would: the material
+    as made (normalize), a shader its shading cannot call."""
+    from .scene import check_shader_mode
+    from .scenefile import _stand_in_mesh
+    material = _material(ctx, look["material"], f"{key}.material")
+    obj = SceneObject(_stand_in_mesh(), material, look["shading"], name=name)
+    ctx.call(lambda: check_shader_mode(obj, name), f"{key}.shading")
 
 
 # -- cameras
@@ -674,7 +706,7 @@ def _camera_desc(ctx, t, key, index) -> dict:
         k_out = {"eye": list(ctx.vector(kf, "eye", kk)),
                  "target": list(ctx.vector(kf, "target", kk)) if "target" in kf else None,
                  "up": list(ctx.vector(kf, "up", kk, (0.0, 1.0, 0.0)))}
-        if not np.linalg.norm(k_out["up"]) > 0:
+        if not np.any(np.asarray(k_out["up"]) != 0.0):   # (any length: it is a direction)
             ctx.fail(f"{kk}.up", "must not be zero")
         _check_view(ctx, k_out["eye"], k_out["target"], k_out["up"], units, kk)
         for k in ("fov_y", "view_height"):
@@ -686,17 +718,6 @@ def _camera_desc(ctx, t, key, index) -> dict:
         if "frame" in kf:
             k_out["frame"] = ctx.number(kf, "frame", kk)
         out.append(k_out)
-    # (a path's up is interpolated linearly: between opposite ups it passes through zero)
-    pairs = list(zip(range(len(out)), range(1, len(out))))
-    if d["loop"] and len(out) > 2:
-        pairs.append((len(out) - 1, 0))
-    for a, b in pairs:
-        ua, ub = np.asarray(out[a]["up"]), np.asarray(out[b]["up"])
-        ua, ub = ua / np.abs(ua).max(), ub / np.abs(ub).max()
-        if not np.cross(ua, ub).any() and float(ua @ ub) < 0.0:
-            ctx.fail(f"{key}.keyframes[{b}].up", f"is opposite keyframe {a}'s up: the up, "
-                                                 "interpolated between them, passes through zero; "
-                                                 "add a keyframe with an up between the two")
     has_frame = ["frame" in k for k in out]
     if any(has_frame) and not all(has_frame):
         ctx.fail(f"{key}.keyframes", "give 'frame' for every keyframe or for none (then they are evenly spaced)")
@@ -709,6 +730,19 @@ def _camera_desc(ctx, t, key, index) -> dict:
             ctx.fail(f"{key}.keyframes", f"frame numbers must lie in 0..{d['frames'] - 1} (the "
                                          f"camera's frames), got {times!r}")
     d["keyframes"] = out
+    # (a path's up is interpolated linearly: between opposite ups it passes through zero,
+    # and a frame may fall on that point; it does not depend on the scene)
+    opposite = any(not np.cross(np.asarray(a["up"]) / np.abs(a["up"]).max(),
+                                np.asarray(b["up"]) / np.abs(b["up"]).max()).any()
+                   and float(np.dot(a["up"], b["up"])) < 0.0
+                   for a, b in zip(out, out[1:] + (out[:1] if d["loop"] else [])))
+    if opposite:
+        for f in range(d["frames"]):
+            if not _path_at(d, f, np.zeros(3), 1.0, 1.0)[2].any():
+                ctx.fail(f"{key}.keyframes", f"the up of frame {f} is zero: it falls between "
+                                             "keyframes of opposite ups, where the up, "
+                                             "interpolated, passes through zero; add a keyframe "
+                                             "with an up between the two")
     return d
 
 
@@ -1037,8 +1071,8 @@ def _path_at(view, frame, center, radius, framed_height):
 
     def at(values, smooth):
         p1, p2 = values[idx(j)], values[idx(j + 1)]
-        if not smooth:
-            return p1 + (p2 - p1) * u
+        if not smooth:   # (in this form a keyframe's frame is the keyframe's value exactly)
+            return p1 * (1.0 - u) + p2 * u
         if loop or 0 <= j - 1:
             p0 = values[idx(j - 1)]
         else:
@@ -1053,7 +1087,7 @@ def _path_at(view, frame, center, radius, framed_height):
     smooth = view["interpolation"] == "smooth"
     e1, e2 = extents[idx(j)], extents[idx(j + 1)]
     up = at(ups, False)
-    return at(eyes, smooth), at(targets, smooth), up, e1 + (e2 - e1) * u
+    return at(eyes, smooth), at(targets, smooth), up, e1 * (1.0 - u) + e2 * u
 
 
 def _camera_params(cam) -> dict:

@@ -157,7 +157,7 @@ def obj_files(folder: Path) -> None:
      "[{ eye = [0, 0, 4] }, { eye = [1, 2, 3], target = [1, 2, 3] }]\n", "cameras[0].keyframes[1]"),
     # a path's up interpolated through zero between opposite ups
     ("[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\nkind = 'path'\nframes = 3\nkeyframes = "
-     "[{ eye = [0, 0, 4] }, { eye = [1, 0, 4], up = [0, -2, 0] }]\n", "cameras[0].keyframes[1].up"),
+     "[{ eye = [0, 0, 4] }, { eye = [1, 0, 4], up = [0, -1, 0] }]\n", "cameras[0].keyframes"),
     # 40**4 = 2.56M overrides: refused before they are made (which took 25 s and 770 MB)
     ("[[inputs]]\nprimitive = 'icosphere'\n[sweep]\nmaterial = { " + ", ".join(
         f"{k} = [{', '.join(str(0.01 * j) for j in range(1, 41))}]" for k in ("ka", "kd", "ks", "shininess"))
@@ -390,8 +390,15 @@ material = { normalize = false }
         frame = rk.render(mesh, cam, lights=lights, material=material, ambient=0.2)
         np.testing.assert_array_equal(iio.imread(tmp_path / "out" / f"icosphere_c_{name}_0000.png"),
                                       to_uint8(frame.color), err_msg=name)
-    m = rk.Material(ka=1.0, kd=2.0, ks=1.0, normalize=True).with_changes(ka=0.5)
+    given = rk.Material(ka=1.0, kd=2.0, ks=1.0, normalize=True)
+    m = given.with_changes(ka=0.5)
     assert (m.ka, m.kd, m.ks) == pytest.approx((0.5 / 3.5, 2.0 / 3.5, 1.0 / 3.5))
+    # the coefficients as given are no field: a material still makes itself again from its
+    # fields, and a pickled one keeps them
+    import dataclasses
+    import pickle
+    assert rk.Material(**dataclasses.asdict(given)) == given == rk.Material(*dataclasses.astuple(given))
+    assert pickle.loads(pickle.dumps(given)).with_changes(ka=0.5) == m
 
 
 def test_job_and_scene_files_with_a_byte_order_mark_are_read(tmp_path):
@@ -404,6 +411,22 @@ def test_job_and_scene_files_with_a_byte_order_mark_are_read(tmp_path):
     assert [i["name"] for i in job.inputs] == ["ball"] and job.size == (24, 18)
     assert len(rk.load_scene(tmp_path / "ball.toml").objects) == 1
     assert batch.run(job, tmp_path / "out", progress="quiet").ok
+
+
+def test_a_path_between_opposite_ups_is_refused_only_where_a_frame_has_none(tmp_path):
+    """Opposite ups interpolate through zero halfway: 3 frames put one there (refused, in the
+    table of bad jobs); 4 frames do not, and render, their ups ±1/3 of the way; an up of
+    any length is a direction (1e-200 was refused as zero)."""
+    path = write_job(tmp_path, "size = [24, 18]\n[[inputs]]\nprimitive = 'icosphere'\n[[cameras]]\n"
+                               "kind = 'path'\nframes = 4\ninterpolation = 'linear'\nkeyframes = "
+                               "[{ eye = [0, 0, 4] }, { eye = [1, 0, 4], up = [0, -1, 0] }]\n")
+    job = batch.load_job(path)
+    scene = rk.load_scene(write_job(tmp_path, "[[objects]]\nprimitive = 'icosphere'\n", "ball.toml"))
+    ups = [batch.resolve_camera(s.view, s.frame, scene, (24, 18)).up[1] for s in job.specs]
+    assert np.sign(ups).tolist() == [1.0, 1.0, -1.0, -1.0]
+    assert batch.run(job, tmp_path / "out", progress="quiet").ok
+    tiny = batch.load_job(write_job(tmp_path, path.read_text().replace("up = [0, -1, 0]", "up = [0, 1e-200, 0]")))
+    assert batch.run(tiny, tmp_path / "tiny", progress="quiet").ok
 
 
 def test_a_fixed_camera_with_one_plane_given_is_checked_with_the_other_fitted(tmp_path):
@@ -467,6 +490,11 @@ def test_a_mesh_named_with_brackets_is_that_file_and_the_job_folder_is_no_patter
     assert [(i["name"], Path(i["table"]["mesh"]).name) for i in one.inputs] == [("box [v2]", "box [v2].obj")]
     every = batch.load_job(write_job(folder, "[[inputs]]\nmesh = 'meshes/*.obj'\n"))
     assert sorted(i["name"] for i in every.inputs) == ["ball", "box [v2]"]
+    # '..' after a link goes up from where the link points, as the file system has it
+    (folder / "meshes" / "deep").mkdir()
+    (folder / "link").symlink_to(folder / "meshes" / "deep")
+    up = batch.load_job(write_job(folder, "[[inputs]]\nmesh = 'link/../b*.obj'\n"))
+    assert sorted(Path(i["table"]["mesh"]).name for i in up.inputs) == ["ball.obj", "box [v2].obj"]
     assert batch.run(one, tmp_path / "out", size=(24, 18), progress="quiet").ok
 
 
