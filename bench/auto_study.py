@@ -220,10 +220,10 @@ def mesh_part(args, out):
 
 
 def main(argv=None) -> int:
-    from rasterkern.cli_render import parts_of, positive_float, positive_int
+    from rasterkern.cli_render import parts_of, positive_float, positive_int, square_side
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer levels and exponents")
-    p.add_argument("--size", type=positive_int, default=512, help="image side (default 512)")
+    p.add_argument("--size", type=square_side, default=512, help="image side (default 512)")
     p.add_argument("--rounds", type=positive_int, default=7, help="timing rounds (default 7)")
     p.add_argument("--tau", type=positive_float, default=0.5 / 255.0)
     p.add_argument("--skip", type=parts_of("analytic", "meshes"), default=set(),

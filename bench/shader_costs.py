@@ -355,9 +355,9 @@ def report(res: dict) -> str:
 
 
 def main() -> None:
-    from rasterkern.cli_render import parts_of, positive_int
+    from rasterkern.cli_render import parts_of, positive_int, square_side
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--size", type=positive_int, default=1024)
+    ap.add_argument("--size", type=square_side, default=1024)
     ap.add_argument("--rounds", type=positive_int, default=15)
     ap.add_argument("--compile-repeats", type=positive_int, default=3)
     ap.add_argument("--baseline", type=Path, action="append", default=[],

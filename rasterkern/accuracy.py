@@ -957,9 +957,9 @@ def _plot_group(ax, group: Sequence, targets: Sequence[float] = (40.0, 50.0), la
                             textcoords="offset points", fontsize=6.5, color=colour)
     from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
     ax.set_xscale("log")
-    times = [p.time_ms for p in group if p.time_ms > 0 and math.isfinite(p.time_ms)]
-    ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=_log_ticks(min(times), max(times))
-                                          if times else (1.0, 2.0, 5.0)))
+    ax.autoscale_view()
+    lo, hi = ax.get_xlim()   # (the axis as drawn: one point gets a decade about it)
+    ax.xaxis.set_major_locator(LogLocator(base=10.0, subs=_log_ticks(lo, hi)))
     ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
     ax.xaxis.set_minor_formatter(NullFormatter())
     ax.grid(True, which="both", color="0.92", lw=0.6)
@@ -971,11 +971,14 @@ def _plot_group(ax, group: Sequence, targets: Sequence[float] = (40.0, 50.0), la
 # at least three labels over the times charted (1, 2, 5 alone left a panel of 0.6-1.9 ms with one)
 _LOG_TICK_SETS = ((1.0, 2.0, 5.0), (1.0, 2.0, 3.0, 5.0, 7.0), tuple(float(k) for k in range(1, 10)),
                   (1.0, 1.2, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0),
+                  tuple(round(1.0 + 0.1 * k, 1) for k in range(90)),
                   tuple(round(1.0 + 0.05 * k, 2) for k in range(180)))
 
 
 def _log_ticks(lo: float, hi: float) -> tuple:
-    """The subs of a log axis's major ticks for data from ``lo`` to ``hi`` (> 0)."""
+    """The subs of the major ticks of a log axis from ``lo`` to ``hi`` (its limits, > 0)."""
+    if not (0.0 < lo < hi and math.isfinite(hi)):
+        return _LOG_TICK_SETS[0]
     decades = range(math.floor(math.log10(lo)) - 1, math.ceil(math.log10(hi)) + 1)
     for subs in _LOG_TICK_SETS:
         if sum(lo <= k * 10.0 ** d <= hi for d in decades for k in subs) >= 3:

@@ -48,6 +48,16 @@ def nonnegative_int(text: str) -> int:
     return _int_at_least(text, 0)
 
 
+def square_side(text: str) -> int:
+    """argparse type: the side of a square image, 1 up to what a frame buffer may hold."""
+    from .camera import MAX_PIXELS, MAX_SIDE
+    v = _int_at_least(text, 1)
+    if v > MAX_SIDE or v * v > MAX_PIXELS:
+        raise argparse.ArgumentTypeError(f"expected a side of at most {math.isqrt(MAX_PIXELS)} "
+                                         f"(an image of at most {MAX_PIXELS} pixels), got {text!r}")
+    return v
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     try:

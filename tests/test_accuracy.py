@@ -404,9 +404,30 @@ def test_a_time_axis_has_at_least_three_labels(lo, hi):
     alone; finer multiples are taken where the times span too little for three."""
     subs = acc._log_ticks(lo, hi)
     ticks = [k * 10.0 ** d for d in range(-4, 5) for k in subs]
-    assert sum(lo <= t <= hi for t in ticks) >= 3
+    assert 3 <= sum(lo <= t <= hi for t in ticks) <= 12
     if hi / lo > 100:
         assert subs == (1.0, 2.0, 5.0)
+
+
+def test_a_panel_of_one_point_has_a_few_time_labels():
+    """The ticks follow the axis as drawn (a decade about one point), not the points' times
+    (one time gave 204 labels)."""
+    from dataclasses import fields
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    vals = {f.name: 1.0 for f in fields(acc.StudyPoint)}
+    vals.update(surface="sphere", level=0, tessellation="ico3", triangles=1280, rasterized=600,
+                algorithm="phong", width=64, height=64, repeats=5, threads=1, n_common=100,
+                time_ms=3.3, psnr=45.0)
+    fig, ax = plt.subplots()
+    acc._plot_group(ax, [acc.StudyPoint(**vals)])
+    fig.canvas.draw()
+    lo, hi = ax.get_xlim()
+    shown = [t for t in ax.get_xticks() if lo <= t <= hi]
+    plt.close(fig)
+    assert 3 <= len(shown) <= 12, shown
 
 
 def test_chart_rejects_bad_sizes(capsys):

@@ -170,6 +170,8 @@ def test_a_mesh_file_renders_as_a_scene_of_that_mesh(tmp_path, capsys):
     ("auto_study.py", ["--tau", "-1"], "--tau"),
     ("shader_costs.py", ["--skip", "perpixel"], "unknown part 'perpixel'"),
     ("shader_costs.py", ["--size", "0"], "--size"),
+    ("shader_costs.py", ["--size", "40000"], "--size"),
+    ("auto_study.py", ["--size", "20000"], "at most 16384"),
 ])
 def test_the_bench_scripts_refuse_what_they_cannot_measure(script, args, named):
     """A misspelt part to skip ran the whole study (minutes) and exited 0; zero rounds printed
