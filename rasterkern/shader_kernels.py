@@ -225,8 +225,8 @@ def _source_key(shader) -> str:
     py = shader.py_func
     try:
         src = inspect.getsource(py)
-    except (OSError, TypeError):
-        src = repr(py.__code__.co_code) + repr(py.__code__.co_consts)
+    except (OSError, TypeError):   # (python -c, exec: the code itself, names and all)
+        src = _code_hash(py.__code__)
     try:
         file_text = Path(inspect.getsourcefile(py)).read_bytes()
     except (OSError, TypeError):
@@ -248,10 +248,19 @@ def _source_key(shader) -> str:
     return h.hexdigest()[:16]
 
 
+def _code_hash(code) -> str:
+    """A hash of a code object: its bytecode, constants, the names it reads, and its nested
+    code (bytecode and constants alone did not tell math.sin from math.cos)."""
+    import marshal
+    return hashlib.sha1(marshal.dumps(code)).hexdigest()
+
+
 def _global_values(py, depth: int = 2) -> dict:
     """{name: value} of the module globals ``py``'s code reads that Numba takes in as
     constants (numbers, strings, arrays, tuples: not modules, functions or classes), and of
-    those the Numba helpers it calls read, ``depth`` calls deep ("helper.name" for theirs)."""
+    those the Numba helpers it calls read, ``depth`` calls deep ("helper.name" for theirs),
+    with each such helper's code and closure values ("helper.<code>", "helper.<closure>":
+    a helper made by a factory, or defined where no file holds it, is known by them)."""
     import types as pytypes
     out = {}
     names = set(py.__code__.co_names)
@@ -264,6 +273,9 @@ def _global_values(py, depth: int = 2) -> dict:
         value = py.__globals__[name]
         inner = getattr(value, "py_func", None)
         if inner is not None and depth > 0 and isinstance(inner, pytypes.FunctionType):
+            out[f"{name}.<code>"] = _code_hash(inner.__code__)
+            out[f"{name}.<closure>"] = [c.cell_contents for c in inner.__closure__ or ()
+                                        if _cell_filled(c)]
             for k, v in _global_values(inner, depth - 1).items():
                 out[f"{name}.{k}"] = v
         elif inner is None and not callable(value) and not isinstance(value, pytypes.ModuleType):

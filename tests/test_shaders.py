@@ -612,6 +612,43 @@ def test_closures_with_different_values_get_their_own_kernels():
 
 
 
+_NO_SOURCE = textwrap.dedent("""
+    import math
+    import numba
+    import rasterkern as rk
+
+    def make_gain(k):
+        @numba.njit
+        def gain(x):
+            return k * x
+        return gain
+
+    gain = make_gain(GAIN)
+
+    @rk.shader
+    def shader(n, p, v, lights, material, camera):
+        x = gain(math.FN(n[0]))
+        return x, x, x
+""")
+
+
+def test_shaders_without_a_file_or_with_a_helper_from_a_factory_are_keyed_apart():
+    """What a shader's kernels are cached under: a shader made by exec or python -c (no source
+    to read) was keyed by its bytecode and constants, which math.sin and math.cos share (the
+    one drew the other's image, across processes too); a helper made by a factory was keyed
+    without its closure (gain 0.9 drew gain 0.3's image)."""
+    from rasterkern.shader_kernels import _source_key
+
+    def made(fn, gain):
+        space = {"GAIN": gain}
+        exec(_NO_SOURCE.replace("FN", fn), space)
+        return space["shader"]
+
+    keys = {(fn, gain): _source_key(made(fn, gain)) for fn in ("sin", "cos") for gain in (0.3, 0.9)}
+    assert len(set(keys.values())) == 4, keys
+    assert _source_key(made("sin", 0.3)) == keys["sin", 0.3]   # (and the same shader, the same key)
+
+
 _GLOBAL_MODULE = textwrap.dedent("""
     import numpy as np
     import rasterkern as rk
