@@ -624,8 +624,8 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient,
     mat = obj.material
     # (Phong steps no position/w: a perspective-correct position is found from the depth, see
     # rasterkern.raster.pack_unprojection; an affine one is stepped as it is, q = 1)
-    if mat.shader is not None:
-        return q_max
+    if mat.shader is not None and not _bounded_by_the_model(mat.shader):
+        return q_max   # (a user's shader: its output is checked once it is known)
     c = np.asarray(mat.color)
     spec = np.asarray(mat.specular_color)
     total = np.zeros(3)
@@ -668,6 +668,15 @@ class _BuiltinKernels:
     """The built-in reflection model's kernels (what a shader's generated module also offers)."""
     fill_triangles = staticmethod(raster.fill_triangles)
     shade_vertices = staticmethod(vertex.shade_vertices)
+
+
+def _bounded_by_the_model(shader) -> bool:
+    """Whether ``shader`` is a built-in one whose colour the reflection model's bound holds
+    (phong, blinn_phong, toon: A + Σ Ii·(kd·C + ks·S) at most), so that an object it shades is
+    refused before rendering where the built-in model would be (a kd of 1e25 under lights of
+    1e6 drew holes and inf through shader="phong")."""
+    from .shaders import BUILTIN
+    return any(shader is BUILTIN[name] for name in ("phong", "blinn_phong", "toon"))
 
 
 def _user_shader(obj: SceneObject, mode: int) -> bool:

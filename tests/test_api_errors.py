@@ -674,6 +674,22 @@ def test_a_transform_is_refused_as_singular_where_numpy_s_determinant_says_so():
         assert accepted(m) == (not singular), a
 
 
+@pytest.mark.parametrize("shader", [None, "phong", "blinn_phong", "toon"])
+@pytest.mark.parametrize("shading", ["gouraud", "phong"])
+def test_a_built_in_shader_of_the_model_is_refused_where_the_model_is(shading, shader):
+    """The built-in shaders that light a surface as the model does are held by its bound: a
+    material and lights whose light leaves the float32 range are refused before rendering,
+    as without the shader (shader="phong" drew holes in Gouraud and inf in Phong)."""
+    lights = [rk.PointLight((0.0, 0.0, 5.0), 1e6)]
+    with pytest.raises(ValueError, match="the reflected intensity can reach"):
+        rk.render((V, F), camera=CAM, shading=shading, lights=lights,
+                  material=rk.Material(kd=1e25, shader=shader))
+    # a shader that does not light the surface (normals, depth) is not held by that bound
+    obj = rk.SceneObject((V, F), rk.Material(kd=1e25, shader="normals"), shading)
+    from rasterkern.render import _check_ranges, _world_box
+    _check_ranges(obj, "o", _world_box(obj, "o"), CAM, lights, (1.0, 1.0, 1.0), True)
+
+
 def test_camera_up_of_any_finite_length():
     """Up gives a direction only: lengths whose squares underflow or overflow float64 make
     the same camera as a unit one (they were refused as parallel to the view)."""
