@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .validate import MAX_MAGNITUDE, MIN_NEAR, coordinate, finite_vector, positive_int, positive_number
+from .validate import (MAX_MAGNITUDE, MIN_NEAR, at_most, coordinate, finite_vector, positive_int,
+                       positive_number)
 
 # A frame buffer larger than this is refused before anything is allocated (colour, depth and
 # face-id buffers cost 20 bytes a pixel): 16384 x 16384 is about 5 GiB.
@@ -181,7 +182,8 @@ class OrthographicCamera(_CameraBase):
     orthographic = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "view_height", positive_number(self.view_height, "camera view_height"))
+        object.__setattr__(self, "view_height", at_most(
+            positive_number(self.view_height, "camera view_height"), "camera view_height"))
         self._validate_common()
         if self.far - self.near > MAX_ORTHO_DEPTH_RANGE * self.view_height:
             raise ValueError(

@@ -137,7 +137,8 @@ def _check_faces(name: str, n_faces: int, **counts: int) -> None:
 
 
 def _reach(center: np.ndarray) -> float:
-    return float(np.linalg.norm(center))
+    with np.errstate(over="ignore"):   # (a centre beyond the float64 range of squares: inf)
+        return float(np.linalg.norm(center))
 
 
 def _normalize_rows(v: np.ndarray) -> np.ndarray:
@@ -456,14 +457,16 @@ def reach(name: str, **params: Any) -> float:
     """How far from the origin the vertices of primitive ``name`` with these parameters lie
     at most (its centre's distance plus its extent about it), without building anything;
     raises what :func:`make` would for a bad parameter, but not for the reach itself."""
-    return _PARAMS[name](**_arguments(name, params))[-1]
+    args = _arguments(name, params)   # (first: an unknown name is refused by name)
+    return _PARAMS[name](**args)[-1]
 
 
 def box(name: str, **params: Any) -> np.ndarray:
     """(2, 3) corners of an axis-aligned box holding every vertex of primitive ``name`` with
     these parameters (its centre ± its extent along each axis), without building anything;
     raises what :func:`make` would for a bad parameter, but not for the box's reach."""
-    checked = _PARAMS[name](**_arguments(name, params))   # (..., centre, reach)
+    args = _arguments(name, params)
+    checked = _PARAMS[name](**args)   # (..., centre, reach)
     c = np.asarray(checked[-2], dtype=np.float64)
     if name == "icosphere":
         half = np.full(3, checked[1])

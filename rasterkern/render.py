@@ -621,11 +621,25 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient,
                     "that reach)")
         if perspective_interp:
             q_max = 1.0 / max(cam.near, float(depth.min()))
-    mat = obj.material
     # (Phong steps no position/w: a perspective-correct position is found from the depth, see
     # rasterkern.raster.pack_unprojection; an affine one is stepped as it is, q = 1)
+    bound = check_light_ranges(obj, name, lights, ambient)
+    if bound is not None and obj.shading in ("gouraud", "auto") and bound * q_max > GOURAUD_MAX:
+        raise ValueError(f"object {name!r}: Gouraud intensities up to {bound:.3g} seen "
+                         f"from as near as {1.0 / q_max:.3g} leave too little of the float32 range "
+                         f"for their interpolation (intensity/w at most {GOURAUD_MAX:g}); lower the "
+                         "intensities or raise camera near")
+    return q_max
+
+
+def check_light_ranges(obj: SceneObject, name: str, lights, ambient) -> float | None:
+    """Refuse an object whose material and ``lights`` (a list) and ``ambient`` (RGB) make
+    numbers beyond the float32 range the kernels compute in, whatever the camera. Returns
+    the largest intensity the model can reflect (None for a user's shader, whose output is
+    checked once it is known)."""
+    mat = obj.material
     if mat.shader is not None and not _bounded_by_the_model(mat.shader):
-        return q_max   # (a user's shader: its output is checked once it is known)
+        return None
     c = np.asarray(mat.color)
     spec = np.asarray(mat.specular_color)
     total = np.zeros(3)
@@ -638,12 +652,7 @@ def _check_ranges(obj: SceneObject, name: str, box, cam, lights, ambient,
         if float(value.max()) > MAX_MAGNITUDE:
             raise ValueError(f"object {name!r}: {label} can reach {float(value.max()):.3g}, beyond "
                              f"the float32 range the kernels compute in (at most {MAX_MAGNITUDE:g})")
-    if obj.shading in ("gouraud", "auto") and float(bound.max()) * q_max > GOURAUD_MAX:
-        raise ValueError(f"object {name!r}: Gouraud intensities up to {float(bound.max()):.3g} seen "
-                         f"from as near as {1.0 / q_max:.3g} leave too little of the float32 range "
-                         f"for their interpolation (intensity/w at most {GOURAUD_MAX:g}); lower the "
-                         "intensities or raise camera near")
-    return q_max
+    return float(bound.max())
 
 
 # show_choice colours, by algorithm id (wireframe, flat, Gouraud, Phong)

@@ -22,6 +22,7 @@ from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight,
                     SceneObject, camera_for, check_crease_angle, check_matrix, check_shader_mode,
                     default_lights_for, fitted_depth_range, framing_radius, framing_view_height,
                     transform_matrix)
+from .validate import coordinate
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -102,9 +103,11 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
     objects_data = data.get("objects")
     if objects_data is None or (isinstance(objects_data, list) and not objects_data):
         raise SceneError(f"{source}: no [[objects]]: a scene needs at least one object")
-    objects = []
+    objects, keys = [], []
     for i, od in enumerate(ctx.table_list(objects_data, "objects")):
-        objects.extend(_object(ctx, od, f"objects[{i}]"))
+        made = _object(ctx, od, f"objects[{i}]")
+        objects.extend(made)
+        keys.extend([f"objects[{i}].material"] * len(made))
     lights = [_light(ctx, ld, f"lights[{i}]")
               for i, ld in enumerate(ctx.table_list(data.get("lights", []), "lights"))]
     ambient = _colour(ctx, data, "ambient", 0.2)
@@ -113,6 +116,9 @@ def scene_from_dict(data: dict, base_dir=".", source: str = "scene",
                      "ambient/background")
     if "lights" not in data:
         scene.lights = ctx.call(lambda: default_lights_for(scene.bounds), "")
+    from .render import check_light_ranges
+    for obj, key in zip(objects, keys):   # (as rendering would refuse them, with any camera)
+        ctx.call(lambda: check_light_ranges(obj, obj.name, scene.lights, scene.ambient), key)
     if "camera" in data:
         scene.camera = _camera(ctx, data["camera"], "camera", scene, size)
     else:
@@ -204,8 +210,12 @@ def _camera(ctx: _Context, cd, key: str, scene: Scene, size: tuple | None = None
     # (bad ones are refused by the Camera below)
     width, height = kwargs.get("width", 640), kwargs.get("height", 480)
     width, height = (width if width > 0 else 640), (height if height > 0 else 480)
-    framing = camera_for(scene.bounds, width, height, fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0)
+    framing = ctx.call(lambda: camera_for(scene.bounds, width, height,
+                                          fov_y=fov_y if 0.0 < fov_y < 180.0 else 40.0), key)
     eye = ctx.vector(cd, "eye", key, framing.eye)
+    for k in ("eye", "target"):   # (before the planes are fitted from them)
+        if k in cd:
+            ctx.call(lambda: coordinate(cd[k], f"camera {k}"), f"{key}.{k}")
     # (an eye given without near or far: planes fitted around the scene from there)
     near, far = (framing.near, framing.far) if "eye" not in cd else _fitted(eye, scene)
     kwargs.update(eye=eye, target=ctx.vector(cd, "target", key, framing.target),

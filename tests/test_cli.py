@@ -367,6 +367,17 @@ BAD_SCENES = {
                                  ["objects[0].shading", "'flat'"]),
     "nested too deeply": (dict(text="ambient = " + "[" * 2000 + "]" * 2000 + "\n"),
                           ["scene.toml", "not valid TOML", "nested too deeply"]),
+    # named by file and key (they were named by neither, or with an overflow warning first)
+    "absurd size of a framing camera": (dict(camera="[camera]\nwidth = 100000000000\nheight = 48\n"),
+                                        ["scene.toml: camera:", "too large"]),
+    "eye beyond the float32 range": (dict(camera=CAMERA.replace("eye = [0.0, 0.5, 4.0]", "eye = [1e300, 0.5, 4.0]")),
+                                     ["camera.eye", "±1e+30"]),
+    "light beyond the float32 range": (dict(objects=OBJECTS.replace("kd = 0.7", "kd = 1e30")),
+                                       ["objects[0].material", "can reach"]),
+    "view height beyond the float32 range": (dict(camera='[camera]\ntype = "orthographic"\n'
+                                                         'view_height = 1e300\n'), ["camera.view_height"]),
+    "primitive centre beyond float64": (dict(objects=OBJECTS.replace("center = [0.9, 0.0, 0.0]", "center = [1e300, 0.0, 0.0]")),
+                                        ["objects[1].primitive", "reaches"]),
 }
 
 
