@@ -159,8 +159,10 @@ def _probe(shader) -> None:
         without_reference_counting.compile(argtypes)
     except NumbaError:
         raise ShaderError(
-            f"shader {name!r} allocates memory (an array, a list or a string): the kernels run "
-            "without Numba's reference counting; keep to scalars and tuples") from None
+            f"shader {name!r} allocates memory (an array, a list or a string, or an exception "
+            "raised with values computed at run time): the kernels run without Numba's "
+            "reference counting; keep to scalars and tuples, and to constant exception "
+            "arguments") from None
 
 
 def _describe_type(t) -> str:
@@ -169,6 +171,8 @@ def _describe_type(t) -> str:
         return f"a tuple of {len(t)} ({t})"
     if isinstance(t, types.Optional):
         return f"None on some path ({t})"
+    if isinstance(t, types.NoneType):
+        return "nothing (None: it raises on every path, or returns no value)"
     if isinstance(t, types.Array):
         return f"an array ({t})"
     return str(t)

@@ -717,6 +717,11 @@ def allocating_shader(n, p, v, lights, material, camera):
     return scratch[0], n[1], n[2]
 
 
+@rk.shader
+def always_raising_shader(n, p, v, lights, material, camera):
+    raise ValueError("not written yet")
+
+
 def plain_python_shader(n, p, v, lights, material, camera):
     return n
 
@@ -733,7 +738,10 @@ def plain_python_shader(n, p, v, lights, material, camera):
                         r"real numbers r, g, b"),
     (array_shader, r"shader 'array_shader' returns an array"),
     (allocating_shader, r"shader 'allocating_shader' allocates memory \(an array, a list or a "
-                        r"string\): the kernels run without Numba's reference counting"),
+                        r"string, or an exception raised with values computed at run time\): the "
+                        r"kernels run without Numba's reference counting"),
+    (always_raising_shader, r"shader 'always_raising_shader' returns nothing \(None: it raises on "
+                            r"every path"),
 ])
 @pytest.mark.parametrize("mode", ["phong", "gouraud"])
 def test_bad_shader_fails_at_the_first_call_naming_it(shader, message, mode):
