@@ -215,7 +215,7 @@ class Renderer:
         self._lock = threading.Lock()
         self._serial = 0
         self._gbuffer = None
-        self._framing: dict = {}  # what frames the last scene bounds asked for (_framing_of)
+        self._framing: dict = {}  # what frames the last scene bounds asked for (_kept)
 
     def _deferred_scratch(self, phong: bool) -> tuple:
         """The per-thread G-buffer scratch of :func:`rasterkern.raster.fill_triangles`: full
@@ -280,8 +280,11 @@ class Renderer:
         names = [obj.name or f"object{index}" for index, obj in enumerate(scene.objects)]
         boxes = [_world_box(obj, name) for obj, name in zip(scene.objects, names)]
         cam = scene.camera
+        framed = cam is None or (lights is None and scene.lights is None)
+        bounds = scene.bounds if framed else None   # (what frames a scene without them)
         if cam is None:
-            cam = self._framing_of(scene.bounds, camera_for)
+            cam = self._kept("camera", bounds,
+                             lambda: camera_for(bounds, self.width, self.height))
         if not isinstance(cam, (Camera, OrthographicCamera)):
             raise TypeError(f"camera must be an rk.Camera or rk.OrthographicCamera, got {cam!r}")
         if (cam.width, cam.height) != (self.width, self.height):
@@ -292,8 +295,9 @@ class Renderer:
         if lights is not None:
             scene_lights = iter_lights(lights)
         else:
-            scene_lights = (scene.lights if scene.lights is not None
-                            else self._framing_of(scene.bounds, default_lights_for))
+            scene_lights = (scene.lights if scene.lights is not None else
+                            list(self._kept("lights", bounds,
+                                            lambda: tuple(default_lights_for(bounds)))))
         q_max = []  # each object's largest 1/w (see _check_ranges)
         for obj, name, box in zip(scene.objects, names, boxes):
             check_shader_mode(obj, name)
@@ -309,19 +313,17 @@ class Renderer:
             finally:
                 numba.set_num_threads(previous)
 
-    def _framing_of(self, bounds: np.ndarray, make):
-        """``make``'s (camera_for or default_lights_for) camera or lights for ``bounds``
-        ((2, 3)), the camera at this renderer's size. Kept for the last few bounds (cameras and
-        lights are immutable), so that the frames of a scene without a camera or lights do not
-        make them again (~0.5 ms a frame)."""
-        key = (make, bounds.tobytes())
+    def _kept(self, what: str, bounds: np.ndarray, make):
+        """``make()``, the framing ``what`` ("camera" or "lights") of scene ``bounds`` ((2, 3)),
+        kept for the last few bounds (cameras and lights are immutable), so that the frames of
+        a scene without a camera or lights do not make them again (~0.5 ms a frame)."""
+        key = (what, bounds.tobytes())
         found = self._framing.get(key)
         if found is None:
             if len(self._framing) >= 4:
                 self._framing.clear()
-            found = self._framing[key] = (make(bounds, self.width, self.height)
-                                          if make is camera_for else tuple(make(bounds)))
-        return found if make is camera_for else list(found)
+            found = self._framing[key] = make()
+        return found
 
     def _compile_vertex_shading(self, objects, packed_lights, view, camera_block,
                                 threads_for) -> None:
