@@ -531,8 +531,7 @@ def _check_object(job, inp: dict, params: dict, override: str, checked: set) -> 
     whose geometry the override leaves as the input's has that checked once, and then only
     its material and shading (a sweep of materials does not place a primitive 1000 times)."""
     table = dict(inp["table"])
-    targets = params.get("objects")
-    hit = targets is None or inp["name"] in targets
+    hit = _targeted(inp["name"], params.get("objects"))
     looks = {}
     if hit and "material" in params:
         looks["material"] = {**table.get("material", {}), **params["material"]}
@@ -1178,6 +1177,12 @@ def _load_input(src: dict, params, size=None) -> Scene:
     return scene
 
 
+def _targeted(name: str, targets) -> bool:
+    """Whether an override's ``objects`` (a list of names, or None for every object) takes in
+    object ``name``: by its name, or by its input's ("model" for "model/node")."""
+    return targets is None or name in targets or name.split("/")[0] in targets
+
+
 def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
     p = spec.params
     targets = p.get("objects")
@@ -1189,7 +1194,7 @@ def _apply_params(scene: Scene, spec: FrameSpec) -> Scene:
                              f"(it has {', '.join(sorted(o.name for o in scene.objects))})")
     objects = []
     for o in scene.objects:
-        hit = targets is None or o.name in targets or o.name.split("/")[0] in targets
+        hit = _targeted(o.name, targets)
         material, shading = o.material, o.shading
         if hit and "material" in p:
             material = material.with_changes(**p["material"])  # (Material makes shader_params a tuple)

@@ -378,8 +378,8 @@ def _object(ctx: _Context, od: dict, key: str) -> list:
 def _checked(ctx: _Context, obj: SceneObject, key: str, placed: bool = False) -> SceneObject:
     """``obj``, refused at ``key`` where rendering it would refuse it with any camera: a shader
     its shading cannot call, vertices placed beyond the float32 range the kernels compute in
-    (with check_only, only for a primitive, by the box about the origin that holds its
-    vertices, ``placed``: a mesh file is not read)."""
+    (with check_only, only where ``placed``: a primitive's stand-in is the box that holds its
+    vertices, while a mesh file is not read)."""
     from .render import _world_box
     ctx.call(lambda: check_shader_mode(obj, obj.name), f"{key}.shading")
     if placed or not ctx.check_only:
