@@ -539,29 +539,27 @@ def _check_object(job, inp: dict, params: dict, override: str, checked: set) -> 
         looks["shading"] = params["shading"]
     if "params" in params:
         table["params"] = {**table.get("params", {}), **params["params"]}
-    ctx = _JobContext(job.source, job.base_dir,
-                      f" (with override {override!r})" if (looks or "params" in params)
-                      and override != "base" else "")
-    ctx.check_only = True
+    suffix = (f" (with override {override!r})" if (looks or "params" in params) and override != "base"
+              else "")
 
-    def once(what, check) -> None:
-        key = json.dumps(what, sort_keys=True, default=str)
+    def once(key, check, suffix: str) -> None:
         if key not in checked:
-            check()
+            ctx = _JobContext(job.source, job.base_dir, suffix)
+            ctx.check_only = True
+            check(ctx)
             checked.add(key)
 
     if "params" in params or not looks:
         # (the mesh file is no part of what is checked: the inputs of a glob share it)
         geometry = {k: v for k, v in table.items() if k not in ("mesh", "name")}
-        once(["object", inp["kind"], geometry, looks],
-             lambda: _object(ctx, {**table, **looks}, inp["key"]))
+        once(json.dumps(["object", inp["kind"], geometry, looks], sort_keys=True, default=str),
+             lambda ctx: _object(ctx, {**table, **looks}, inp["key"]), suffix)
         return
-    base = ("input", inp["key"], inp["name"])   # (the input's own object, once)
-    if base not in checked:
-        _check_object(job, inp, {}, override, checked)
-        checked.add(base)
+    # the input's own object once, then what the override changes of it
+    once(("input", inp["key"], inp["name"]), lambda ctx: _object(ctx, table, inp["key"]), "")
     look = {"material": table.get("material", {}), "shading": table.get("shading", "phong"), **looks}
-    once(["look", look], lambda: _check_look(ctx, look, inp["key"], inp["name"]))
+    once(json.dumps(["look", look], sort_keys=True, default=str),
+         lambda ctx: _check_look(ctx, look, inp["key"], inp["name"]), suffix)
 
 
 def _check_look(ctx, look: dict, key: str, name: str) -> None:
