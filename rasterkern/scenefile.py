@@ -434,6 +434,10 @@ def load_with_trimesh(path: Path, **kwargs):
                              "installed") from None
         raise ValueError(f"trimesh's reader for it needs the module {module}, which is not "
                          "installed (a damaged file can also send it to such a reader)") from None
+    except FileNotFoundError as exc:  # a file this one refers to (a glTF's buffer, ...)
+        missing = exc.filename or (exc.args[0] if exc.args else "")
+        raise ValueError(f"a file it refers to is missing: {str(missing)!r} (looked for beside "
+                         "it)") from None
     except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
         if "pip install" in str(exc):  # a reader whose module is missing, as trimesh words it
             raise ValueError(f"trimesh's reader for it needs a module that is not installed "
@@ -472,7 +476,7 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
             if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
                 parts.append((geom, np.asarray(transform, dtype=np.float64),
                               str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
-    elif isinstance(loaded, trimesh.Trimesh):
+    elif isinstance(loaded, trimesh.Trimesh) and len(loaded.faces):
         parts.append((loaded, np.eye(4), ""))
     if is_stl:
         # STL stores each triangle's corners apart: joined at equal positions, so that the
@@ -481,7 +485,8 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         for geom, _, _ in parts:
             geom.merge_vertices()
     if not parts:
-        ctx.fail(key, f"mesh file {str(path)!r} holds no triangles")
+        ctx.fail(key, f"mesh file {str(path)!r} holds no triangles (faces of three or more "
+                      "corners; points, lines and two-corner faces are not drawn)")
     return [(ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key), t, n) for g, t, n in parts]
 
 

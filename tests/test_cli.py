@@ -455,6 +455,32 @@ def test_an_empty_or_damaged_mesh_file_is_named_as_such(name, data, needles, tmp
     assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
     _one_error_line(capsys.readouterr().err, needles)
 
+
+@pytest.mark.parametrize("name,data,needles", [
+    ("lines.obj", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\nl 2 3\n",
+     ["lines.obj", "holds no triangles", "lines and two-corner faces are not drawn"]),
+    ("points.ply", b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\n"
+                   b"property float y\nproperty float z\nend_header\n0 0 0\n1 0 0\n",
+     ["points.ply", "holds no triangles"]),
+])
+def test_a_mesh_file_without_triangles_says_so(name, data, needles, tmp_path, capsys):
+    path = tmp_path / name
+    path.write_bytes(data)
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, needles)
+
+
+def test_a_gltf_whose_buffer_file_is_missing_names_that_file(tmp_path, capsys):
+    import trimesh
+    trimesh.creation.box().export(str(tmp_path / "box.gltf"))
+    buffers = sorted(tmp_path.glob("*.bin"))
+    assert buffers
+    buffers[0].unlink()
+    assert cli_main(["render", str(tmp_path / "box.gltf"), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["box.gltf", "a file it refers to is missing",
+                                              buffers[0].name])
+
+
 @pytest.mark.parametrize("args,needles", [
     (["--size", "64by48"], ["--size", "64by48"]),
     (["--size", "0x10"], ["--size", "0x10"]),
