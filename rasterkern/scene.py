@@ -50,7 +50,7 @@ class PointLight:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position",
                            tuple(float(x) for x in coordinate(self.position, "point light position")))
-        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "point light intensity")))
+        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "point light intensity").tolist()))
 
 
 @dataclass(frozen=True)
@@ -66,7 +66,8 @@ class DirectionalLight:
         if not np.any(unit != 0.0):
             raise ValueError(f"directional light direction must not be zero, got {self.direction!r}")
         object.__setattr__(self, "direction", tuple(float(x) for x in unit))
-        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "directional light intensity")))
+        object.__setattr__(self, "intensity",
+                           tuple(rgb(self.intensity, "directional light intensity").tolist()))
 
 
 Light = Union[PointLight, DirectionalLight]
@@ -120,8 +121,9 @@ class Material:
         object.__setattr__(self, "ks", ks)
         object.__setattr__(self, "shininess", at_most(
             nonnegative_number(self.shininess, "material shininess"), "material shininess"))
-        object.__setattr__(self, "color", tuple(rgb(self.color, "material color")))
-        object.__setattr__(self, "specular_color", tuple(rgb(self.specular_color, "material specular_color")))
+        object.__setattr__(self, "color", tuple(rgb(self.color, "material color").tolist()))
+        object.__setattr__(self, "specular_color",
+                           tuple(rgb(self.specular_color, "material specular_color").tolist()))
         from .shader_kernels import check_shader
         object.__setattr__(self, "shader", check_shader(self.shader))
         raw = self.shader_params
@@ -578,8 +580,8 @@ class Scene:
                 raise TypeError(f"scene object {i} must be an rk.SceneObject, got {type(obj).__name__}")
         if self.lights is not None:
             self.lights = _light_list(self.lights, "scene lights", "scene light")
-        self.ambient = tuple(rgb(self.ambient, "scene ambient"))
-        self.background = tuple(rgb(self.background, "scene background"))
+        self.ambient = tuple(rgb(self.ambient, "scene ambient").tolist())
+        self.background = tuple(rgb(self.background, "scene background").tolist())
         if self.camera is not None and not isinstance(self.camera, (Camera, OrthographicCamera)):
             raise TypeError(f"scene camera must be an rk.Camera or rk.OrthographicCamera, got {self.camera!r}")
 
@@ -714,7 +716,7 @@ def camera_for(bounds, width: int = 640, height: int = 480, fov_y: float = 40.0,
     if up is None:
         up = (0.0, 0.0, -1.0) if float(np.hypot(d[0], d[2])) < 1e-6 else (0.0, 1.0, 0.0)
     else:
-        up = tuple(finite_vector(up, "camera_for up"))
+        up = tuple(finite_vector(up, "camera_for up").tolist())
     center = bounds.mean(axis=0)
     radius = framing_radius(bounds)
     dist = framing_distance(radius, fov_y, width, height)

@@ -19,8 +19,19 @@ MAX_MAGNITUDE = 1e30
 MIN_NEAR = 1.0 / MAX_MAGNITUDE
 
 
+def _unwrapped(value):
+    """A 0-d numpy array of integers or floats as its one number, as numpy itself takes it (a
+    reduction such as ``arr.max()`` of an array gives a scalar, ``np.asarray(0.5)`` a 0-d
+    array); anything else as it is."""
+    if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
+        return value.item()
+    return value
+
+
 def finite_number(value, name: str) -> float:
-    """``value`` as a float; raises ValueError unless it is a finite real number."""
+    """``value`` (a 0-d array too) as a float; raises ValueError unless it is a finite real
+    number."""
+    value = _unwrapped(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"{name} must be a number, got {value!r}")
     v = float(value)
@@ -86,6 +97,7 @@ def finite_vector(value, name: str, size: int = 3) -> np.ndarray:
 def rgb(value, name: str) -> np.ndarray:
     """A scalar or an RGB triple as a (3,) float64 array of non-negative finite values, at most
     MAX_MAGNITUDE."""
+    value = _unwrapped(value)
     if isinstance(value, numbers.Real) and not isinstance(value, bool):
         arr = np.full(3, finite_number(value, name))
     else:

@@ -711,6 +711,29 @@ def test_directional_light_direction_of_any_finite_length():
     np.testing.assert_allclose(rk.DirectionalLight((3e200, 0.0, -4e200)).direction, (0.6, 0.0, -0.8))
 
 
+def test_zero_dimensional_arrays_are_taken_as_the_numbers_they_hold():
+    """numpy's scalars come as 0-d arrays too (np.asarray(0.5), arr[()] of a 0-d array): as
+    numbers, a material, light and scene take them as numpy does (they were refused as "must
+    be a number" or "must have 3 components"), and hold plain floats."""
+    mat = rk.Material(ka=np.array(0.2), kd=np.array(0.5, np.float32), shininess=np.array(20),
+                      color=np.array(0.5))
+    assert mat == rk.Material(ka=0.2, kd=float(np.float32(0.5)), shininess=20, color=0.5)
+    light = rk.PointLight(position=(0, 0, 1), intensity=np.array(0.5))
+    assert light.intensity == (0.5, 0.5, 0.5)
+    assert all(type(x) is float for x in light.intensity + mat.color + mat.specular_color)
+    scene = rk.Scene([], ambient=np.array(0.25), background=np.array(1))
+    assert scene.ambient == (0.25,) * 3 and scene.background == (1.0,) * 3
+    assert "np.float64" not in repr(mat) + repr(light) + repr(scene)
+    for bad, exc, words in ((np.array(True), ValueError, "3 components"),
+                            (np.array(np.nan), ValueError, "finite"),
+                            (np.array(-1.0), ValueError, "negative"),
+                            (np.array("a"), TypeError, "3 numbers")):
+        with pytest.raises(exc, match=words):
+            rk.PointLight(position=(0, 0, 1), intensity=bad)
+    with pytest.raises(TypeError, match="must be a number"):
+        rk.Material(ka=np.array([0.2]))
+
+
 def test_a_scene_of_one_object_and_a_frame_built_by_hand():
     obj = rk.SceneObject((V, F))
     assert rk.Scene(objects=obj).objects == [obj]
