@@ -430,12 +430,16 @@ def _cell_filled(cell) -> bool:
 
 # For a shader that may raise: a raise inlined into a parallel loop made Numba run the loop on
 # one thread (when the kernels were parallel loops), so the kernels call such a shader through
-# this wrapper, which is not inlined.
+# this wrapper, which is not inlined. A shader compiled with options that change its code
+# (fastmath, boundscheck: the checks may raise IndexError) is called through it too, the
+# wrapper compiled with the same options: Numba inlines a shader's code into the kernel, where
+# it takes the kernel's options and loses its own.
+_CODE_OPTIONS = ("fastmath", "boundscheck")
 _CALL_WRAPPER = """
 from numba import njit as _njit
 
 
-@_njit(cache=True, error_model="numpy")
+@_njit(cache=True, error_model="numpy"{options})
 def {alias}(n, p, v, lights, material, camera):
     return _user_shader(n, p, v, lights, material, camera)
 """
@@ -452,7 +456,8 @@ def _generate(shader, key: str) -> ShaderKernels:
     stem = f"rk_{safe}_{key}"
     if not importable:
         _REGISTRY[key] = shader
-    wrap = shader.targetoptions.get("inline") == "always" and _may_raise(shader)
+    own = {k: shader.targetoptions[k] for k in _CODE_OPTIONS if shader.targetoptions.get(k)}
+    wrap = shader.targetoptions.get("inline") == "always" and (bool(own) or _may_raise(shader))
     mods = []
     for stage, alias in (("raster", "pixel_shader"), ("vertex", "vertex_shader")):
         name = "_user_shader" if wrap else alias
@@ -461,7 +466,8 @@ def _generate(shader, key: str) -> ShaderKernels:
         else:
             line = f"from rasterkern.shader_kernels import _REGISTRY as _R\n{name} = _R[{key!r}]"
         if wrap:
-            line += "\n" + _CALL_WRAPPER.format(alias=alias)
+            options = "".join(f", {k}={v!r}" for k, v in own.items())
+            line += "\n" + _CALL_WRAPPER.format(alias=alias, options=options)
         text = _specialised_source(stage, line)
         mods.append(_load(folder / f"{stem}_{stage}.py", text, f"_rasterkern_{stem}_{stage}"))
     kernels = ShaderKernels(shader_name(shader), *mods)

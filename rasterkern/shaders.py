@@ -61,7 +61,10 @@ def shader(fn=None, **options):
     """Decorator for shading functions: ``numba.njit(cache=True, error_model="numpy",
     inline="always")``, so the shader compiles in nopython mode, is cached on disk, divides like
     numpy (x/0 gives inf or nan instead of raising) and is inlined into the kernels' loops (no
-    call per pixel). ``@rk.shader(fastmath=True)`` passes further options to njit."""
+    call per pixel). ``@rk.shader(fastmath=True)`` passes further options to njit. Options
+    that change the shader's code, ``fastmath`` and ``boundscheck``, would be lost inlined (the
+    code would take the kernel's options): a shader with either is not inlined but called, once
+    per pixel or vertex, through a function compiled with them (~25 ns a call)."""
     opts = {"cache": True, "error_model": "numpy", "inline": "always", **options}
 
     def decorate(f):

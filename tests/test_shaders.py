@@ -594,6 +594,41 @@ def test_a_shader_that_may_raise_is_called_and_the_kernels_stay_parallel(tmp_pat
     assert not slow, slow
 
 
+def test_a_shader_s_own_code_options_take_effect(tmp_path, monkeypatch):
+    """fastmath and boundscheck change a shader's code; inlined, it took the kernel's options
+    and lost them (a bounds-checked shader read past the material unchecked). Such a shader is
+    called through a function compiled with them."""
+    monkeypatch.setenv("RASTERKERN_CACHE_DIR", str(tmp_path))   # compile here, afresh
+
+    @rk.shader(boundscheck=True, fastmath=True)
+    def checked_squares(n, p, v, lights, material, camera):
+        i = material.shape[0] + 2 if material[14] == _1 else 14   # p0 = 1: out of bounds
+        return n[0] * n[0] + material[i], n[1] * n[1], n[2] * n[2]
+
+    kernels = kernels_for(checked_squares)
+    assert kernels.inlined is False
+    for kernel, name in ((kernels.raster_kernel, "pixel_shader"),
+                         (kernels.vertex_kernel, "vertex_shader")):
+        called = getattr(sys.modules[kernel.py_func.__module__], name)
+        assert called.targetoptions.get("fastmath") is True
+        assert called.targetoptions.get("boundscheck") is True
+    mesh = _mesh(primitives.icosphere(subdivisions=2))
+    cam = rk.Camera(eye=(1.0, 1.2, 2.5), target=(0.0, 0.0, 0.0), width=64, height=56, near=0.5, far=10.0)
+    lights = [rk.PointLight((2.0, 2.0, 2.0), 1.0)]
+    for mode in ("phong", "gouraud"):
+        bad = rk.Material(shader=checked_squares, shader_params=(1.0,))
+        with pytest.raises(rk.ShaderError, match="checked_squares' raised IndexError: index is out "
+                                                 "of bounds"):
+            rk.render(mesh, cam, shading=mode, material=bad)
+        obj = rk.SceneObject(mesh, rk.Material(shader=checked_squares), mode)
+        frame = rk.render(rk.Scene(objects=[obj], lights=lights, ambient=1.0, camera=cam))
+        monkeypatch.setattr(numpy_raster, "shade", _squared_normal_numpy)
+        ref = render_references([obj], cam, lights, 1.0)
+        monkeypatch.undo()
+        monkeypatch.setenv("RASTERKERN_CACHE_DIR", str(tmp_path))
+        assert compare_frames(frame, ref, cam, color_tol=1e-4).compared > 1000
+
+
 def _scaled(k):
     @rk.shader
     def scaled_nz(n, p, v, lights, material, camera):
