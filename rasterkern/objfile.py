@@ -17,13 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-# For a file with indented lines (see _classify_lines for the others): a line whose first word
-# is none of those a positions-and-triangles file has, "v", "f", and those that carry nothing
-# such a mesh needs (comments, names, groups, smoothing groups, materials); blank lines are fine.
-# And the "v" and "f" lines' numbers.
-_OTHER_LINE = re.compile(rb"^[ \t\r\f\v]*(?!v |f |#|o |g |s |usemtl|mtllib)\S", re.M)
-_VERTEX_LINE = re.compile(rb"^[ \t\r\f\v]*v (.*)$", re.M)
-_FACE_LINE = re.compile(rb"^[ \t\r\f\v]*f (.*)$", re.M)
+# What OBJ allows and trimesh misreads (see plain_lines): indentation, and a comment after a
+# line's data.
+_INDENT = re.compile(rb"^[ \t\r\f\v]+", re.M)
+_END_COMMENT = re.compile(rb"^((?:v|vt|vn|vp|f|l|p) [^#\n]*)#[^\n]*", re.M)
 # An index 0 on an "f" line (of a vertex, texture coordinate or normal): OBJ counts from 1, and
 # trimesh reads 0 as an index all the same (the face then names some other vertex).
 _ZERO_INDEX = re.compile(rb"^[ \t]*f[ \t](?:[^\n]*?[ \t/])?0(?=[ \t/\r\n]|\Z)", re.M)
@@ -55,10 +52,11 @@ def read_simple_obj(path) -> tuple[np.ndarray, np.ndarray] | None:
 
     The lines are sorted by their first two bytes with numpy and their numbers parsed by
     numpy, all in C (a Python loop over the bunny's lines took half of its 0.12 s); a file
-    with indented lines is sorted by regular expressions instead."""
+    with indented lines is sorted once its indentation is taken out (:func:`plain_lines`)."""
     data = without_bom(Path(path).read_bytes())
     mesh = _read_simple(data)
     if mesh is None:  # (left to trimesh: its faces are checked here, from the bytes read)
+        data = plain_lines(data)
         _refuse_zero_index_line(data)
         absolute = absolute_indices(data)
         if absolute is not None:  # a negative index: made absolute, the file may be simple
@@ -70,6 +68,20 @@ def without_bom(data: bytes) -> bytes:
     """``data`` without the UTF-8 byte-order mark some editors write first (``data`` itself
     if it has none)."""
     return data[3:] if data.startswith(b"\xef\xbb\xbf") else data
+
+
+def plain_lines(data: bytes) -> bytes:
+    """``data`` with what OBJ allows but trimesh misreads written plainly: tabs as spaces, no
+    indentation, and no comment after a line's data (``f 1 2 3  # a note``); ``data`` itself
+    if it holds none of these. trimesh takes a keyword only at the start of a line and followed
+    by a space: it left out indented lines and ``v<tab>`` lines without a word (the faces after
+    such a vertex then named other vertices), and refused a comment after a face."""
+    out = data.replace(b"\t", b" ") if b"\t" in data else data
+    if _INDENT.search(out):
+        out = _INDENT.sub(b"", out)
+    if b"#" in out:
+        out = _END_COMMENT.sub(rb"\1", out)
+    return out
 
 
 def absolute_indices(data: bytes) -> bytes | None:
@@ -117,19 +129,11 @@ def _read_simple(data: bytes) -> tuple[np.ndarray, np.ndarray] | None:
     """:func:`read_simple_obj` of the file's bytes, before the check of a file it leaves to
     trimesh."""
     lines = _classify_lines(data)
-    if lines is None:  # (indented lines)
-        if _OTHER_LINE.search(data):
-            return None
-        v_lines = _VERTEX_LINE.findall(data)
-        f_lines = _FACE_LINE.findall(data)
-        if not v_lines or not f_lines:
-            return None
-        v_text, n_v = b"\n".join(v_lines), len(v_lines)
-        f_text, n_f = b"\n".join(f_lines), len(f_lines)
-    elif lines is False:
+    if lines is None:  # (indented lines: sorted once they are not)
+        lines = _classify_lines(plain_lines(data))
+    if not lines:
         return None
-    else:
-        v_text, n_v, f_text, n_f = lines
+    v_text, n_v, f_text, n_f = lines
     # three numbers a line (vertex colours or w, and polygons, give another count)
     vertices = _numbers(v_text, np.float64, 3 * n_v)
     faces = _numbers(f_text, np.int64, 3 * n_f)

@@ -598,18 +598,32 @@ class Scene:
     def from_trimesh_scene(cls, tscene, material: Material | None = None, shading: str = "phong",
                            **kwargs) -> "Scene":
         """A scene from a ``trimesh.Scene`` (e.g. a GLB with several nodes): one object per node
-        that holds a Trimesh, placed with the node's world transform."""
+        that holds a Trimesh, placed with the node's world transform. Nodes that share a
+        geometry (instances) share one :class:`Mesh`; a node scaled to zero (a way of hiding
+        it, which draws nothing) is left out."""
         import trimesh
         objects = []
+        meshes = {}
         for node_name in tscene.graph.nodes_geometry:
             transform, geom_name = tscene.graph[node_name]
             geom = tscene.geometry[geom_name]
-            if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
+            if (not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0
+                    or scaled_to_nothing(transform)):
                 continue
-            objects.append(SceneObject(geom, material or Material(), shading, transform, name=str(node_name)))
+            if geom_name not in meshes:
+                meshes[geom_name] = Mesh.from_trimesh(geom)
+            objects.append(SceneObject(meshes[geom_name], material or Material(), shading,
+                                       transform, name=str(node_name)))
         if not objects:
             raise ValueError("trimesh scene holds no triangle meshes")
         return cls(objects=objects, **kwargs)
+
+
+def scaled_to_nothing(transform) -> bool:
+    """Whether a scene node's (4, 4) transform scales everything to one point (its linear part
+    is zero): such a node draws nothing, and glTF files hide nodes so."""
+    linear = np.asarray(transform, dtype=np.float64)[:3, :3]
+    return bool(np.all(linear == 0.0))
 
 
 def camera_from_trimesh(tscene, width: int | None = None,

@@ -21,7 +21,7 @@ from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
                     SceneObject, camera_for, check_crease_angle, check_matrix, check_shader_mode,
                     default_lights_for, fitted_depth_range, framing_radius, framing_view_height,
-                    transform_matrix)
+                    scaled_to_nothing, transform_matrix)
 from .validate import coordinate
 
 if sys.version_info >= (3, 11):
@@ -413,11 +413,12 @@ def load_with_trimesh(path: Path, **kwargs):
     import trimesh
     rewritten = None
     if path.suffix.lower() == ".obj":
-        # (trimesh drops a first line that starts with a byte-order mark, and counts relative
-        # indices from the file's end)
-        from .objfile import absolute_indices, without_bom
+        # (trimesh drops a first line that starts with a byte-order mark, indented lines and
+        # "v<tab>" ones, refuses a comment after a face, and counts relative indices from the
+        # file's end)
+        from .objfile import absolute_indices, plain_lines, without_bom
         data = path.read_bytes()
-        text = without_bom(data)
+        text = plain_lines(without_bom(data))
         text = absolute_indices(text) or text
         rewritten = text if text is not data else None
     try:
@@ -435,9 +436,14 @@ def load_with_trimesh(path: Path, **kwargs):
         raise ValueError(f"trimesh's reader for it needs the module {module}, which is not "
                          "installed (a damaged file can also send it to such a reader)") from None
     except FileNotFoundError as exc:  # a file this one refers to (a glTF's buffer, ...)
-        missing = exc.filename or (exc.args[0] if exc.args else "")
-        raise ValueError(f"a file it refers to is missing: {str(missing)!r} (looked for beside "
-                         "it)") from None
+        missing = str(exc.filename or (exc.args[0] if exc.args else ""))
+        # (a name the file does not hold is one its reader made up: trimesh's glTF reader asks
+        # for "model.gltf" when it cannot parse the file)
+        if missing and Path(missing).name.encode() in path.read_bytes():
+            raise ValueError(f"a file it refers to is missing: {missing!r} (looked for beside "
+                             "it)") from None
+        raise ValueError(f"damaged, or not a valid {path.suffix.lstrip('.').upper()} file (its "
+                         "reader could not parse it)") from None
     except Exception as exc:  # trimesh raises many kinds, some from deep in numpy
         if "pip install" in str(exc):  # a reader whose module is missing, as trimesh words it
             raise ValueError(f"trimesh's reader for it needs a module that is not installed "
@@ -473,7 +479,8 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         for node in loaded.graph.nodes_geometry:
             transform, geom_name = loaded.graph[node]
             geom = loaded.geometry[geom_name]
-            if isinstance(geom, trimesh.Trimesh) and len(geom.faces):
+            if (isinstance(geom, trimesh.Trimesh) and len(geom.faces)
+                    and not scaled_to_nothing(transform)):
                 parts.append((geom, np.asarray(transform, dtype=np.float64),
                               str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
     elif isinstance(loaded, trimesh.Trimesh) and len(loaded.faces):
@@ -482,12 +489,17 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         # STL stores each triangle's corners apart: joined at equal positions, so that the
         # vertex normals are smooth across the faces as in every other format (trimesh's own
         # default on loading)
-        for geom, _, _ in parts:
-            geom.merge_vertices()
+        with np.errstate(invalid="ignore"):  # (a NaN corner: named when the mesh is made)
+            for geom, _, _ in parts:
+                geom.merge_vertices()
     if not parts:
         ctx.fail(key, f"mesh file {str(path)!r} holds no triangles (faces of three or more "
                       "corners; points, lines and two-corner faces are not drawn)")
-    return [(ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key), t, n) for g, t, n in parts]
+    meshes = {}  # (instances: nodes that share a geometry share one Mesh)
+    for g, _, _ in parts:
+        if id(g) not in meshes:
+            meshes[id(g)] = ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key)
+    return [(meshes[id(g)], t, n) for g, t, n in parts]
 
 
 def default_scene_path() -> Path:

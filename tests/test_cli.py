@@ -481,6 +481,56 @@ def test_a_gltf_whose_buffer_file_is_missing_names_that_file(tmp_path, capsys):
                                               buffers[0].name])
 
 
+def test_a_gltf_that_does_not_parse_is_not_said_to_miss_a_file(tmp_path, capsys):
+    path = tmp_path / "cut.gltf"
+    path.write_text('{"asset": {"version": "2.0"},')
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err, ["cut.gltf", "damaged, or not a valid GLTF file"])
+    assert "missing" not in err
+
+
+def test_gltf_nodes_scaled_to_zero_are_hidden_and_instances_share_a_mesh(tmp_path, capsys):
+    """Scale 0 is how glTF files hide a node: the others are drawn (the file was refused as
+    "transform is singular"). Nodes that share a geometry share one Mesh."""
+    import imageio.v3 as iio
+    import trimesh
+    from rasterkern import scenefile
+    box = trimesh.creation.box()
+    tscene = trimesh.Scene()
+    tscene.add_geometry(box, node_name="shown", geom_name="box")
+    tscene.graph.update(frame_to="again", frame_from=tscene.graph.base_frame, geometry="box",
+                        matrix=trimesh.transformations.translation_matrix((3, 0, 0)))
+    shown = tmp_path / "shown.glb"
+    tscene.export(str(shown))
+    tscene.graph.update(frame_to="hidden", frame_from=tscene.graph.base_frame, geometry="box",
+                        matrix=np.diag([0.0, 0.0, 0.0, 1.0]))
+    path = tmp_path / "hidden.glb"
+    tscene.export(str(path))
+    frames = []
+    for p in (path, shown):
+        assert cli_main(["render", str(p), "--size", "64x48", "-o", str(tmp_path / f"{p.stem}.png")]) == 0
+        frames.append(iio.imread(tmp_path / f"{p.stem}.png"))
+    np.testing.assert_array_equal(frames[0], frames[1])
+    parts = scenefile._load_meshes(scenefile._Context(str(path), tmp_path), path, "mesh", None)
+    assert len(parts) == 2 and parts[0][0] is parts[1][0]
+    scene = rk.Scene.from_trimesh_scene(tscene)
+    assert sorted(o.name for o in scene.objects) == ["again", "shown"]
+    assert scene.objects[0].mesh is scene.objects[1].mesh
+
+
+def test_a_not_finite_stl_corner_is_one_line(tmp_path, capsys):
+    import trimesh
+    tri = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]], process=False)
+    path = tmp_path / "nan.stl"
+    tri.export(str(path))
+    data = bytearray(path.read_bytes())
+    data[84 + 12:84 + 16] = np.float32(np.nan).tobytes()   # the first corner's x
+    path.write_bytes(bytes(data))
+    assert cli_main(["render", str(path), "-o", str(tmp_path / "o.png")]) == 2
+    _one_error_line(capsys.readouterr().err, ["nan.stl", "not finite"])
+
+
 @pytest.mark.parametrize("args,needles", [
     (["--size", "64by48"], ["--size", "64by48"]),
     (["--size", "0x10"], ["--size", "0x10"]),

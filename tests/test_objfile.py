@@ -209,3 +209,49 @@ def test_a_byte_order_mark_is_not_a_line(tmp_path, uv):
         loaded = load_with_trimesh(tmp_path / name)
         np.testing.assert_array_equal(np.asarray(loaded.vertices)[np.asarray(loaded.faces)][0],
                                       [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+
+
+# a unit cube of quads (so that the file is left to trimesh), with texture coordinates
+_CUBE_V = ["v 0 0 0", "v 1 0 0", "v 1 1 0", "v 0 1 0", "v 0 0 1", "v 1 0 1", "v 1 1 1", "v 0 1 1"]
+_CUBE_F = ["f 1 4 3 2", "f 5 6 7 8", "f 1 2 6 5", "f 2 3 7 6", "f 3 4 8 7", "f 4 1 5 8"]
+
+
+def _triangles(path):
+    """The file's triangles as sorted corner positions, read the way a render reads it."""
+    from rasterkern.scenefile import load_with_trimesh
+    loaded = load_with_trimesh(path)
+    tri = np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
+    return tri[np.lexsort(tri.reshape(len(tri), -1).T[::-1])]
+
+
+@pytest.mark.parametrize("variant", ["indented", "tabs", "comments", "relative_with_comments"])
+def test_what_obj_allows_and_trimesh_misread_is_read_as_the_plain_file(tmp_path, variant):
+    """Indented lines, a tab after a keyword and a comment after a line's data are OBJ; trimesh
+    left indented and "v<tab>" lines out without a word (the faces then named other vertices)
+    and refused the comments; a relative index or a 0 in a comment was taken for one."""
+    plain = tmp_path / "plain.obj"
+    plain.write_text("\n".join(_CUBE_V + _CUBE_F) + "\n")
+    lines = _CUBE_V + _CUBE_F
+    if variant == "indented":
+        lines = [("  " if i % 2 else "\t ") + line for i, line in enumerate(lines)]
+    elif variant == "tabs":
+        lines = [line.replace(" ", "\t", 1) if i % 3 == 0 else line for i, line in enumerate(lines)]
+    elif variant == "comments":
+        lines = [line + "  # was 0, -5" for line in lines]
+    else:  # every face written as relative indices, after all eight vertices
+        lines = _CUBE_V + [" ".join(["f"] + [str(int(i) - 9) for i in line.split()[1:]])
+                           + " # was -12" for line in _CUBE_F]
+    odd = tmp_path / f"{variant}.obj"
+    odd.write_text("\n".join(lines) + "\n")
+    assert read_simple_obj(odd) is None            # (quads: left to trimesh)
+    np.testing.assert_array_equal(_triangles(odd), _triangles(plain))
+    assert len(_triangles(plain)) == 12
+
+
+def test_an_indented_simple_file_is_read_by_the_fast_reader(tmp_path):
+    path = tmp_path / "indented.obj"
+    path.write_text("\n".join("\t  " + line for line in
+                              ["v 0 0 0", "v 1 0 0", "v 0 1 0", "# note", "f 1 2 3"]) + "\n")
+    v, f = read_simple_obj(path)
+    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
+    np.testing.assert_array_equal(f, [[0, 1, 2]])
