@@ -77,11 +77,40 @@ def plain_lines(data: bytes) -> bytes:
     by a space: it left out indented lines and ``v<tab>`` lines without a word (the faces after
     such a vertex then named other vertices), and refused a comment after a face."""
     out = data.replace(b"\t", b" ") if b"\t" in data else data
-    if _INDENT.search(out):
+    buf = np.frombuffer(out, np.uint8)
+    if len(buf) and np.isin(buf[_line_starts(buf)], _WHITESPACE).any():
         out = _INDENT.sub(b"", out)
-    if b"#" in out:
-        out = _END_COMMENT.sub(rb"\1", out)
+        buf = np.frombuffer(out, np.uint8)
+    hashes = np.flatnonzero(buf == ord("#"))
+    if len(hashes) and not np.all(buf[np.maximum(hashes - 1, 0)][hashes > 0] == ord("\n")):
+        out = _END_COMMENT.sub(rb"\1", out)  # (a "#" that does not start a line)
     return out
+
+
+def _line_starts(buf: np.ndarray) -> np.ndarray:
+    """The offsets of the lines' first bytes in the file ``buf`` (uint8, not empty)."""
+    starts = np.concatenate(([0], np.flatnonzero(buf == ord("\n")) + 1))
+    return starts[starts < len(buf)]
+
+
+def without_texture(data: bytes) -> bytes:
+    """The OBJ file ``data`` without its faces' texture coordinates (``f 1/4/2`` becomes
+    ``f 1//2``, ``f 1/4`` ``f 1``) and without material lines; ``data`` itself if it has
+    neither. rasterkern reads neither, and for trimesh they change the mesh: it copies a
+    vertex wherever its texture coordinates differ (so the normals computed at it crease along
+    UV seams, and joining the copies again by position joins vertices the file kept apart: a
+    hard edge), and it splits the faces into one mesh per material (a crease along each
+    material boundary). Relative indices must be made absolute first."""
+    out = _MATERIAL_LINE.sub(b"", data) if b"mtl" in data else data
+    if b"/" in out:  # (only face, line and comment lines hold one once the material lines go)
+        out = _CORNER_UV_NORMAL.sub(b"//", out)
+        out = _CORNER_UV.sub(b"", out)
+    return out
+
+
+_MATERIAL_LINE = re.compile(rb"^(?:usemtl|mtllib)\b[^\n]*", re.M)
+_CORNER_UV_NORMAL = re.compile(rb"/\d+/")                  # v/vt/vn: v//vn
+_CORNER_UV = re.compile(rb"/(?<=\d/)\d+(?=\s|\Z)")         # v/vt: v (a "/" first: fast)
 
 
 def absolute_indices(data: bytes) -> bytes | None:

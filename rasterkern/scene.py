@@ -284,7 +284,7 @@ class Mesh:
         faces = np.asarray(mesh.faces)
         if not np.all(np.isfinite(vertices)):
             return cls(vertices, faces)  # raises with the offending vertex
-        held = _held_vertex_normals(mesh) if crease_angle is None else None
+        held = held_vertex_normals(mesh) if crease_angle is None else None
         if held is None and _split_for_texture(mesh) and _valid_faces(faces, len(vertices)):
             # a file's vertex is copied wherever its texture coordinates differ (a UV seam):
             # normals computed on the copies apart would crease the surface along the seam,
@@ -388,7 +388,7 @@ def _valid_faces(faces: np.ndarray, count: int) -> bool:
             and faces.min() >= 0 and faces.max() < count)
 
 
-def _held_vertex_normals(mesh):
+def held_vertex_normals(mesh):
     """The vertex normals a ``trimesh.Trimesh`` holds for its current vertices (from its file or
     assigned), or None if it would have to compute them."""
     cache = getattr(mesh, "_cache", None)

@@ -21,7 +21,7 @@ from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
                     SceneObject, camera_for, check_crease_angle, check_matrix, check_shader_mode,
                     default_lights_for, fitted_depth_range, framing_radius, framing_view_height,
-                    scaled_to_nothing, transform_matrix)
+                    held_vertex_normals, scaled_to_nothing, transform_matrix)
 from .validate import coordinate
 
 if sys.version_info >= (3, 11):
@@ -414,12 +414,12 @@ def load_with_trimesh(path: Path, **kwargs):
     rewritten = None
     if path.suffix.lower() == ".obj":
         # (trimesh drops a first line that starts with a byte-order mark, indented lines and
-        # "v<tab>" ones, refuses a comment after a face, and counts relative indices from the
-        # file's end)
-        from .objfile import absolute_indices, plain_lines, without_bom
+        # "v<tab>" ones, refuses a comment after a face, counts relative indices from the
+        # file's end, and copies vertices at UV seams and splits faces by material)
+        from .objfile import absolute_indices, plain_lines, without_bom, without_texture
         data = path.read_bytes()
         text = plain_lines(without_bom(data))
-        text = absolute_indices(text) or text
+        text = without_texture(absolute_indices(text) or text)
         rewritten = text if text is not data else None
     try:
         if rewritten is not None:
@@ -495,10 +495,15 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
     if not parts:
         ctx.fail(key, f"mesh file {str(path)!r} holds no triangles (faces of three or more "
                       "corners; points, lines and two-corner faces are not drawn)")
+    # glTF: "when normals are not specified, client implementations MUST calculate flat
+    # normals" (glTF 2.0, 3.7.2.1), unless the scene file gives a crease angle
+    flat_unless_given = path.suffix.lower() in (".gltf", ".glb") and crease is None
     meshes = {}  # (instances: nodes that share a geometry share one Mesh)
     for g, _, _ in parts:
         if id(g) not in meshes:
-            meshes[id(g)] = ctx.call(lambda g=g: Mesh.from_trimesh(g, crease_angle=crease), key)
+            angle = 0.0 if flat_unless_given and held_vertex_normals(g) is None else crease
+            meshes[id(g)] = ctx.call(lambda g=g, a=angle: Mesh.from_trimesh(g, crease_angle=a),
+                                     key)
     return [(meshes[id(g)], t, n) for g, t, n in parts]
 
 

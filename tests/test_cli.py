@@ -200,13 +200,14 @@ def test_an_image_too_large_for_memory_is_one_line(tmp_path, capsys, monkeypatch
 
 def test_mesh_formats_render_alike(tmp_path):
     """The same mesh as OBJ, PLY, OFF, GLB and STL gives the same smooth Phong frame (STL keeps
-    each triangle's corners apart: they are joined on loading)."""
+    each triangle's corners apart: they are joined on loading; the GLB holds normals, since
+    glTF's are flat without them)."""
     import trimesh
     ball = trimesh.creation.icosphere(subdivisions=2)
     frames = {}
     for ext in ("obj", "ply", "off", "glb", "stl"):
         path = tmp_path / f"ball.{ext}"
-        ball.export(path)
+        ball.export(path, **({"include_normals": True} if ext == "glb" else {}))
         scene = rk.load_scene(path)
         assert len(scene.objects[0].mesh.vertices) == len(ball.vertices), ext
         scene.camera = scene.camera.with_size(48, 40)
@@ -517,6 +518,33 @@ def test_gltf_nodes_scaled_to_zero_are_hidden_and_instances_share_a_mesh(tmp_pat
     scene = rk.Scene.from_trimesh_scene(tscene)
     assert sorted(o.name for o in scene.objects) == ["again", "shown"]
     assert scene.objects[0].mesh is scene.objects[1].mesh
+
+
+def test_a_gltf_primitive_without_normals_is_flat_as_the_format_says():
+    """glTF 2.0: "when normals are not specified, client implementations MUST calculate flat
+    normals" (they were averaged at the corners, as for formats that say nothing); one with
+    normals keeps them, and a crease angle the scene file gives is used."""
+    import tempfile
+
+    import trimesh
+    from rasterkern import scenefile
+    sphere = trimesh.creation.icosphere(1)
+    with tempfile.TemporaryDirectory() as folder:
+        folder = Path(folder)
+        sphere.export(str(folder / "bare.glb"), include_normals=False)
+        sphere.export(str(folder / "normals.glb"), include_normals=True)
+
+        def loaded(name, crease=None):
+            ctx = scenefile._Context(name, folder)
+            return scenefile._load_meshes(ctx, folder / name, "mesh", crease)[0][0]
+
+        bare, held, smooth = loaded("bare.glb"), loaded("normals.glb"), loaded("bare.glb", 60.0)
+    corner_normals = bare.normals[bare.faces]
+    np.testing.assert_allclose(corner_normals, np.repeat(bare.face_normals[:, None], 3, axis=1),
+                               atol=1e-6)
+    radial = held.vertices / np.linalg.norm(held.vertices, axis=1, keepdims=True)
+    np.testing.assert_allclose(held.normals, radial, atol=0.05)   # (the file's: smooth)
+    assert len(smooth.vertices) == len(sphere.vertices)      # (60°: every edge smooth)
 
 
 def test_a_not_finite_stl_corner_is_one_line(tmp_path, capsys):

@@ -143,9 +143,12 @@ def _obj_text(vertices, faces, uv_of_corner=None) -> str:
 
 @pytest.mark.parametrize("crease_angle", [None, 45.0])
 def test_a_uv_seam_does_not_crease_the_computed_normals(tmp_path, crease_angle):
-    """An OBJ with texture coordinates and no normals: its loader copies a vertex wherever its
-    coordinates differ. The normals computed for the copies are those of the surface as if
-    they were not copied (rasterkern reads no texture), so a seam is not drawn."""
+    """An OBJ with texture coordinates and no normals: trimesh's loader copies a vertex
+    wherever its coordinates differ. The normals computed for the copies of a trimesh mesh so
+    loaded are those of the surface as if they were not copied (rasterkern reads no texture),
+    so a seam is not drawn. (A file rasterkern loads itself is read without its faces'
+    texture coordinates: no copies.)"""
+    import trimesh
     from rasterkern.scenefile import load_with_trimesh
     sphere = primitives.icosphere(subdivisions=2)
     v, f = sphere.vertices, sphere.faces
@@ -156,7 +159,9 @@ def test_a_uv_seam_does_not_crease_the_computed_normals(tmp_path, crease_angle):
     (tmp_path / "plain.obj").write_text(_obj_text(v, f))
     (tmp_path / "seamed.obj").write_text(_obj_text(v, f, uv))
     plain = rk.Mesh.from_trimesh(load_with_trimesh(tmp_path / "plain.obj"), crease_angle=crease_angle)
-    seamed = rk.Mesh.from_trimesh(load_with_trimesh(tmp_path / "seamed.obj"), crease_angle=crease_angle)
+    seamed = rk.Mesh.from_trimesh(trimesh.load(str(tmp_path / "seamed.obj"), process=False),
+                                  crease_angle=crease_angle)
+    assert len(load_with_trimesh(tmp_path / "seamed.obj").vertices) == len(v)
     if crease_angle is None:
         assert len(seamed.vertices) > len(plain.vertices)      # the loader did copy the seam
     np.testing.assert_array_equal(seamed.faces.shape, plain.faces.shape)

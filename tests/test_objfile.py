@@ -255,3 +255,54 @@ def test_an_indented_simple_file_is_read_by_the_fast_reader(tmp_path):
     v, f = read_simple_obj(path)
     np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0]])
     np.testing.assert_array_equal(f, [[0, 1, 2]])
+
+
+def _loaded_normals(path):
+    """(positions, normals) of every face corner of the file's meshes, as a render loads them."""
+    from rasterkern import scenefile
+    parts = scenefile._load_meshes(scenefile._Context(str(path), path.parent), path, "mesh", None)
+    pos = np.concatenate([m.vertices[m.faces].reshape(-1, 3) for m, _, _ in parts])
+    nor = np.concatenate([m.normals[m.faces].reshape(-1, 3) for m, _, _ in parts])
+    order = np.lexsort(np.column_stack([pos, nor]).T[::-1])
+    return pos[order], nor[order], len(parts)
+
+
+def test_texture_coordinates_and_materials_change_no_normal(tmp_path):
+    """Texture coordinates and materials, which rasterkern does not read, changed the normals:
+    trimesh copies a vertex at each UV seam, and joining the copies by position also joined
+    the vertices a hard-edged file kept apart; it splits the faces by material, creasing the
+    surface along each boundary. A cube of four vertices a side (hard edges) and a sphere of
+    two materials load with the normals of the same files without either."""
+    box = trimesh.creation.box()
+    tri = box.vertices[box.faces]
+    side = [tuple(n) for n in np.round(box.face_normals, 6)]   # the side each face lies on
+    v_lines, uv_faces, plain_faces, index = [], [], [], {}
+    for f, t in enumerate(tri):
+        corner = []
+        for p in t:
+            key = (side[f], tuple(p))
+            if key not in index:
+                index[key] = len(index) + 1
+                v_lines.append("v %g %g %g" % tuple(p))
+            corner.append(index[key])
+        plain_faces.append("f %d %d %d" % tuple(corner))
+        uv_faces.append("f " + " ".join(f"{c}/{c}" for c in corner))
+    vt_lines = [f"vt {0.1 * i:g} {0.05 * i:g}" for i in range(len(v_lines))]
+    (tmp_path / "hard.obj").write_text("\n".join(v_lines + plain_faces) + "\n")
+    (tmp_path / "hard_uv.obj").write_text("\n".join(["mtllib none.mtl"] + v_lines + vt_lines
+                                                    + uv_faces) + "\n")
+    sphere = trimesh.creation.icosphere(2)
+    sv = ["v %.9g %.9g %.9g" % tuple(p) for p in sphere.vertices]
+    sf = ["f %d/1 %d/1 %d/1" % tuple(f + 1) for f in sphere.faces]
+    half = len(sf) // 2
+    (tmp_path / "one.obj").write_text("\n".join(sv + ["vt 0 0"] + sf) + "\n")
+    (tmp_path / "two.obj").write_text("\n".join(sv + ["vt 0 0", "usemtl a"] + sf[:half]
+                                                + ["usemtl b"] + sf[half:]) + "\n")
+    for plain, other in (("hard", "hard_uv"), ("one", "two")):
+        p_pos, p_nor, _ = _loaded_normals(tmp_path / f"{plain}.obj")
+        o_pos, o_nor, parts = _loaded_normals(tmp_path / f"{other}.obj")
+        assert parts == 1
+        np.testing.assert_array_equal(o_pos, p_pos)
+        np.testing.assert_allclose(o_nor, p_nor, atol=1e-6, err_msg=other)
+    hard = _loaded_normals(tmp_path / "hard.obj")[1]
+    assert np.all(np.isclose(np.abs(hard).max(axis=1), 1.0))   # (the cube's sides: flat)
