@@ -412,6 +412,14 @@ def load_with_trimesh(path: Path, **kwargs):
         raise ValueError("the file is empty")
     import trimesh
     rewritten = None
+    if path.suffix.lower() == ".ply":
+        from .plyfile import read_mixed_binary_ply
+        try:  # (faces of different lengths, which trimesh's binary reader misreads)
+            mixed = read_mixed_binary_ply(path)
+        except (ValueError, TypeError):  # (a header numpy cannot make a record of)
+            mixed = None
+        if mixed is not None:
+            return mixed
     if path.suffix.lower() == ".obj":
         # (trimesh drops a first line that starts with a byte-order mark, indented lines and
         # "v<tab>" ones, refuses a comment after a face, counts relative indices from the

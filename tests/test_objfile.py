@@ -1,5 +1,6 @@
 """The fast OBJ reader and the numpy vertex normals, against trimesh (the independent reader and
-normal computation they replace on the simple files)."""
+normal computation they replace on the simple files); what OBJ and binary PLY files allow that
+trimesh alone misreads, against plain copies of the same files."""
 
 from __future__ import annotations
 
@@ -217,10 +218,14 @@ _CUBE_F = ["f 1 4 3 2", "f 5 6 7 8", "f 1 2 6 5", "f 2 3 7 6", "f 3 4 8 7", "f 4
 
 
 def _triangles(path):
-    """The file's triangles as sorted corner positions, read the way a render reads it."""
+    """The file's triangles' corner positions, read the way a render reads it: each triangle
+    turned (its winding kept) to start at its least corner, and the triangles sorted."""
     from rasterkern.scenefile import load_with_trimesh
     loaded = load_with_trimesh(path)
     tri = np.asarray(loaded.vertices)[np.asarray(loaded.faces)]
+    for t in range(len(tri)):
+        least = min(range(3), key=lambda k: tuple(tri[t, k]))
+        tri[t] = np.roll(tri[t], -least, axis=0)
     return tri[np.lexsort(tri.reshape(len(tri), -1).T[::-1])]
 
 
@@ -306,3 +311,62 @@ def test_texture_coordinates_and_materials_change_no_normal(tmp_path):
         np.testing.assert_allclose(o_nor, p_nor, atol=1e-6, err_msg=other)
     hard = _loaded_normals(tmp_path / "hard.obj")[1]
     assert np.all(np.isclose(np.abs(hard).max(axis=1), 1.0))   # (the cube's sides: flat)
+
+
+def _ply(path, vertices, faces, binary, order="<", face_flag=False, normals=None):
+    """Write a PLY file of ``vertices`` (V, 3) and ``faces`` (lists of any length), with a
+    uchar after each face's list when ``face_flag``, and vertex normals if given."""
+    import struct
+    fmt = {"<": "binary_little_endian", ">": "binary_big_endian"}[order] if binary else "ascii"
+    props = "property float x\nproperty float y\nproperty float z\n"
+    if normals is not None:
+        props += "property float nx\nproperty float ny\nproperty float nz\n"
+    header = (f"ply\nformat {fmt} 1.0\nelement vertex {len(vertices)}\n{props}"
+              f"element face {len(faces)}\nproperty list uchar int vertex_indices\n"
+              + ("property uchar flag\n" if face_flag else "") + "end_header\n").encode()
+    rows = vertices if normals is None else np.hstack([vertices, normals])
+    if binary:
+        body = np.asarray(rows, np.dtype(order + "f4")).tobytes()
+        body += b"".join(struct.pack(f"{order}B{len(f)}i" + ("B" if face_flag else ""), len(f), *f,
+                                     *((7,) if face_flag else ())) for f in faces)
+    else:
+        body = "".join(" ".join(f"{x:.9g}" for x in r) + "\n" for r in rows).encode()
+        body += "".join(" ".join(map(str, [len(f), *f, *((7,) if face_flag else ())])) + "\n"
+                        for f in faces).encode()
+    path.write_bytes(header + body)
+
+
+@pytest.mark.parametrize("order", ["<", ">"])
+@pytest.mark.parametrize("face_flag", [False, True])
+@pytest.mark.parametrize("faces", [
+    [[5, 6, 7, 8], [9, 10, 11], [0, 1, 2, 3, 4]],       # 4 + 3 + 5 = 3·4 lists: read as others
+    [[9, 10, 11], [5, 6, 7, 8], [0, 1, 2, 3, 4]],       # (called damaged)
+], ids=["same_bytes", "other_bytes"])
+def test_binary_ply_faces_of_different_lengths(tmp_path, order, face_flag, faces):
+    """trimesh's binary PLY reader takes every face to have the first one's length: such a file
+    was read as other faces without a word, or called damaged. It is read as its text copy."""
+    from rasterkern.scenefile import load_with_trimesh
+    vertices = np.array([[4, 0, 0], [5, 0, 0], [5.3, 0.8, 0], [4.5, 1.4, 0], [3.7, 0.8, 0],
+                         [0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0], [2, 0, 0], [3, 0, 0],
+                         [2.5, 1, 0]])
+    normals = np.tile([0.0, 0.0, 1.0], (len(vertices), 1))
+    _ply(tmp_path / "text.ply", vertices, faces, False, face_flag=face_flag)
+    _ply(tmp_path / "binary.ply", vertices, faces, True, order, face_flag=face_flag)
+    _ply(tmp_path / "normals.ply", vertices, faces, True, order, face_flag, normals=normals)
+    want = _triangles(tmp_path / "text.ply")
+    assert len(want) == 1 + 2 + 3
+    np.testing.assert_array_equal(_triangles(tmp_path / "binary.ply"), want)
+    held = load_with_trimesh(tmp_path / "normals.ply")
+    np.testing.assert_array_equal(_triangles(tmp_path / "normals.ply"), want)
+    assert "vertex_normals" in held._cache
+    np.testing.assert_array_equal(held.vertex_normals, normals)
+
+
+def test_binary_ply_faces_of_one_length_are_left_to_trimesh(tmp_path):
+    from rasterkern.plyfile import read_mixed_binary_ply
+    box = trimesh.creation.box()
+    _ply(tmp_path / "box.ply", box.vertices, box.faces.tolist(), True)
+    assert read_mixed_binary_ply(tmp_path / "box.ply") is None
+    _ply(tmp_path / "box_text.ply", box.vertices, box.faces.tolist(), False)
+    assert read_mixed_binary_ply(tmp_path / "box_text.ply") is None
+    np.testing.assert_array_equal(_triangles(tmp_path / "box.ply"), _triangles(tmp_path / "box_text.ply"))
