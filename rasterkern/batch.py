@@ -55,8 +55,9 @@ from .camera import MAX_PIXELS, MAX_SIDE, Camera, OrthographicCamera
 from .output import FORMATS, encode_image, to_uint8
 from .scene import (SHADING_MODES, Scene, SceneObject, camera_for, check_crease_angle,
                     default_lights_for, framing_distance, framing_view_height)
-from .scenefile import (NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light, _material, _object,
-                        _transform, load_scene, scene_from_dict, toml_of, tomllib)
+from .scenefile import (MESH_SUFFIXES, NESTED_TOO_DEEPLY, SceneError, _camera, _Context, _light,
+                        _material, _object, _transform, load_scene, scene_from_dict, toml_of,
+                        tomllib)
 from .validate import MAX_MAGNITUDE, MIN_NEAR, positive_int, rgb, thread_count
 
 MANIFEST = "manifest.jsonl"
@@ -424,10 +425,15 @@ def _inputs(ctx, t, key) -> list:
         where = str(rel) if rel.is_absolute() else os.path.join(
             glob.escape(os.path.abspath(ctx.base_dir)), str(rel))
         # (absolute, not normalised: "link/.." goes through the link, as the glob did)
-        matches = sorted(Path(m).absolute() for m in glob.glob(where, recursive=True)
-                         if Path(m).is_file())
-        if not matches:
+        found = sorted(Path(m).absolute() for m in glob.glob(where, recursive=True)
+                       if Path(m).is_file())
+        # (a folder of meshes also holds an OBJ's .mtl, a glTF's .bin, notes: not inputs)
+        matches = [m for m in found if m.suffix.lower() in MESH_SUFFIXES]
+        if not found:
             ctx.fail(f"{key}.mesh", f"no file matches {pattern!r}")
+        if not matches:
+            ctx.fail(f"{key}.mesh", f"{pattern!r} matches {len(found)} files, none of them a mesh "
+                                    f"file ({', '.join(MESH_SUFFIXES)})")
         if "name" in t and len(matches) > 1:
             ctx.fail(f"{key}.name", f"{pattern!r} matches {len(matches)} files; a name applies to one "
                                     "(each file of a glob is named by its stem, or by its folders and stem where "

@@ -457,6 +457,9 @@ def load_with_trimesh(path: Path, **kwargs):
             raise ValueError(f"trimesh's reader for it needs a module that is not installed "
                              f"(trimesh says: {exc})") from None
         kind = path.suffix.lstrip(".").upper() or "mesh"
+        if "file_type" in str(exc) and "not supported" in str(exc):
+            raise ValueError(f"not a mesh format trimesh reads ({', '.join(MESH_SUFFIXES)} "
+                             "are)") from None
         raise ValueError(f"damaged, or not a valid {kind} file (the reader said: {exc})") from None
 
 

@@ -531,6 +531,21 @@ mesh = "data/**/*.obj"
                      "lamp.obj": "lamp", "table/model.obj": "table-model"}
 
 
+def test_a_glob_over_a_folder_of_meshes_takes_the_mesh_files_only(tmp_path):
+    """An OBJ's .mtl, a glTF's .bin and a README beside the meshes are not inputs (they were,
+    failing every frame, and the .mtl renamed the OBJ's input 'cube-obj')."""
+    folder = tmp_path / "meshes"
+    folder.mkdir()
+    (folder / "cube.obj").write_text("mtllib cube.mtl\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (folder / "cube.mtl").write_text("newmtl a\nKd 1 0 0\n")
+    (folder / "README.md").write_text("meshes\n")
+    (folder / "scene.bin").write_bytes(b"\0" * 16)
+    job = batch.load_job(write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "meshes/*"\n'))
+    assert [inp["name"] for inp in job.inputs] == ["cube"]
+    with pytest.raises(SceneError, match=r"'meshes/\*\.m\*' matches 2 files, none of them a mesh file"):
+        batch.load_job(write_job(tmp_path, 'size = [16, 12]\n[[inputs]]\nmesh = "meshes/*.m*"\n'))
+
+
 def test_an_output_folder_that_is_a_file_is_refused_by_name(tmp_path):
     path = write_job(tmp_path, """
 size = [16, 12]
