@@ -482,6 +482,15 @@ def test_a_gltf_whose_buffer_file_is_missing_names_that_file(tmp_path, capsys):
                                               buffers[0].name])
 
 
+def test_a_mesh_format_trimesh_does_not_read_is_named_so(tmp_path, capsys):
+    (tmp_path / "notes.md").write_text("# not a mesh\n")
+    (tmp_path / "scene.toml").write_text('[[objects]]\nmesh = "notes.md"\n')
+    assert cli_main(["render", str(tmp_path / "scene.toml"), "-o", str(tmp_path / "o.png")]) == 2
+    err = capsys.readouterr().err
+    _one_error_line(err, ["notes.md", "not a mesh format trimesh reads", ".obj"])
+    assert "damaged" not in err
+
+
 def test_a_gltf_that_does_not_parse_is_not_said_to_miss_a_file(tmp_path, capsys):
     path = tmp_path / "cut.gltf"
     path.write_text('{"asset": {"version": "2.0"},')
