@@ -50,7 +50,8 @@ class PointLight:
     def __post_init__(self) -> None:
         object.__setattr__(self, "position",
                            tuple(float(x) for x in coordinate(self.position, "point light position")))
-        object.__setattr__(self, "intensity", tuple(rgb(self.intensity, "point light intensity").tolist()))
+        object.__setattr__(self, "intensity",
+                           tuple(rgb(self.intensity, "point light intensity").tolist()))
 
 
 @dataclass(frozen=True)
