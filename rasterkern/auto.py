@@ -5,7 +5,8 @@ classifies every triangle in the setup stage, in parallel over the faces, as fla
 Phong, and the raster kernels then run the three algorithms side by side in one frame. The
 reference is Phong: a flat or Gouraud triangle differs from what Phong would draw there by less
 than τ in every channel, at every pixel. Every decision rests on a bound (no estimate); the
-bound is evaluated per triangle in float64 from the float32 world-space data the kernels use.
+bound is evaluated per triangle in float64 from the float32 data the kernels use (positions
+relative to the eye, see :mod:`rasterkern.reflection`).
 :func:`classify` gives the per-face choice of a scene without rendering it.
 
 What varies over a triangle (corners p_i, centroid c, r = the largest |p_i − c|, so the
@@ -228,7 +229,8 @@ def classify_faces(faces, counts, world, normals, lights, material, view, tau, s
 
     Args:
         faces: (F, 3) int32.  counts: (F,) from the setup's first pass (0: not drawn).
-        world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit world normals.
+        world: (V, 3) float32 positions (relative to the shading origin the lights and view
+            were packed for).  normals: (V, 3) float32 unit world normals.
         lights, material, view: packed reflection-model inputs (see reflection.py).
         tau: the tolerance, in intensity units (full intensity = 1).
         scratch: CLASSIFY_SCRATCH_SHAPE, (FACE_GROUPS, CLASSIFY_ROWS * CLASSIFY_BLOCK),
@@ -702,8 +704,10 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     scene_lights = sc.lights if sc.lights is not None else default_lights_for(sc.bounds)
     if lights is not None:
         scene_lights = iter_lights(lights)
-    packed_lights = pack_lights(scene_lights)
-    view = pack_view(cam)
+    # (relative to the eye, as the renderer's built-in kernels shade: see rasterkern.reflection)
+    eye = np.asarray(cam.eye, dtype=np.float64)
+    packed_lights = pack_lights(scene_lights, eye)
+    view = pack_view(cam, eye)
     clip_matrix = cam.clip_matrix()
     choices = []
     for index, obj in enumerate(sc.objects):
@@ -718,12 +722,12 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             clip = np.empty((nv, 4), np.float64)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
-            # (the kernel also projects to the screen; the classifier needs only world space,
+            # (the kernel also projects to the screen; the classifier needs only the positions,
             # so the screen positions and outcodes go to scratch, with any guard band)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
                                       clip_matrix, cam.width, cam.height, np.ones(2), world,
                                       normals, clip, np.empty((nv, 2)),
-                                      np.empty(nv, np.int32))
+                                      np.empty(nv, np.int32), origin=eye)
             # the faces as the renderer draws them (wound the other way under a mirroring
             # transform, which turns their normals the other way)
             classify_faces(obj.drawn_faces, np.ones(nf, np.int32), world, normals, packed_lights,

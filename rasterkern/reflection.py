@@ -17,15 +17,26 @@ pixel) is the business of the shading algorithms in :mod:`rasterkern.raster`.
 Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_material`:
 
 * ``lights``: (L, 7) float32 rows ``[kind, x, y, z, r, g, b]``; kind 0 is a point light with
-  (x, y, z) its position, kind 1 a directional light with (x, y, z) the unit vector *towards*
-  the light (L = −direction of travel); r, g, b its intensity Ii.
+  (x, y, z) its position (relative to the shading origin, see below), kind 1 a directional
+  light with (x, y, z) the unit vector *towards* the light (L = −direction of travel); r, g, b
+  its intensity Ii.
 * ``material``: (22,) float32 ``[ka, kd, ks, n, Cr, Cg, Cb, Sr, Sg, Sb, Ar, Ag, Ab, m, p0..p7]`` where
   A = ka·Ia·C is the ambient term, folded in once, and m = n when n is a whole number up to
   MAX_SQUARING_EXPONENT = 1024 (then x^n is computed by repeated squaring, a few multiplies
   instead of a pow call; its float32 rounding is of the same order as pow's, see
   :func:`whole_power`) and −1 otherwise; p0..p7 are the material's ``shader_params`` for user shading functions.
-* ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z), kind 1
-  an orthographic camera whose unit view vector V is (x, y, z) everywhere.
+* ``view``: (4,) float32 ``[x, y, z, kind]``: kind 0 is a perspective eye at (x, y, z)
+  (relative to the shading origin), kind 1 an orthographic camera whose unit view vector V is
+  (x, y, z) everywhere.
+
+Positions (P, a point light's, the eye's) are given relative to a *shading origin* O, the same
+for all of them: the model depends only on their differences. The built-in kernels shade with
+O = the eye (camera-relative rendering): the renderer forms each vertex's position − eye and
+each point light's in float64 before rounding them to float32, and the raster finds a pixel's
+P − eye without adding the eye, so what float32 rounds is relative to the distances the model
+works with (L and V), not to how far the scene lies from the world origin (a scene at 1e4 was
+shaded with positions rounded by ~5e-4, next to a light 0.05 away). A user's shader is given
+world space (O = 0), as documented in :mod:`rasterkern.shaders`.
 """
 
 from __future__ import annotations
@@ -189,7 +200,7 @@ def shade(nx, ny, nz, px, py, pz, vx, vy, vz, lights, material):
 
     Args:
         nx, ny, nz: unit surface normal N.
-        px, py, pz: world position P (used for point lights).
+        px, py, pz: position P (relative to the shading origin; used for point lights).
         vx, vy, vz: unit view vector V (see :func:`view_vector`).
         lights: (L, 7) packed lights.  material: (22,) packed material.
     Returns:
@@ -256,7 +267,7 @@ def shade_rows(g, lo, hi, lights, material, view, work, out):
 
     Args:
         g: (6, W) float32 rows (or more; the rest not read): unit normal N (x, y, z) then
-            world position P (x, y, z).
+            position P (x, y, z), relative to the shading origin.
         lights, material, view: packed inputs.  work: (10, W) float32 scratch.
     Output:
         out: (3, W) float32 rows r, g, b, columns lo:hi written (they hold each light's L
@@ -367,13 +378,15 @@ def _add_light(i, lights, nx, ny, nz, lx, ly, lz, vx, vy, vz, nv, n, m, power, s
             sb[x] += ib * s
 
 
-def pack_lights(lights) -> np.ndarray:
-    """(L, 7) float32 packed lights (see the module docstring)."""
+def pack_lights(lights, origin=None) -> np.ndarray:
+    """(L, 7) float32 packed lights (see the module docstring), a point light's position
+    relative to ``origin`` ((3,) float64, the shading origin; None: the world's), taken in
+    float64 before the rounding to float32."""
     out = np.zeros((len(lights), 7), dtype=np.float32)
     for i, light in enumerate(lights):
         if isinstance(light, PointLight):
             out[i, 0] = POINT
-            out[i, 1:4] = light.position
+            out[i, 1:4] = _relative(light.position, origin)
         elif isinstance(light, DirectionalLight):
             out[i, 0] = DIRECTIONAL
             out[i, 1:4] = -np.asarray(light.direction)
@@ -401,8 +414,15 @@ def pack_material(material: Material, ambient) -> np.ndarray:
     return out
 
 
-def pack_view(camera) -> np.ndarray:
-    """(4,) float32 packed view: the eye (perspective) or the constant V (orthographic)."""
+def pack_view(camera, origin=None) -> np.ndarray:
+    """(4,) float32 packed view: the eye relative to ``origin`` (as :func:`pack_lights`;
+    perspective) or the constant V (orthographic)."""
     if camera.orthographic:
         return np.array([*(-camera.forward), 1.0], dtype=np.float32)
-    return np.array([*camera.eye, 0.0], dtype=np.float32)
+    return np.array([*_relative(camera.eye, origin), 0.0], dtype=np.float32)
+
+
+def _relative(position, origin) -> np.ndarray:
+    """``position`` − ``origin`` in float64 (``position`` itself where ``origin`` is None)."""
+    p = np.asarray(position, dtype=np.float64)
+    return p if origin is None else p - np.asarray(origin, dtype=np.float64)

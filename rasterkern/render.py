@@ -377,14 +377,26 @@ class Renderer:
             timings["clear"] += time.perf_counter() - t
 
         clip_matrix = cam.clip_matrix()
-        packed_lights = pack_lights(lights)
-        view = pack_view(cam)
+        perspective_interp = interpolation == "perspective"
+        # the built-in kernels shade relative to the eye (positions, lights and the eye itself
+        # taken from it in float64, see rasterkern.reflection); a user's shader is given world
+        # space, as documented (rasterkern.shaders)
+        eye = np.asarray(cam.eye, dtype=np.float64)
+        frames = {}
+
+        def shading_frame(builtin):
+            """(origin, packed lights, view, unprojection) for the built-in kernels (origin the
+            eye) or a user's shader's (the world's)."""
+            if builtin not in frames:
+                origin = eye if builtin else None
+                frames[builtin] = (origin, pack_lights(lights, origin), pack_view(cam, origin),
+                                   raster.pack_unprojection(cam, perspective_interp, origin))
+            return frames[builtin]
+
         camera_block = pack_camera(cam)
         guard = np.array([1.0 + 2.0 * GUARD_MARGIN / self.width,
                           1.0 + 2.0 * GUARD_MARGIN / self.height])
         n_bands = (self.height + BAND_HEIGHT - 1) // BAND_HEIGHT
-        perspective_interp = interpolation == "perspective"
-        unproject = raster.pack_unprojection(cam, perspective_interp)
         objects_info = []
         user_shaded = []  # (first face id, end, shader) of the objects a user's shader shades
         face_offset = 0
@@ -405,6 +417,9 @@ class Renderer:
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
             faces = obj.drawn_faces  # (wound the other way under a mirroring transform)
+            kernels = _kernels_for(obj, mode)
+            user_shader = _user_shader(obj, mode)
+            origin, packed_lights, view, unproject = shading_frame(kernels is _BuiltinKernels)
             threads_for("transform", nv)
             # (flat and wireframe triangles read no vertex normal)
             # (inside: every vertex is inside the view volume, so no face needs clipping or is
@@ -413,9 +428,7 @@ class Renderer:
                 mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix, self.width,
                 self.height, guard, world, normals, clip, screen, codes,
                 mode not in (ts.FLAT, ts.WIREFRAME),
-                ws.get("code_union", (numba.config.NUMBA_NUM_THREADS,), np.int32))
-            kernels = _kernels_for(obj, mode)
-            user_shader = _user_shader(obj, mode)
+                ws.get("code_union", (numba.config.NUMBA_NUM_THREADS,), np.int32), origin)
 
             def vertex_intensities():
                 """Gouraud's (front, back) intensities of every vertex."""
@@ -531,7 +544,7 @@ class Renderer:
             # object compiles here)
             warmup.wait_for_background_compile(
                 meanwhile=lambda: self._compile_vertex_shading(scene.objects[index + 1:],
-                                                               packed_lights, view,
+                                                               *shading_frame(True)[1:3],
                                                                camera_block, threads_for))
             threads_for("raster", pixels)
             if fills:

@@ -30,8 +30,9 @@ Interpolated quantities (slot: meaning):
        wireframe triangle instead the largest depth key of its corners (no gradient), the
        nearest its lines may be drawn.
     2..: attribute·q per shading mode: flat — colour (constant, no gradient);
-       gouraud — intensity RGB; phong — normal xyz, then world position xyz where it is
-       interpolated (see :func:`positions_interpolated`).
+       gouraud — intensity RGB; phong — normal xyz, then position xyz (relative to the
+       shading origin: P − eye for the built-in kernels) where it is interpolated (see
+       :func:`positions_interpolated`).
 The raster kernels recover an attribute as (attribute·q) / q.
 
 Phong's world position is where the model is evaluated. Perspective-correct interpolation gives
@@ -554,7 +555,9 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
         faces: (F, 3) int32.  counts: (F,) int32 from pass 1.
         block_start: (face_blocks(F),) int64, each block's first slot (:func:`block_offsets`).
         clip: (V, 4) float64.  screen, codes: per-vertex projection (see count_triangles).
-        world: (V, 3) float32.  normals: (V, 3) float32 world normals.
+        world: (V, 3) float32 positions, relative to the shading origin ``lights`` and
+            ``view`` were packed for (the eye, for the built-in kernels: see
+            :mod:`rasterkern.reflection`).  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
             normals); unused for other modes.
         face_color: (3,) float32 colour for wireframe lines.

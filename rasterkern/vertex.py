@@ -47,7 +47,7 @@ def _affine_row(row, x, y, z):
 
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
                        world_out, normal_out, clip_out, screen_out, code_out,
-                       with_normals: bool = True, code_union=None) -> int:
+                       with_normals: bool = True, code_union=None, origin=None) -> int:
     """Transform every vertex, and project it to the screen once for all the faces that share
     it (one kernel launch for both: a launch costs ~0.1 ms of waking the threads).
 
@@ -61,8 +61,11 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         guard: the guard band (Gx, Gy) of :mod:`rasterkern.clip`.
         with_normals: transform the normals too; False leaves ``normal_out`` as it was (flat
             and wireframe triangles read no vertex normal: a third of the bytes this pass moves).
+        origin: (3,) float64 shading origin the positions in ``world_out`` are taken from (see
+            :mod:`rasterkern.reflection`; the renderer's built-in kernels shade relative to the
+            eye), subtracted in float64 before the rounding to float32; None: the world's.
     Outputs (preallocated):
-        world_out: (V, 3) float32 world positions.
+        world_out: (V, 3) float32 world positions − ``origin``.
         normal_out: (V, 3) float32 world unit normals (zero where the input was zero).
         clip_out: (V, 4) float64 clip-space positions.
         screen_out: (V, 2) float64 screen position (pixels, row 0 at the top); meaningless for
@@ -75,16 +78,17 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
     if code_union is None:
         code_union = np.zeros(numba.get_num_threads(), np.int32)
     code_union[:] = 0
+    origin = np.zeros(3) if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
     run_claiming(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
-                 height, guard, bool(with_normals), world_out, normal_out, clip_out, screen_out,
-                 code_out, code_union)
+                 height, guard, bool(with_normals), origin, world_out, normal_out, clip_out,
+                 screen_out, code_out, code_union)
     return int(np.bitwise_or.reduce(code_union))
 
 
 @njit(**KERNEL_OPTIONS)
 def _transform_part(part, parts, next_block, positions, normals, model, normal_matrix,
-                    clip_matrix, width, height, guard, with_normals, world_out, normal_out,
-                    clip_out, screen_out, code_out, code_union):
+                    clip_matrix, width, height, guard, with_normals, origin, world_out,
+                    normal_out, clip_out, screen_out, code_out, code_union):
     """:func:`transform_vertices` for part ``part`` of ``parts``: the blocks of
     TRANSFORM_BLOCK vertices it claims from ``next_block``
     (:func:`rasterkern.parallel.take_next`)."""
@@ -95,6 +99,7 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
     n1 = (normal_matrix[1, 0], normal_matrix[1, 1], normal_matrix[1, 2])
     n2 = (normal_matrix[2, 0], normal_matrix[2, 1], normal_matrix[2, 2])
     band = (guard[0], guard[1])
+    ox, oy, oz = origin[0], origin[1], origin[2]
     nv = positions.shape[0]
     union = np.int32(0)
     while True:
@@ -108,9 +113,10 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
             wx = _affine_row(m0, x, y, z)
             wy = _affine_row(m1, x, y, z)
             wz = _affine_row(m2, x, y, z)
-            world_out[i, 0] = wx
-            world_out[i, 1] = wy
-            world_out[i, 2] = wz
+            # (relative to the shading origin in float64: rounded to float32 only after it)
+            world_out[i, 0] = wx - ox
+            world_out[i, 1] = wy - oy
+            world_out[i, 2] = wz - oz
             cx = _affine_row(p0, wx, wy, wz)
             cy = _affine_row(p1, wx, wy, wz)
             cz = _affine_row(p2, wx, wy, wz)
@@ -155,7 +161,9 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
     user's shader imports that one instead and calls it per vertex).
 
     Args:
-        world: (V, 3) float32 world positions.  normals: (V, 3) float32 unit normals.
+        world: (V, 3) float32 positions (relative to the shading origin ``lights`` and ``view``
+            were packed for: see :mod:`rasterkern.reflection`).  normals: (V, 3) float32 unit
+            normals.
         sign: float32, +1 for the front side, -1 to light the back side (normals flipped).
         lights, material, view: packed as in :mod:`rasterkern.reflection`; camera: packed
             shader camera (:func:`rasterkern.shaders.pack_camera`).

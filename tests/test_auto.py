@@ -275,6 +275,34 @@ def _mesh_scene(name, material, direction, ortho=False):
                     lights=rk.scene.default_lights_for(mesh.bounds), camera=cam, ambient=1.0)
 
 
+def _far_floor(offset, ortho):
+    """A finely cut matte floor at world position (offset, 0, offset), a point light 0.05 above
+    it and the camera 0.2 away: in world-space float32 Phong's surface point (eye + its ray, or
+    stepped) was rounded by ~offset·6e-8, and Phong was 5 tau from the Gouraud auto drew."""
+    c = np.array([offset, 0.0, offset])
+    t = primitives.plane(size=0.1, segments=32, center=tuple(c))
+    common = dict(eye=tuple(c + 0.2 * np.array([0.3, 1.0, 0.2])), target=tuple(c), width=64,
+                  height=64)
+    cam = (rk.OrthographicCamera(view_height=0.12, near=0.01, far=1.0, **common) if ortho
+           else rk.Camera(fov_y=40.0, near=0.02, far=2.0, **common))
+    return scene_of(rk.SceneObject(rk.Mesh(t.vertices, t.faces, normals=t.normals),
+                                   rk.Material(ka=0.0, kd=1.0, ks=0.0), "auto"),
+                    lights=[rk.PointLight(tuple(c + [1e-4, 0.05, 0.0]), 1.0)], camera=cam,
+                    ambient=0.0)
+
+
+def _far_sphere(offset):
+    """A glossy unit sphere at (offset, 0, 0), a point light 0.27 from its surface, the camera 3
+    away (in world-space float32, 3.7 tau between auto and Phong at 1e5)."""
+    c = np.array([offset, 0.0, 0.0])
+    t = primitives.icosphere(5, center=tuple(c))
+    return scene_of(rk.SceneObject(rk.Mesh(t.vertices, t.faces, normals=t.normals),
+                                   rk.Material(ka=0.1, kd=0.7, ks=0.3, shininess=32.0), "auto"),
+                    lights=[rk.PointLight(tuple(c + [0.4, 1.1, 0.5]), 1.0)],
+                    camera=rk.Camera(eye=tuple(c + [0.5, 1.0, 2.8]), target=tuple(c),
+                                     width=128, height=128), ambient=0.3)
+
+
 WITHIN_TAU_CASES = {
     "sphere ico3 n=32": lambda: _study_scene("sphere", 2, 32.0),
     "sphere ico5 n=128": lambda: _study_scene("sphere", 4, 128.0),
@@ -286,6 +314,9 @@ WITHIN_TAU_CASES = {
     "fandisk n=200": lambda: _mesh_scene(
         "fandisk", rk.Material(ka=0.1, kd=0.5, ks=0.5, shininess=200.0), (0.4, 0.6, 1.0)),
     "default scene": _default_scene,
+    "floor at 1e4": lambda: _far_floor(1e4, False),
+    "floor at 1e5 ortho": lambda: _far_floor(1e5, True),
+    "sphere at 1e5": lambda: _far_sphere(1e5),
 }
 
 

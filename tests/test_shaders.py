@@ -1,7 +1,9 @@
 """Programmable shading: shading functions compiled into the raster and vertex kernels.
 
 * The reflection model written out through the shader interface (a user's copy, here) and the
-  built-in "phong" shader give the built-in Phong and Gouraud modes bit for bit.
+  built-in "phong" shader give the built-in Phong and Gouraud modes bit for bit where the eye
+  is the world origin (the built-in kernels shade relative to the eye, a shader is given world
+  space: there the two are one frame), and within float32 rounding of them elsewhere.
 * Toon on a sphere shows exactly k diffuse levels, one highlight colour and the black outline.
 * With Gouraud a shader runs per vertex and its output is interpolated; with Phong it runs per
   pixel on the interpolated normal — both checked against the numpy reference rasterizer with the
@@ -155,6 +157,20 @@ def _bitwise_scenes():
     }
 
 
+def _eye_at_origin(kw):
+    """The scene of ``kw`` moved so that its camera's eye is the world origin (mesh, camera
+    and point lights translated by −eye, in float64)."""
+    from dataclasses import replace
+    eye = np.asarray(kw["camera"].eye, dtype=np.float64)
+    mesh = kw["scene"]
+    lights = [rk.PointLight(tuple(np.asarray(light.position) - eye), light.intensity)
+              if isinstance(light, rk.PointLight) else light for light in kw["lights"]]
+    return {**kw, "scene": rk.Mesh(mesh.vertices - eye, mesh.faces, normals=mesh.normals),
+            "camera": replace(kw["camera"], eye=(0.0, 0.0, 0.0),
+                              target=tuple(np.asarray(kw["camera"].target) - eye)),
+            "lights": lights}
+
+
 @pytest.fixture(scope="module")
 def bitwise_scenes():
     return _bitwise_scenes()
@@ -163,17 +179,26 @@ def bitwise_scenes():
 @pytest.mark.parametrize("mode", ["phong", "gouraud"])
 @pytest.mark.parametrize("name", list(_bitwise_scenes()))
 def test_phong_through_the_interface_equals_the_builtin_mode_bit_for_bit(bitwise_scenes, name, mode):
-    kw = bitwise_scenes[name]
-    builtin = rk.render(**kw, shading=mode)
-    assert builtin.mask.sum() > 500, "the scene must cover a fair part of the image"
-    assert len(np.unique(builtin.color[builtin.mask], axis=0)) > 100, "and be shaded, not flat"
-    for shader in (user_phong, "phong"):
-        other = rk.render(**kw, shading=mode, shader=shader)
-        assert other.color.tobytes() == builtin.color.tobytes(), f"{name}/{mode}/{shader}"
-        assert np.array_equal(other.face_id, builtin.face_id)
-    if kw.get("cull_backfaces") is False:   # the inside (back faces) is what is seen
-        culled = rk.render(**{**kw, "cull_backfaces": True}, shading=mode)
-        assert builtin.mask.sum() > 2 * culled.mask.sum()
+    """Bit for bit with the eye at the world origin, where the world space a shader is given
+    is the frame the built-in kernels shade in (relative to the eye); as placed, within the
+    float32 rounding of either frame (COLOR_TOL, what each keeps to the float64 reference)."""
+    from conftest import COLOR_TOL
+    for placed, kw in (("eye at the origin", _eye_at_origin(bitwise_scenes[name])),
+                       ("as given", bitwise_scenes[name])):
+        builtin = rk.render(**kw, shading=mode)
+        assert builtin.mask.sum() > 500, "the scene must cover a fair part of the image"
+        assert len(np.unique(builtin.color[builtin.mask], axis=0)) > 100, "and be shaded, not flat"
+        for shader in (user_phong, "phong"):
+            other = rk.render(**kw, shading=mode, shader=shader)
+            what = f"{name}/{mode}/{shader}/{placed}"
+            if placed == "eye at the origin":
+                assert other.color.tobytes() == builtin.color.tobytes(), what
+            else:
+                assert np.abs(other.color - builtin.color).max() <= COLOR_TOL, what
+            assert np.array_equal(other.face_id, builtin.face_id)
+        if kw.get("cull_backfaces") is False:   # the inside (back faces) is what is seen
+            culled = rk.render(**{**kw, "cull_backfaces": True}, shading=mode)
+            assert builtin.mask.sum() > 2 * culled.mask.sum()
 
 
 def test_material_shader_equals_render_shader_and_renderer():

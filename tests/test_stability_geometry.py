@@ -334,6 +334,48 @@ def test_the_same_scene_at_every_scale(ortho):
             np.testing.assert_allclose(frame.depth[ref.mask] / scale, ref.depth[ref.mask], rtol=2e-6)
 
 
+
+# A scene far from the world origin, with a point light near its surface: in world-space float32
+# every position there (the pixel's P, a vertex, the light, the eye) is rounded by up to
+# |coordinate|·6e-8 — 6e-4 at 1e4, 6e-3 at 1e5 — next to a light 0.05 away. Shaded relative to
+# the eye (positions and lights taken from it in float64, see rasterkern.reflection) the image
+# does not depend on where the scene lies.
+OFFSETS = [0.0, 1e4, 1e5]
+
+
+def _offset_scene(kind, offset, ortho):
+    """(objects, camera, lights) of a small glossy scene at world position (offset, 0, offset)."""
+    c = np.array([offset, 0.0, offset])
+    material = rk.Material(ka=0.1, kd=0.7, ks=0.3, shininess=16.0)
+    if kind == "floor":   # a 0.1 square, the camera 0.2 away, the light 0.05 above it
+        t = primitives.plane(size=0.1, segments=8, center=tuple(c))
+        light = c + [0.01, 0.05, 0.0]
+        eye, far, size = c + 0.2 * np.array([0.3, 1.0, 0.2]), 2.0, 0.12
+    else:                 # a unit sphere, the light 0.27 from its surface, the camera 3 away
+        t = primitives.icosphere(3, center=tuple(c))
+        light = c + [0.4, 1.1, 0.5]
+        eye, far, size = c + [0.5, 1.0, 2.8], 10.0, 2.6
+    common = dict(eye=tuple(eye), target=tuple(c), width=64, height=64, near=0.01, far=far)
+    cam = (rk.OrthographicCamera(view_height=size, **common) if ortho
+           else rk.Camera(fov_y=40.0, **common))
+    objects = [rk.SceneObject(rk.Mesh(t.vertices, t.faces, normals=t.normals), material, mode)
+               for mode in MODES]
+    return objects, cam, [rk.PointLight(tuple(light), 1.0)]
+
+
+@pytest.mark.parametrize("ortho", [False, True])
+@pytest.mark.parametrize("kind", ["floor", "sphere"])
+def test_a_scene_far_from_the_world_origin_agrees_with_float64(kind, ortho):
+    """Every mode at world offsets up to 1e5 agrees with the float64 reference within the
+    ordinary colour tolerance (in world-space float32, Phong was 2-5 tau = 0.5/255 off there,
+    and flat and Gouraud, from float32-rounded vertices, up to 2 tau)."""
+    from conftest import COLOR_TOL, check_against_reference
+    for offset in OFFSETS:
+        objects, cam, lights = _offset_scene(kind, offset, ortho)
+        for obj in objects:
+            check_against_reference([obj], cam, lights, ambient=0.3, min_pixels=500,
+                                    color_tol=COLOR_TOL, what=f"{kind} {obj.shading} at {offset:g}")
+
 # ------------------------------------------------------------------------ 5. incremental drift
 def naive_edge_walk(rows, x0=10.37, y0=0.41, dxdy=0.7391, gx=1.1e-4, gy=-0.6e-4, v0=0.35):
     """The lecture's incremental scanline algorithm in float32 without re-seeding: the left
