@@ -6,7 +6,7 @@ Phong, and the raster kernels then run the three algorithms side by side in one 
 reference is Phong: a flat or Gouraud triangle differs from what Phong would draw there by less
 than τ in every channel, at every pixel. Every decision rests on a bound (no estimate); the
 bound is evaluated per triangle in float64 from the float32 data the kernels use (positions
-relative to the eye, see :mod:`rasterkern.reflection`).
+relative to the object's shading origin, see :mod:`rasterkern.reflection`).
 :func:`classify` gives the per-face choice of a scene without rendering it.
 
 What varies over a triangle (corners p_i, centroid c, r = the largest |p_i − c|, so the
@@ -692,7 +692,7 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     """
     from . import triangle_setup as ts
     from . import vertex
-    from .reflection import pack_lights, pack_material, pack_view
+    from .reflection import pack_lights, pack_material, pack_view, shading_origin
     from .render import _as_scene
     from .scene import camera_for, check_shader_mode, default_lights_for, iter_lights
     from .validate import positive_number
@@ -704,10 +704,6 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
     scene_lights = sc.lights if sc.lights is not None else default_lights_for(sc.bounds)
     if lights is not None:
         scene_lights = iter_lights(lights)
-    # (relative to the eye, as the renderer's built-in kernels shade: see rasterkern.reflection)
-    eye = np.asarray(cam.eye, dtype=np.float64)
-    packed_lights = pack_lights(scene_lights, eye)
-    view = pack_view(cam, eye)
     clip_matrix = cam.clip_matrix()
     choices = []
     for index, obj in enumerate(sc.objects):
@@ -722,12 +718,17 @@ def classify(scene, camera=None, *, lights=None, material=None, ambient=None, sh
             clip = np.empty((nv, 4), np.float64)
             model = obj.transform
             normal_matrix = np.linalg.inv(model[:3, :3]).T.copy()
+            # (relative to the object's shading origin, as the renderer's built-in kernels
+            # shade: see rasterkern.reflection)
+            origin = shading_origin(cam.eye, mesh.world_bounds(model))
+            packed_lights = pack_lights(scene_lights, origin)
+            view = pack_view(cam, origin)
             # (the kernel also projects to the screen; the classifier needs only the positions,
             # so the screen positions and outcodes go to scratch, with any guard band)
             vertex.transform_vertices(mesh.vertices, mesh.normals, model, normal_matrix,
                                       clip_matrix, cam.width, cam.height, np.ones(2), world,
                                       normals, clip, np.empty((nv, 2)),
-                                      np.empty(nv, np.int32), origin=eye)
+                                      np.empty(nv, np.int32), origin=origin)
             # the faces as the renderer draws them (wound the other way under a mirroring
             # transform, which turns their normals the other way)
             classify_faces(obj.drawn_faces, np.ones(nf, np.int32), world, normals, packed_lights,

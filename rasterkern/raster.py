@@ -75,8 +75,8 @@ SUB_BAND_ROWS = 8
 # camera's frame and the pixel-centre to NDC mapping.
 POSITION_INTERPOLATED = 0  # stepped as position·q and stored in the G-buffer
 POSITION_FROM_DEPTH = 1    # eye + (F + xn·R + yn·U) / key (perspective camera, 1/w keys)
-# (positions relative to the shading origin, as the reflection model takes them: the built-in
-# kernels' origin is the eye, where eye = 0 and P − eye is w·(F + xn·R + yn·U), nothing added)
+# (positions relative to the shading origin, as the reflection model takes them: an object's
+# bounds' point nearest the eye, the eye itself, 0 here, where the eye lies inside them)
 UNPROJECTION_SIZE = 17
 
 
@@ -85,7 +85,7 @@ def pack_unprojection(camera, perspective_interp: bool, origin=None) -> np.ndarr
     pixel shows, relative to the shading origin ``origin`` ((3,) float64, see
     :mod:`rasterkern.reflection`; None: the world's). [0] the method (POSITION_INTERPOLATED
     where :func:`rasterkern.triangle_setup.positions_interpolated`, else POSITION_FROM_DEPTH),
-    [1:4] the eye − origin (0 for the built-in kernels, whose origin is the eye), [4:7] the
+    [1:4] the eye − origin (0 where the origin is the eye), [4:7] the
     forward unit vector F, [7:10] R = right / P[0, 0], [10:13] U = up /
     P[1, 1] (P the projection matrix), [13:15] xn = a + b·column, [15:17] yn = c + d·row (the
     pixel centre in NDC).
@@ -443,10 +443,9 @@ def _renormalised(mx, my, mz):
 def _surface_point(xn, yx, yy, yz, w, u):
     """The position a pixel shows under POSITION_FROM_DEPTH (:func:`pack_unprojection`
     ``u``): its centre's NDC x ``xn``, its row's yn·U (``yx, yy, yz``) and w, the inverse of
-    its depth key: eye + w·(F + xn·R + yn·U), relative to the shading origin (the built-in
-    kernels': the eye, 0 in ``u``, so the sum is w·(F + xn·R + yn·U) exactly: its rounding is
-    relative to the distance from the eye, not to the scene's distance from the world's
-    origin)."""
+    its depth key: eye + w·(F + xn·R + yn·U), relative to the shading origin (where that is
+    the eye, 0 in ``u``, the sum is w·(F + xn·R + yn·U) exactly: its rounding is relative to
+    the distance from the eye, not to the scene's distance from the world's origin)."""
     return (u[1] + w * (u[4] + xn * u[7] + yx),
             u[2] + w * (u[5] + xn * u[8] + yy),
             u[3] + w * (u[6] + xn * u[9] + yz))

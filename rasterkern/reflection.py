@@ -30,13 +30,17 @@ Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_mater
   (x, y, z) everywhere.
 
 Positions (P, a point light's, the eye's) are given relative to a *shading origin* O, the same
-for all of them: the model depends only on their differences. The built-in kernels shade with
-O = the eye (camera-relative rendering): the renderer forms each vertex's position − eye and
-each point light's in float64 before rounding them to float32, and the raster finds a pixel's
-P − eye without adding the eye, so what float32 rounds is relative to the distances the model
-works with (L and V), not to how far the scene lies from the world origin (a scene at 1e4 was
-shaded with positions rounded by ~5e-4, next to a light 0.05 away). A user's shader is given
-world space (O = 0), as documented in :mod:`rasterkern.shaders`.
+for all of them: the model depends only on their differences. The built-in kernels shade each
+object with O = the point of its world bounding box nearest the eye (:func:`shading_origin`):
+the renderer forms each vertex's position − O and each point light's and the eye's in float64
+before rounding them to float32, so what float32 rounds is relative to the object's own size
+and its distance from the eye, not to how far the scene lies from the world origin (a scene at
+1e4 was shaded with positions rounded by ~5e-4, next to a light 0.05 away). O is the eye itself
+where the eye is inside the box (a floor around the camera: the raster then finds a pixel's
+P − O as w·(F + xn·R + yn·U), nothing added), and on the box where it is outside (a small
+object far away, seen through a long lens: its vertices keep their precision, which an origin
+at the eye would round away). A user's shader is given world space (O = 0), as documented in
+:mod:`rasterkern.shaders`.
 """
 
 from __future__ import annotations
@@ -420,6 +424,14 @@ def pack_view(camera, origin=None) -> np.ndarray:
     if camera.orthographic:
         return np.array([*(-camera.forward), 1.0], dtype=np.float32)
     return np.array([*_relative(camera.eye, origin), 0.0], dtype=np.float32)
+
+
+def shading_origin(eye, bounds) -> np.ndarray:
+    """(3,) float64: the built-in kernels' shading origin for an object whose world bounding
+    box is ``bounds`` ((2, 3): least and greatest corner) seen from ``eye``: the box's point
+    nearest the eye (see the module docstring)."""
+    box = np.asarray(bounds, dtype=np.float64)
+    return np.minimum(np.maximum(np.asarray(eye, dtype=np.float64), box[0]), box[1])
 
 
 def _relative(position, origin) -> np.ndarray:

@@ -18,7 +18,7 @@ from . import auto, raster, triangle_setup as ts, vertex, warmup
 from .camera import Camera, OrthographicCamera
 from .framebuffer import Framebuffer
 from .output import save_image
-from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view
+from .reflection import ROW_SCRATCH_ROWS, pack_lights, pack_material, pack_view, shading_origin
 from .shaders import pack_camera
 from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimesh,
                     check_interpolation, check_shader_mode, check_shading, default_lights_for,
@@ -378,20 +378,20 @@ class Renderer:
 
         clip_matrix = cam.clip_matrix()
         perspective_interp = interpolation == "perspective"
-        # the built-in kernels shade relative to the eye (positions, lights and the eye itself
-        # taken from it in float64, see rasterkern.reflection); a user's shader is given world
-        # space, as documented (rasterkern.shaders)
-        eye = np.asarray(cam.eye, dtype=np.float64)
+        # the built-in kernels shade each object relative to its shading origin (its bounds'
+        # point nearest the eye: positions, lights and the eye taken from it in float64, see
+        # rasterkern.reflection); a user's shader is given world space, as documented
+        # (rasterkern.shaders)
         frames = {}
 
-        def shading_frame(builtin):
-            """(origin, packed lights, view, unprojection) for the built-in kernels (origin the
-            eye) or a user's shader's (the world's)."""
-            if builtin not in frames:
-                origin = eye if builtin else None
-                frames[builtin] = (origin, pack_lights(lights, origin), pack_view(cam, origin),
-                                   raster.pack_unprojection(cam, perspective_interp, origin))
-            return frames[builtin]
+        def shading_frame(origin):
+            """(origin, packed lights, view, unprojection) for the shading origin ``origin``
+            ((3,) float64; None: the world's, a user's shader's)."""
+            key = None if origin is None else origin.tobytes()
+            if key not in frames:
+                frames[key] = (origin, pack_lights(lights, origin), pack_view(cam, origin),
+                               raster.pack_unprojection(cam, perspective_interp, origin))
+            return frames[key]
 
         camera_block = pack_camera(cam)
         guard = np.array([1.0 + 2.0 * GUARD_MARGIN / self.width,
@@ -419,7 +419,9 @@ class Renderer:
             faces = obj.drawn_faces  # (wound the other way under a mirroring transform)
             kernels = _kernels_for(obj, mode)
             user_shader = _user_shader(obj, mode)
-            origin, packed_lights, view, unproject = shading_frame(kernels is _BuiltinKernels)
+            origin, packed_lights, view, unproject = shading_frame(
+                shading_origin(cam.eye, mesh.world_bounds(model)) if kernels is _BuiltinKernels
+                else None)
             threads_for("transform", nv)
             # (flat and wireframe triangles read no vertex normal)
             # (inside: every vertex is inside the view volume, so no face needs clipping or is
@@ -544,7 +546,7 @@ class Renderer:
             # object compiles here)
             warmup.wait_for_background_compile(
                 meanwhile=lambda: self._compile_vertex_shading(scene.objects[index + 1:],
-                                                               *shading_frame(True)[1:3],
+                                                               packed_lights, view,
                                                                camera_block, threads_for))
             threads_for("raster", pixels)
             if fills:

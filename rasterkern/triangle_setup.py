@@ -31,7 +31,7 @@ Interpolated quantities (slot: meaning):
        nearest its lines may be drawn.
     2..: attribute·q per shading mode: flat — colour (constant, no gradient);
        gouraud — intensity RGB; phong — normal xyz, then position xyz (relative to the
-       shading origin: P − eye for the built-in kernels) where it is interpolated (see
+       shading origin, see rasterkern.reflection) where it is interpolated (see
        :func:`positions_interpolated`).
 The raster kernels recover an attribute as (attribute·q) / q.
 
@@ -556,8 +556,7 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
         block_start: (face_blocks(F),) int64, each block's first slot (:func:`block_offsets`).
         clip: (V, 4) float64.  screen, codes: per-vertex projection (see count_triangles).
         world: (V, 3) float32 positions, relative to the shading origin ``lights`` and
-            ``view`` were packed for (the eye, for the built-in kernels: see
-            :mod:`rasterkern.reflection`).  normals: (V, 3) float32 world normals.
+            ``view`` were packed for (see :mod:`rasterkern.reflection`).  normals: (V, 3) float32 world normals.
         intensity_front, intensity_back: (V, 3) float32 Gouraud intensities (front / flipped
             normals); unused for other modes.
         face_color: (3,) float32 colour for wireframe lines.

@@ -62,8 +62,9 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         with_normals: transform the normals too; False leaves ``normal_out`` as it was (flat
             and wireframe triangles read no vertex normal: a third of the bytes this pass moves).
         origin: (3,) float64 shading origin the positions in ``world_out`` are taken from (see
-            :mod:`rasterkern.reflection`; the renderer's built-in kernels shade relative to the
-            eye), subtracted in float64 before the rounding to float32; None: the world's.
+            :mod:`rasterkern.reflection`: the renderer's built-in kernels shade an object relative
+            to its bounds' point nearest the eye), subtracted in float64 before the rounding to
+            float32; None: the world's.
     Outputs (preallocated):
         world_out: (V, 3) float32 world positions − ``origin``.
         normal_out: (V, 3) float32 world unit normals (zero where the input was zero).

@@ -1,9 +1,10 @@
 """Programmable shading: shading functions compiled into the raster and vertex kernels.
 
 * The reflection model written out through the shader interface (a user's copy, here) and the
-  built-in "phong" shader give the built-in Phong and Gouraud modes bit for bit where the eye
-  is the world origin (the built-in kernels shade relative to the eye, a shader is given world
-  space: there the two are one frame), and within float32 rounding of them elsewhere.
+  built-in "phong" shader give the built-in Phong and Gouraud modes bit for bit where the
+  object's shading origin is the world origin (the built-in kernels shade relative to it, a
+  shader is given world space: there the two are one frame), and within float32 rounding of
+  them elsewhere.
 * Toon on a sphere shows exactly k diffuse levels, one highlight colour and the black outline.
 * With Gouraud a shader runs per vertex and its output is interpolated; with Phong it runs per
   pixel on the interpolated normal — both checked against the numpy reference rasterizer with the
@@ -157,18 +158,24 @@ def _bitwise_scenes():
     }
 
 
-def _eye_at_origin(kw):
-    """The scene of ``kw`` moved so that its camera's eye is the world origin (mesh, camera
-    and point lights translated by −eye, in float64)."""
+def _at_shading_origin(kw):
+    """The scene of ``kw`` moved so that its object's shading origin (the point of its bounds
+    nearest the eye, rasterkern.reflection.shading_origin) is the world origin: mesh, camera
+    and point lights translated by −origin, in float64 (the moved origin is 0 exactly: each of
+    its coordinates is the eye's or a vertex's, less itself)."""
     from dataclasses import replace
-    eye = np.asarray(kw["camera"].eye, dtype=np.float64)
-    mesh = kw["scene"]
-    lights = [rk.PointLight(tuple(np.asarray(light.position) - eye), light.intensity)
+
+    from rasterkern.reflection import shading_origin
+    mesh, cam = kw["scene"], kw["camera"]
+    origin = shading_origin(cam.eye, mesh.bounds)
+    lights = [rk.PointLight(tuple(np.asarray(light.position) - origin), light.intensity)
               if isinstance(light, rk.PointLight) else light for light in kw["lights"]]
-    return {**kw, "scene": rk.Mesh(mesh.vertices - eye, mesh.faces, normals=mesh.normals),
-            "camera": replace(kw["camera"], eye=(0.0, 0.0, 0.0),
-                              target=tuple(np.asarray(kw["camera"].target) - eye)),
-            "lights": lights}
+    moved = {**kw, "scene": rk.Mesh(mesh.vertices - origin, mesh.faces, normals=mesh.normals),
+             "camera": replace(cam, eye=tuple(np.asarray(cam.eye) - origin),
+                               target=tuple(np.asarray(cam.target) - origin)),
+             "lights": lights}
+    assert not shading_origin(moved["camera"].eye, moved["scene"].bounds).any()
+    return moved
 
 
 @pytest.fixture(scope="module")
@@ -179,11 +186,11 @@ def bitwise_scenes():
 @pytest.mark.parametrize("mode", ["phong", "gouraud"])
 @pytest.mark.parametrize("name", list(_bitwise_scenes()))
 def test_phong_through_the_interface_equals_the_builtin_mode_bit_for_bit(bitwise_scenes, name, mode):
-    """Bit for bit with the eye at the world origin, where the world space a shader is given
-    is the frame the built-in kernels shade in (relative to the eye); as placed, within the
+    """Bit for bit with the object's shading origin at the world origin, where the world
+    space a shader is given is the frame the built-in kernels shade in; as placed, within the
     float32 rounding of either frame (COLOR_TOL, what each keeps to the float64 reference)."""
     from conftest import COLOR_TOL
-    for placed, kw in (("eye at the origin", _eye_at_origin(bitwise_scenes[name])),
+    for placed, kw in (("shading origin at the origin", _at_shading_origin(bitwise_scenes[name])),
                        ("as given", bitwise_scenes[name])):
         builtin = rk.render(**kw, shading=mode)
         assert builtin.mask.sum() > 500, "the scene must cover a fair part of the image"
@@ -191,7 +198,7 @@ def test_phong_through_the_interface_equals_the_builtin_mode_bit_for_bit(bitwise
         for shader in (user_phong, "phong"):
             other = rk.render(**kw, shading=mode, shader=shader)
             what = f"{name}/{mode}/{shader}/{placed}"
-            if placed == "eye at the origin":
+            if placed == "shading origin at the origin":
                 assert other.color.tobytes() == builtin.color.tobytes(), what
             else:
                 assert np.abs(other.color - builtin.color).max() <= COLOR_TOL, what

@@ -338,8 +338,8 @@ def test_the_same_scene_at_every_scale(ortho):
 # A scene far from the world origin, with a point light near its surface: in world-space float32
 # every position there (the pixel's P, a vertex, the light, the eye) is rounded by up to
 # |coordinate|·6e-8 — 6e-4 at 1e4, 6e-3 at 1e5 — next to a light 0.05 away. Shaded relative to
-# the eye (positions and lights taken from it in float64, see rasterkern.reflection) the image
-# does not depend on where the scene lies.
+# the object's shading origin (positions and lights taken from it in float64, see
+# rasterkern.reflection) the image does not depend on where the scene lies.
 OFFSETS = [0.0, 1e4, 1e5]
 
 
@@ -375,6 +375,28 @@ def test_a_scene_far_from_the_world_origin_agrees_with_float64(kind, ortho):
         for obj in objects:
             check_against_reference([obj], cam, lights, ambient=0.3, min_pixels=500,
                                     color_tol=COLOR_TOL, what=f"{kind} {obj.shading} at {offset:g}")
+
+def test_a_small_scene_seen_from_far_away_keeps_its_precision():
+    """A 0.1-wide glossy floor at the world origin, a light 0.05 above it, seen from 1e4 away
+    through a 0.0005° view: the vertices are rounded relative to the object's shading origin
+    (the point of its bounds nearest the eye), not to the distant eye, where they would lose
+    ~6e-4 of their position (Gouraud was 6 tau off so). Phong's point is stepped here
+    (affine interpolation: found from the depth, ~1e-7 of 1e4 is lost, see "What does not
+    hold")."""
+    from conftest import COLOR_TOL, check_against_reference
+    t = primitives.plane(size=0.1, segments=8)
+    material = rk.Material(ka=0.1, kd=0.7, ks=0.3, shininess=16.0)
+    distance = 1e4
+    cam = rk.Camera(eye=(0.3 * distance, distance, 0.2 * distance), target=(0.0, 0.0, 0.0),
+                    fov_y=float(np.degrees(2 * np.arctan(0.06 / distance))), width=64,
+                    height=64, near=0.5 * distance, far=2 * distance)
+    lights = [rk.PointLight((0.01, 0.05, 0.0), 1.0)]
+    for mode in MODES:
+        obj = rk.SceneObject(rk.Mesh(t.vertices, t.faces, normals=t.normals), material, mode)
+        check_against_reference([obj], cam, lights, ambient=0.3, min_pixels=500,
+                                interpolation="affine", color_tol=COLOR_TOL,
+                                what=f"far-seen floor, {mode}")
+
 
 # ------------------------------------------------------------------------ 5. incremental drift
 def naive_edge_walk(rows, x0=10.37, y0=0.41, dxdy=0.7391, gx=1.1e-4, gy=-0.6e-4, v0=0.35):
