@@ -61,7 +61,9 @@ either side of the model's unlit threshold (N·L <= 1e-5) both sides are allowed
 Rounding: the kernels compute in float32, so a cheaper algorithm is chosen only when the bound
 plus twice FLOAT32_ALLOWANCE·max(1, I_hi) (plus n·POW_ALLOWANCE of the specular peak, the
 rounding x^n inherits) is below τ; those allowances are measured, not proven (the float32
-kernels agree with a float64 reference within 1.2e-5 on the test scenes).
+kernels agree with a float64 reference within 1.2e-5 on the test scenes; Phong's point found
+from the depth of a small object seen from ~1e3 its size away is off by more, and auto's
+cheaper pixels there differ from Phong by more than τ: see the README).
 """
 
 from __future__ import annotations
