@@ -306,9 +306,14 @@ def test_mixed_scene_is_the_mesh_in_two_halves():
     scene = bm.build_scene(mesh, "mixed", 64, 48)
     assert [o.shading for o in scene.objects] == ["gouraud", "phong"]
     mixed = rk.render(scene)
-    phong = rk.render(bm.build_scene(mesh, "phong", 64, 48))
-    gouraud = rk.render(bm.build_scene(mesh, "gouraud", 64, 48))
-    assert np.array_equal(mixed.mask, phong.mask) and mixed.mask.sum() > 100
+    whole = rk.render(bm.build_scene(mesh, "phong", 64, 48))
+    assert np.array_equal(mixed.mask, whole.mask) and mixed.mask.sum() > 100
+    # the two halves both Phong or both Gouraud (each half shades relative to its own origin,
+    # the point of its bounds nearest the eye, as in the mixed scene)
+    from dataclasses import replace
+    phong, gouraud = (rk.render(replace(scene, objects=[replace(o, shading=s) for o in scene.objects]))
+                      for s in ("phong", "gouraud"))
+    np.testing.assert_allclose(phong.color, whole.color, atol=1e-6)
     # a pixel shows the Gouraud colour where a left-half face is seen, Phong's elsewhere
     seen_left = mixed.mask & (mixed.face_id < len(left.faces))
     assert seen_left.any() and (mixed.mask & ~seen_left).any()
