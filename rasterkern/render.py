@@ -8,8 +8,6 @@ from __future__ import annotations
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
-from typing import Sequence
 
 import numba
 import numpy as np
@@ -24,7 +22,7 @@ from .scene import (Material, Scene, SceneObject, camera_for, camera_from_trimes
                     check_interpolation, check_shader_mode, check_shading, default_lights_for,
                     iter_lights)
 from .auto import DEFAULT_TAU
-from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, rgb, thread_count
+from .validate import MAX_MAGNITUDE, flag, positive_int, positive_number, thread_count
 
 # Rows per band owned by one thread. 32, not 8: a bunny triangle at 1080p spans ~3 rows, and
 # in bands of 8 it was binned to 1.52 bands on average (1.13 in bands of 32), each bin entry

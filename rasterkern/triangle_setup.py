@@ -52,9 +52,8 @@ import numpy as np
 from numba import njit
 from numba.extending import register_jitable
 
-from .clip import (FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle,
-                   outcode)
-from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, share, take_block, take_next
+from .clip import FAR, GUARD, LEFT, NEAR, RIGHT, BOTTOM, TOP, clip_scratch, clip_triangle
+from .parallel import KERNEL_OPTIONS, run_claiming, share, take_block, take_next
 from .prefetch import prefetch
 from .reflection import (ROW_PAD, ROW_SCRATCH_ROWS, padded_end, row_scratch, shade,
                          shade_rows, view_vector)
