@@ -12,6 +12,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from numba import njit
+
+class DamagedPly(ValueError):
+    """A binary PLY file laid out as :func:`read_mixed_binary_ply` reads, whose faces do not
+    fit in it (truncated, or a face count or length that is not one)."""
+
 
 _TYPES = {"char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
           "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4",
@@ -55,7 +61,7 @@ def read_mixed_binary_ply(path):
     vertex normals if it has them) of a binary PLY file whose faces are lists of different
     lengths; None for any other file, or one laid out otherwise than as a fixed-size vertex
     element and a face element of one list (and fixed-size properties), which is left to
-    trimesh."""
+    trimesh. Raises :class:`DamagedPly` for a file so laid out whose faces do not fit in it."""
     data = Path(path).read_bytes()
     header = _header(data)
     if header is None:
@@ -65,7 +71,10 @@ def read_mixed_binary_ply(path):
     for name, count, props in elements:
         lists = [i for i, (_, kind) in enumerate(props) if isinstance(kind, tuple)]
         if not lists:
-            dtype = np.dtype([(p, order + kind) for p, kind in props])
+            try:
+                dtype = np.dtype([(p, order + kind) for p, kind in props])
+            except (ValueError, TypeError):  # (a property named twice: left to trimesh)
+                return None
             if offset + dtype.itemsize * count > len(data):
                 return None
             block = np.frombuffer(data, dtype, count, offset)
@@ -75,55 +84,77 @@ def read_mixed_binary_ply(path):
             continue
         if name != "face" or len(lists) != 1 or vertex is None or count == 0:
             return None
-        faces = _walk_faces(data, offset, count, props, lists[0], order)
+        faces = _faces(data, offset, count, props, lists[0], order)
         if faces is None:
             return None
         return _trimesh(vertex, faces)
     return None
 
 
-def _walk_faces(data: bytes, offset: int, count: int, props, at: int, order: str):
-    """The triangles of the face element starting at ``offset`` (fans of each face's list), or
-    None if every list has the first one's length (trimesh reads the file right) or the file
-    ends early."""
+def _faces(data: bytes, offset: int, count: int, props, at: int, order: str):
+    """The triangles (T, 3) int64 of the face element of ``count`` faces at ``offset`` (fans
+    of each face's list), or None if every list has the first one's length (trimesh reads the
+    file right). Raises DamagedPly where the faces do not fit in the file."""
     size = lambda kinds: sum(np.dtype(k).itemsize for k in kinds)  # noqa: E731
     before = size(kind for _, kind in props[:at])
     after = size(kind for _, kind in props[at + 1:])
     count_type = np.dtype(order + props[at][1][0])
     index_type = np.dtype(order + props[at][1][1])
+    left = len(data) - offset
+    if count * (before + count_type.itemsize + after) > left:  # (before anything is allocated)
+        raise DamagedPly(f"its {count} faces do not fit in the {left} bytes after the vertices "
+                         "(truncated?)")
     buf = np.frombuffer(data, np.uint8)
-
-    def length(pos):
-        return int(np.frombuffer(data, count_type, 1, pos)[0])
-
-    if offset + before + count_type.itemsize > len(data):
-        return None
-    first = length(offset + before)
+    first = int(np.frombuffer(data, count_type, 1, offset + before)[0])
+    if first < 0:
+        raise DamagedPly(f"its first face has {first} corners")
     stride = before + count_type.itemsize + first * index_type.itemsize + after
-    starts = offset + before + stride * np.arange(count, dtype=np.int64)
-    if starts[-1] + count_type.itemsize <= len(data):
+    if count * stride <= left:
+        starts = offset + before + stride * np.arange(count, dtype=np.int64)
         lengths = buf[starts[:, None] + np.arange(count_type.itemsize)].copy().view(count_type)
         if np.all(lengths == first):
             return None  # (every face as long as the first)
-    triangles = []
-    pos = offset
-    for _ in range(count):
+    starts, lengths, bad = _walk(buf, offset, count, before, count_type.itemsize,
+                                 order == ">", count_type.kind == "i", index_type.itemsize, after)
+    if bad >= 0:
+        raise DamagedPly(f"face {bad + 1} of {count} has a negative corner count or ends past "
+                         "the end of the file (truncated?)")
+    tris = np.maximum(lengths - 2, 0)
+    total = int(tris.sum())
+    face = np.repeat(np.arange(count, dtype=np.int64), tris)
+    within = np.arange(total, dtype=np.int64) - np.repeat(np.cumsum(tris) - tris, tris)
+    corner = np.stack([np.zeros(total, np.int64), within + 1, within + 2], axis=1)
+    where = starts[face][:, None] + corner * index_type.itemsize
+    raw = buf[where[..., None] + np.arange(index_type.itemsize)]
+    return raw.copy().view(index_type)[..., 0].astype(np.int64)
+
+
+@njit(cache=True)
+def _walk(buf, offset, count, before, count_size, big, signed, index_size, after):
+    """(starts, lengths, bad): each face's first index's offset and its number of corners,
+    walked face by face (each one's place depends on the lengths before it); ``bad`` the first
+    face (from 0) whose length is negative or that ends past ``buf``, else -1."""
+    starts = np.zeros(count, np.int64)
+    lengths = np.zeros(count, np.int64)
+    pos = np.int64(offset)
+    end = buf.shape[0]
+    for k in range(count):
         pos += before
-        if pos + count_type.itemsize > len(data):
-            return None
-        n = length(pos)
-        pos += count_type.itemsize
-        if n < 0 or pos + n * index_type.itemsize > len(data):
-            return None
-        corners = np.frombuffer(data, index_type, n, pos).astype(np.int64)
-        pos += n * index_type.itemsize + after
-        if n >= 3:
-            fan = np.empty((n - 2, 3), np.int64)
-            fan[:, 0] = corners[0]
-            fan[:, 1] = corners[1:-1]
-            fan[:, 2] = corners[2:]
-            triangles.append(fan)
-    return np.concatenate(triangles) if triangles else np.zeros((0, 3), np.int64)
+        if pos + count_size > end:
+            return starts, lengths, k
+        n = np.int64(0)
+        for j in range(count_size):
+            byte = np.int64(buf[pos + (count_size - 1 - j if big else j)])
+            n |= byte << (8 * j)
+        if signed and n >= (np.int64(1) << (8 * count_size - 1)):
+            return starts, lengths, k
+        pos += count_size
+        if pos + n * index_size > end:
+            return starts, lengths, k
+        starts[k] = pos
+        lengths[k] = n
+        pos += n * index_size + after
+    return starts, lengths, -1
 
 
 def _trimesh(vertex: np.ndarray, faces: np.ndarray):

@@ -413,11 +413,11 @@ def load_with_trimesh(path: Path, **kwargs):
     import trimesh
     rewritten = None
     if path.suffix.lower() == ".ply":
-        from .plyfile import read_mixed_binary_ply
+        from .plyfile import DamagedPly, read_mixed_binary_ply
         try:  # (faces of different lengths, which trimesh's binary reader misreads)
             mixed = read_mixed_binary_ply(path)
-        except (ValueError, TypeError):  # (a header numpy cannot make a record of)
-            mixed = None
+        except DamagedPly as exc:
+            raise ValueError(f"damaged, or not a valid PLY file ({exc})") from None
         if mixed is not None:
             return mixed
     if path.suffix.lower() == ".obj":

@@ -24,7 +24,7 @@ def _unwrapped(value):
     reduction such as ``arr.max()`` of an array gives a scalar, ``np.asarray(0.5)`` a 0-d
     array); anything else as it is."""
     if isinstance(value, np.ndarray) and value.ndim == 0 and value.dtype.kind in "iuf":
-        return value.item()
+        return value.item()  # (a float stays a float: an integer count still refuses 64.0)
     return value
 
 
@@ -63,6 +63,7 @@ def flag(value, name: str) -> bool:
 
 
 def positive_int(value, name: str) -> int:
+    value = _unwrapped(value)
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
         raise TypeError(f"{name} must be an integer, got {value!r}")
     v = int(value)

@@ -732,6 +732,11 @@ def test_zero_dimensional_arrays_are_taken_as_the_numbers_they_hold():
             rk.PointLight(position=(0, 0, 1), intensity=bad)
     with pytest.raises(TypeError, match="must be a number"):
         rk.Material(ka=np.array([0.2]))
+    cam = rk.Camera(width=np.array(64), height=np.array(48, np.uint16))
+    assert (cam.width, cam.height) == (64, 48) and type(cam.width) is int
+    assert rk.Renderer(np.array(32), 24).width == 32
+    with pytest.raises(TypeError, match="must be an integer"):
+        rk.Camera(width=np.array(64.0))
 
 
 def test_a_scene_of_one_object_and_a_frame_built_by_hand():

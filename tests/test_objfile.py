@@ -370,3 +370,49 @@ def test_binary_ply_faces_of_one_length_are_left_to_trimesh(tmp_path):
     _ply(tmp_path / "box_text.ply", box.vertices, box.faces.tolist(), False)
     assert read_mixed_binary_ply(tmp_path / "box_text.ply") is None
     np.testing.assert_array_equal(_triangles(tmp_path / "box.ply"), _triangles(tmp_path / "box_text.ply"))
+
+
+def _mixed_ply_bytes(faces, count=None, count_type="B", declared=None, lead=False):
+    """A binary PLY of three vertices and ``faces`` (corner lists), the face element declared
+    with ``declared`` faces (default: as many as given), its lists' lengths of struct type
+    ``count_type``, and a uchar before each list when ``lead``."""
+    import struct
+    ptype = {"B": "uchar", "i": "int", "H": "ushort"}[count_type]
+    header = ("ply\nformat binary_little_endian 1.0\nelement vertex 3\nproperty float x\n"
+              "property float y\nproperty float z\n"
+              f"element face {len(faces) if declared is None else declared}\n"
+              + ("property uchar tag\n" if lead else "")
+              + f"property list {ptype} uint vertex_indices\nend_header\n").encode()
+    body = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], "<f4").tobytes()
+    for f in faces:
+        n = len(f) if count is None else count
+        body += (b"\x07" if lead else b"") + struct.pack(f"<{count_type}{len(f)}I", n, *f)
+    return header + body
+
+
+def test_binary_ply_with_a_property_before_the_face_list(tmp_path):
+    faces = [[0, 1, 2], [0, 1, 2, 0], [2, 1, 0]]
+    (tmp_path / "lead.ply").write_bytes(_mixed_ply_bytes(faces, lead=True))
+    (tmp_path / "plain.ply").write_bytes(_mixed_ply_bytes(faces))
+    lead = _triangles(tmp_path / "lead.ply")
+    assert len(lead) == 1 + 2 + 1
+    np.testing.assert_array_equal(lead, _triangles(tmp_path / "plain.ply"))
+
+
+@pytest.mark.parametrize("what,data,words", [
+    # a 200-byte file that says it holds 3e9 faces: refused before anything is allocated
+    ("huge count", _mixed_ply_bytes([[0, 1, 2], [0, 1, 2, 0]], declared=3_000_000_000),
+     "faces do not fit"),
+    ("negative length", _mixed_ply_bytes([[0, 1, 2]], count=-1_000_000, count_type="i"),
+     "-1000000 corners"),
+    ("truncated", _mixed_ply_bytes([[0, 1, 2], [0, 1, 2, 0], [2, 1, 0]])[:-3],
+     "face 3 of 3"),
+])
+def test_a_damaged_binary_ply_is_named_so(tmp_path, what, data, words):
+    """(a damaged file of mixed face lengths was a MemoryError, an IndexError, or read by
+    trimesh as other faces)"""
+    from rasterkern.scenefile import load_with_trimesh
+    path = tmp_path / "damaged.ply"
+    path.write_bytes(data)
+    with pytest.raises(ValueError, match=rf"damaged, or not a valid PLY file \(.*{words}"):
+        load_with_trimesh(path)
