@@ -88,6 +88,11 @@ def _warm_all(rk, np, icosphere, verbose: bool) -> float:
     assert np.isfinite(frame.color).all()
     if verbose:
         print(f"  auto, matte: {time.perf_counter() - t0:.1f} s")
+    # the walk over a binary PLY's faces of different lengths (rasterkern.plyfile), over the
+    # read-only bytes of a file as there
+    from .plyfile import _walk
+    _walk(np.frombuffer(bytes([3, 0, 0, 0, 0, 1, 0, 0, 0, 2, 0, 0, 0]), np.uint8), 0, 1, 0, 1,
+          False, False, 4, 0)
     return time.perf_counter() - t0
 
 
