@@ -201,8 +201,7 @@ def _classify_lines(data: bytes):
     n = len(buf)
     if n == 0:
         return False
-    starts = np.concatenate(([0], np.flatnonzero(buf == ord("\n")) + 1))
-    starts = starts[starts < n]
+    starts = _line_starts(buf)
     ends = np.concatenate((starts[1:], [n]))
     first = buf[starts]
     second = np.where(starts + 1 < n, buf[np.minimum(starts + 1, n - 1)], ord("\n"))
