@@ -602,22 +602,32 @@ class Scene:
         that holds a Trimesh, placed with the node's world transform. Nodes that share a
         geometry (instances) share one :class:`Mesh`; a node scaled to zero (a way of hiding
         it, which draws nothing) is left out."""
-        import trimesh
         objects = []
         meshes = {}
-        for node_name in tscene.graph.nodes_geometry:
-            transform, geom_name = tscene.graph[node_name]
-            geom = tscene.geometry[geom_name]
-            if (not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0
-                    or scaled_to_nothing(transform)):
-                continue
-            if geom_name not in meshes:
-                meshes[geom_name] = Mesh.from_trimesh(geom)
-            objects.append(SceneObject(meshes[geom_name], material or Material(), shading,
-                                       transform, name=str(node_name)))
+        for node_name, geom, transform in drawn_nodes(tscene):
+            if id(geom) not in meshes:
+                meshes[id(geom)] = Mesh.from_trimesh(geom)
+            objects.append(SceneObject(meshes[id(geom)], material or Material(), shading,
+                                       transform, name=node_name))
         if not objects:
             raise ValueError("trimesh scene holds no triangle meshes")
         return cls(objects=objects, **kwargs)
+
+
+def drawn_nodes(tscene) -> list:
+    """(node name, geometry, (4, 4) float64 world transform) of each node of a
+    ``trimesh.Scene`` that draws something: it holds a Trimesh with faces (not a point cloud,
+    a path or an empty mesh) and is not scaled to nothing. Nodes that share a geometry
+    (instances) give the same geometry object."""
+    import trimesh
+    out = []
+    for node in tscene.graph.nodes_geometry:
+        transform, geom_name = tscene.graph[node]
+        geom = tscene.geometry[geom_name]
+        if (isinstance(geom, trimesh.Trimesh) and len(geom.faces)
+                and not scaled_to_nothing(transform)):
+            out.append((str(node), geom, np.asarray(transform, dtype=np.float64)))
+    return out
 
 
 def scaled_to_nothing(transform) -> bool:

@@ -21,7 +21,7 @@ from .camera import Camera, OrthographicCamera
 from .scene import (SHADING_MODES, DirectionalLight, Material, Mesh, PointLight, Scene,
                     SceneObject, camera_for, check_crease_angle, check_matrix, check_shader_mode,
                     default_lights_for, fitted_depth_range, framing_radius, framing_view_height,
-                    held_vertex_normals, scaled_to_nothing, transform_matrix)
+                    drawn_nodes, held_vertex_normals, transform_matrix)
 from .validate import coordinate
 
 if sys.version_info >= (3, 11):
@@ -487,13 +487,9 @@ def _load_meshes(ctx: _Context, path: Path, key: str, crease):
         ctx.fail(key, f"cannot load mesh file {str(path)!r}: {exc}")
     parts = []
     if isinstance(loaded, trimesh.Scene):
-        for node in loaded.graph.nodes_geometry:
-            transform, geom_name = loaded.graph[node]
-            geom = loaded.geometry[geom_name]
-            if (isinstance(geom, trimesh.Trimesh) and len(geom.faces)
-                    and not scaled_to_nothing(transform)):
-                parts.append((geom, np.asarray(transform, dtype=np.float64),
-                              str(node) if len(loaded.graph.nodes_geometry) > 1 else ""))
+        named = len(loaded.graph.nodes_geometry) > 1
+        parts = [(geom, transform, node if named else "")
+                 for node, geom, transform in drawn_nodes(loaded)]
     elif isinstance(loaded, trimesh.Trimesh) and len(loaded.faces):
         parts.append((loaded, np.eye(4), ""))
     if is_stl:
