@@ -38,7 +38,7 @@ from numba import njit
 
 from .parallel import KERNEL_OPTIONS, run_claiming, run_parts, take_next
 from .prefetch import prefetch
-from .reflection import ROW_PAD, padded_end, shade_rows, view_vector
+from .reflection import ROW_PAD, padded_end, relative_to_origin, shade_rows, view_vector
 from .shaders import phong as pixel_shader  # SHADER-IMPORT
 # True for the built-in model: deferred Phong pixels are shaded a row at a time by
 # reflection.shade_rows (vectorised); False in the modules compiled for a user's shader
@@ -100,8 +100,7 @@ def pack_unprojection(camera, perspective_interp: bool, origin=None) -> np.ndarr
     ortho = bool(camera.orthographic)
     out[0] = (POSITION_INTERPOLATED if positions_interpolated(ortho, perspective_interp)
               else POSITION_FROM_DEPTH)
-    out[1:4] = np.asarray(camera.eye, dtype=np.float64) - (0.0 if origin is None else
-                                                           np.asarray(origin, dtype=np.float64))
+    out[1:4] = relative_to_origin(camera.eye, origin)
     out[4:7] = -view[2, :3]  # (the view matrix's rows: right, up, back)
     out[7:10] = view[0, :3] / proj[0, 0]
     out[10:13] = view[1, :3] / proj[1, 1]

@@ -14,7 +14,8 @@ would otherwise light it in random speckles wherever rounding makes N·L a littl
 This module only *evaluates* the model; where it is evaluated (per triangle, per vertex, per
 pixel) is the business of the shading algorithms in :mod:`rasterkern.raster`.
 
-Packed inputs, built once per frame by :func:`pack_lights` and :func:`pack_material`:
+Packed inputs, built once per frame (the lights and view once per shading origin, see below) by
+:func:`pack_lights`, :func:`pack_material` and :func:`pack_view`:
 
 * ``lights``: (L, 7) float32 rows ``[kind, x, y, z, r, g, b]``; kind 0 is a point light with
   (x, y, z) its position (relative to the shading origin, see below), kind 1 a directional
@@ -390,7 +391,7 @@ def pack_lights(lights, origin=None) -> np.ndarray:
     for i, light in enumerate(lights):
         if isinstance(light, PointLight):
             out[i, 0] = POINT
-            out[i, 1:4] = _relative(light.position, origin)
+            out[i, 1:4] = relative_to_origin(light.position, origin)
         elif isinstance(light, DirectionalLight):
             out[i, 0] = DIRECTIONAL
             out[i, 1:4] = -np.asarray(light.direction)
@@ -423,7 +424,7 @@ def pack_view(camera, origin=None) -> np.ndarray:
     perspective) or the constant V (orthographic)."""
     if camera.orthographic:
         return np.array([*(-camera.forward), 1.0], dtype=np.float32)
-    return np.array([*_relative(camera.eye, origin), 0.0], dtype=np.float32)
+    return np.array([*relative_to_origin(camera.eye, origin), 0.0], dtype=np.float32)
 
 
 def shading_origin(eye, bounds) -> np.ndarray:
@@ -434,7 +435,7 @@ def shading_origin(eye, bounds) -> np.ndarray:
     return np.minimum(np.maximum(np.asarray(eye, dtype=np.float64), box[0]), box[1])
 
 
-def _relative(position, origin) -> np.ndarray:
+def relative_to_origin(position, origin) -> np.ndarray:
     """``position`` − ``origin`` in float64 (``position`` itself where ``origin`` is None)."""
     p = np.asarray(position, dtype=np.float64)
     return p if origin is None else p - np.asarray(origin, dtype=np.float64)
