@@ -424,11 +424,13 @@ class Renderer:
             # (flat and wireframe triangles read no vertex normal)
             # (inside: every vertex is inside the view volume, so no face needs clipping or is
             # outside it, and the next passes need not read the codes)
-            inside = 0 == vertex.transform_vertices(
+            code_union = vertex.transform_vertices(
                 mesh.vertices, mesh.normals, model, normal_matrix, clip_matrix, self.width,
                 self.height, guard, world, normals, clip, screen, codes,
                 mode not in (ts.FLAT, ts.WIREFRAME),
                 ws.get("code_union", (numba.config.NUMBA_NUM_THREADS,), np.int32), origin)
+            inside = code_union == 0
+            clipping = (code_union & ts.NEEDS_CLIPPING) != 0  # (else no kernel that clips)
 
             def vertex_intensities():
                 """Gouraud's (front, back) intensities of every vertex."""
@@ -460,7 +462,8 @@ class Renderer:
             # (a wireframe keeps the faces that cover no pixel: their edges are still lines)
             ts.count_triangles(faces, clip, screen, codes, self.width, self.height, guard,
                                obj_cull, mode != ts.WIREFRAME, counts, inside,
-                               ts.affine_fans(mode, cam.orthographic, perspective_interp))
+                               ts.affine_fans(mode, cam.orthographic, perspective_interp),
+                               clipping)
             block_start = ws.get("block_start", (ts.face_blocks(nf),), np.int64)
             n_tri = ts.block_offsets(counts, block_start)
             choice_info = None
@@ -515,7 +518,7 @@ class Renderer:
                                           (ts.FACE_GROUPS, ts.SETUP_SCRATCH_ROWS, ts.FACE_BLOCK),
                                           np.float32),
                                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes,
-                                   inside)
+                                   inside, clipping)
             timings["setup"] += time.perf_counter() - t
             # -- binning
             t = time.perf_counter()

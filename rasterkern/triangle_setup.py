@@ -132,6 +132,10 @@ VERTEX_PREFETCH = 8
 _AHEAD = np.uint64(VERTEX_PREFETCH)  # (for the unsigned face counters)
 # A face with a vertex of these codes (and not wholly outside one plane) is clipped.
 NEEDS_CLIPPING = NEAR | GUARD
+# Pass 1 and setup each have two kernels: one that clips the faces whose vertex codes have a
+# NEEDS_CLIPPING bit, and one for a mesh where no vertex has (the transform returns the codes'
+# union), which holds no clipping at all. A scene that needs no clipping (a framed mesh, the
+# built-in scene) then never compiles it: ~40 % of these passes' compile time.
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -287,7 +291,8 @@ def face_blocks(n_faces: int) -> int:
 
 
 def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop_uncovering,
-                    counts, inside: bool = False, affine_fans: bool = False) -> None:
+                    counts, inside: bool = False, affine_fans: bool = False,
+                    clipping: bool = True) -> None:
     """Pass 1: ``counts[f]`` = number of screen triangles face f becomes (see module doc).
 
     Args:
@@ -302,10 +307,15 @@ def count_triangles(faces, clip, screen, codes, width, height, guard, cull, drop
             are not read.
         affine_fans: affine interpolation of attributes with a perspective camera (see
             :func:`affine_fans`): a face the near plane cuts is cut in two steps.
+        clipping: some vertex's code has a NEEDS_CLIPPING bit (False: none has). Without,
+            the pass runs a kernel that holds no clipping, which a scene that needs none does
+            not compile (see the note at NEEDS_CLIPPING); a face that would need clipping counts
+            0 there.
     Output:
         counts: (F,) int32.
     """
-    run_claiming(_count_part, faces, clip, screen, codes, width, height, guard, cull,
+    kernel = _count_part if clipping else _count_part_unclipped
+    run_claiming(kernel, faces, clip, screen, codes, width, height, guard, cull,
                  drop_uncovering, bool(inside), bool(affine_fans),
                  clip_scratch(numba.get_num_threads()), counts)
 
@@ -330,13 +340,26 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
         if lo >= hi:
             break
         _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                     drop_uncovering, inside, affine, clip_work[part], counts)
+                     drop_uncovering, inside, affine, clip_work[part], counts, True)
+
+
+@njit(**KERNEL_OPTIONS)
+def _count_part_unclipped(part, parts, next_block, faces, clip, screen, codes, width, height,
+                          guard, cull, drop_uncovering, inside, affine, clip_work, counts):
+    """:func:`_count_part` without clipping (see the note at NEEDS_CLIPPING)."""
+    while True:
+        lo, hi = take_block(next_block, COUNT_BLOCK, faces.shape[0])
+        if lo >= hi:
+            break
+        _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
+                     drop_uncovering, inside, affine, clip_work[part], counts, False)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                 drop_uncovering, inside, affine, clip_copy, counts):
-    """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`)."""
+                 drop_uncovering, inside, affine, clip_copy, counts, clipping):
+    """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`); ``clipping``: a literal,
+    False in the kernel that holds no clipping (a face that needs it counts 0 there)."""
     nf = np.uint64(faces.shape[0])
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         ahead = f + np.uint64(VERTEX_PREFETCH)
@@ -355,8 +378,11 @@ def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
                 counts[f] = 0
                 continue
             if ((oa | ob | oc) & NEEDS_CLIPPING) != 0:
-                counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height, guard,
-                                           cull, affine, clip_copy)
+                if clipping:
+                    counts[f] = _clipped_count(clip[a], clip[b], clip[c], width, height,
+                                               guard, cull, affine, clip_copy)
+                else:
+                    counts[f] = 0
                 continue
         x0 = screen[a, 0]
         y0 = screen[a, 1]
@@ -545,7 +571,7 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
                     normals, intensity_front, intensity_back, face_color, width, height, guard,
                     cull, ortho, perspective_interp, lights, material, view, scratch,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes,
-                    inside: bool = False) -> None:
+                    inside: bool = False, clipping: bool = True) -> None:
     """Pass 2: fill the screen-triangle records of every face (see module doc).
 
     Args:
@@ -572,12 +598,14 @@ def setup_triangles(mode, face_choice, faces, counts, block_start, clip, screen,
         flipped for back faces (written for Phong triangles only).
         tri_planes: (T, S, 3) float32 [value at the plane origin, d/dx, d/dy] (see
             :func:`plane_origin`).
-    inside: as for :func:`count_triangles` (no face is clipped; the codes are not read).
+    inside, clipping: as for :func:`count_triangles` (inside: no face is clipped and the codes
+    are not read; not clipping: no face is clipped, and the kernel holds no clipping).
 
     An unclipped face (the common case) is set up in registers, without touching the heap.
     Faces are handed to the threads in blocks they claim as they go (see :data:`FACE_BLOCK`).
     """
-    run_claiming(_setup_part, mode, face_choice, faces, counts, block_start, clip, screen, codes,
+    kernel = _setup_part if clipping else _setup_part_unclipped
+    run_claiming(kernel, mode, face_choice, faces, counts, block_start, clip, screen, codes,
                  bool(inside), world, normals, intensity_front, intensity_back, face_color,
                  width, height, guard, cull, ortho, perspective_interp, lights, material, view,
                  scratch, clip_scratch(numba.get_num_threads()), tri_face, tri_xy, tri_rows,
@@ -594,6 +622,38 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
     ``next_block`` ((1,) int64, 0 on entry; :func:`rasterkern.parallel.take_next`), with
     scratch copy ``part`` (at most FACE_GROUPS parts take blocks, one scratch copy each). Each
     face writes its own slots, so which part sets it up changes nothing."""
+    _setup_blocks(part, parts, next_block, mode, face_choice, faces, counts, block_start, clip,
+                  screen, codes, inside, world, normals, intensity_front, intensity_back,
+                  face_color, width, height, guard, cull, ortho, perspective_interp,
+                  (lights, material, view), scratch, clip_work,
+                  (tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes), True)
+
+
+@njit(**KERNEL_OPTIONS)
+def _setup_part_unclipped(part, parts, next_block, mode, face_choice, faces, counts,
+                          block_start, clip, screen, codes, inside, world, normals,
+                          intensity_front, intensity_back, face_color, width, height, guard,
+                          cull, ortho, perspective_interp, lights, material, view, scratch,
+                          clip_work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                          tri_planes):
+    """:func:`_setup_part` without clipping (see the note at NEEDS_CLIPPING)."""
+    _setup_blocks(part, parts, next_block, mode, face_choice, faces, counts, block_start, clip,
+                  screen, codes, inside, world, normals, intensity_front, intensity_back,
+                  face_color, width, height, guard, cull, ortho, perspective_interp,
+                  (lights, material, view), scratch, clip_work,
+                  (tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes), False)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _setup_blocks(part, parts, next_block, mode, face_choice, faces, counts, block_start, clip,
+                  screen, codes, inside, world, normals, intensity_front, intensity_back,
+                  face_color, width, height, guard, cull, ortho, perspective_interp, model,
+                  scratch, clip_work, out, clipping):
+    """The body of both setup kernels: ``model`` (lights, material, view), ``out`` the six
+    tri_* outputs (tuples: a call of over 30 arguments is not inlined), ``clipping`` a literal
+    (False: no face is clipped, and no clipping is compiled)."""
+    lights, material, view = model
+    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes = out
     nf = faces.shape[0]
     n_blocks = (nf + FACE_BLOCK - 1) // FACE_BLOCK
     dealt = min(parts, FACE_GROUPS)
@@ -619,7 +679,7 @@ def _setup_part(part, parts, next_block, mode, face_choice, faces, counts, block
             n = counts[f]
             if n != 0:
                 a, b, c = _vertices(faces, f)
-                clipped = (not inside
+                clipped = (clipping and not inside
                            and ((codes[a] | codes[b] | codes[c]) & NEEDS_CLIPPING) != 0)
                 facing = _setup_face(
                     f, slot, mode, face_choice, faces, clip, screen, clipped, world, normals,
@@ -801,7 +861,8 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
             n = affine_piece(piece, guard, width, height, work)
             for i in range(n):
                 sx[i], sy[i] = _to_screen(poly[i], width, height)
-            _write_fan(mode, t, n, False, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
+                edge[i] = 0.0  # (a fan piece's edges are none of the face's)
+            _write_fan(mode, t, n, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
                        height, ortho, perspective_interp, world, normals, intensity_front,
                        intensity_back, work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                        tri_planes)
@@ -826,21 +887,25 @@ def _setup_clipped(mode, base, f, a, b, c, fnx, fny, fnz, clip, world, normals, 
     facing = _facing(_polygon_area2(poly, n, width, height), cull)
     fr, fg, fb = _face_color(mode, facing, world, a, b, c, fnx, fny, fnz, face_color,
                              lights, material, view)
-    _write_fan(mode, base, n, True, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width, height,
+    _write_fan(mode, base, n, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width, height,
                ortho, perspective_interp, world, normals, intensity_front, intensity_back, work,
                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes)
 
 
 @njit(cache=True, error_model="numpy")
-def _write_fan(mode, t, n, with_edges, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
+def _write_fan(mode, t, n, f, a, b, c, facing, fnx, fny, fnz, fr, fg, fb, width,
                height, ortho, perspective_interp, world, normals, intensity_front,
                intensity_back, work, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
                tri_planes):
     """Write the n − 2 triangles of the fan (0, k, k+1) of the clipped polygon in ``work``
     (clip-space vertices work[0], weights work[1], screen positions and edge flags work[4])
-    into the slots from ``t`` on; ``with_edges``: flag the polygon's edges that are the face's
-    (else none: an affine fan piece's, which no wireframe draws). Then a sliver among them
-    takes the planes of the widest (:func:`planes_from_widest`)."""
+    into the slots from ``t`` on, each flagged with the polygon's edges that work[4] marks as
+    the face's. Then a sliver among them takes the planes of the widest
+    (:func:`planes_from_widest`).
+
+    One compiled version serves the clipped face and the affine fan's pieces (whose edge flags
+    the caller clears): a literal True or False argument would compile it twice, ~2 s of a cold
+    start."""
     poly = work[0]
     bary = work[1]
     sx = work[4, :, 0]
@@ -850,13 +915,12 @@ def _write_fan(mode, t, n, with_edges, f, a, b, c, facing, fnx, fny, fnz, fr, fg
         i1 = k + 1
         i2 = k + 2
         edges = 0
-        if with_edges:
-            if k == 0 and edge[0]:
-                edges |= EDGE01
-            if edge[i1]:
-                edges |= EDGE12
-            if k == n - 3 and edge[n - 1]:
-                edges |= EDGE20
+        if k == 0 and edge[0]:
+            edges |= EDGE01
+        if edge[i1]:
+            edges |= EDGE12
+        if k == n - 3 and edge[n - 1]:
+            edges |= EDGE20
         _write_triangle(mode, t + k, f, a, b, c,
                         (sx[0], sy[0], poly[0, 2], poly[0, 3], bary[0, 0], bary[0, 1], bary[0, 2]),
                         (sx[i1], sy[i1], poly[i1, 2], poly[i1, 3], bary[i1, 0], bary[i1, 1], bary[i1, 2]),

@@ -27,9 +27,9 @@ _background = None  # the running background compile (a Popen), if any
 
 
 def warm(verbose: bool = False, shaders: bool = False) -> float:
-    """Render a tiny scene in every mode, both interpolations, both cameras and with culling on
-    and off, which compiles (or loads from cache) every kernel specialisation, and with every
-    stage on all threads (a tiny frame would run them on one), which compiles the loops that
+    """Render a tiny scene in every mode, both interpolations, with each camera of
+    :func:`_warm_scene` and with culling on and off, which compiles (or loads from cache) every
+    kernel specialisation, and with every stage on all threads (a tiny frame would run them on one), which compiles the loops that
     hand the kernels to the threads (:mod:`rasterkern.parallel`). ``shaders``: the kernels of
     every built-in shader too (:data:`rasterkern.shaders.BUILTIN`, per pixel and per vertex;
     each has its own, ~5-10 s to compile). Returns seconds."""
@@ -52,11 +52,15 @@ def warm(verbose: bool = False, shaders: bool = False) -> float:
 
 
 def _warm_scene(rk, icosphere):
-    """The tiny mesh and the two cameras (perspective, orthographic) every warm-up renders."""
+    """The tiny mesh and the cameras every warm-up renders: perspective and orthographic, which
+    see the whole mesh, and one inside it, whose view cuts faces at the near plane (pass 1 and
+    setup have kernels of their own for a mesh that needs clipping, see
+    :mod:`rasterkern.triangle_setup`)."""
     tess = icosphere(1)
     mesh = rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
     cameras = [rk.Camera(eye=(0.0, 0.0, 3.0), width=16, height=16),
-               rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16)]
+               rk.OrthographicCamera(eye=(0.0, 0.0, 3.0), view_height=2.5, width=16, height=16),
+               rk.Camera(eye=(0.0, 0.0, 0.5), width=16, height=16)]
     return mesh, cameras
 
 
@@ -98,7 +102,7 @@ def _warm_all(rk, np, icosphere, verbose: bool) -> float:
 
 def _warm_shaders(rk, np, icosphere, verbose: bool) -> float:
     """Compile the kernels of every built-in shader: per pixel (Phong) and per vertex
-    (Gouraud), both interpolations, both cameras, culling on and off."""
+    (Gouraud), both interpolations, each camera of :func:`_warm_scene`, culling on and off."""
     from .shaders import BUILTIN
     t0 = time.perf_counter()
     mesh, cameras = _warm_scene(rk, icosphere)

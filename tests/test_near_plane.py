@@ -302,3 +302,61 @@ def test_code_union_says_whether_any_vertex_lies_outside(threads):
         assert union == np.bitwise_or.reduce(codes) and union & clip.NEAR
     finally:
         numba.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_pass_1_without_clipping_counts_the_faces_that_need_none_alike_and_drops_the_rest(threads):
+    """The kernels without clipping (which the renderer runs when no vertex code asks for it)
+    count every face that needs no clipping as the clipping ones do, and a face that would
+    need it as 0: told wrongly, they drop it rather than draw it unclipped."""
+    import numba
+    from rasterkern import triangle_setup as ts
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        cam = low_camera()
+        floor = floor_mesh()
+        (world, normals, clip_xyzw, screen, codes), guard, union = _transformed(floor, cam)
+        assert union & ts.NEEDS_CLIPPING
+        counts = {}
+        for clipping in (True, False):
+            counts[clipping] = np.zeros(len(floor.faces), np.int32)
+            ts.count_triangles(floor.faces, clip_xyzw, screen, codes, cam.width, cam.height,
+                               guard, False, True, counts[clipping], False, False, clipping)
+        needs = (np.bitwise_or.reduce(codes[floor.faces], axis=1) & ts.NEEDS_CLIPPING) != 0
+        assert needs.any() and (~needs).any() and counts[True][needs].sum() > 0
+        np.testing.assert_array_equal(counts[False][~needs], counts[True][~needs])
+        assert not counts[False][needs].any()
+    finally:
+        numba.set_num_threads(previous)
+
+
+@pytest.mark.parametrize("mode", ("wireframe",) + MODES + ("auto",))
+def test_a_mesh_past_the_image_sides_draws_the_same_with_the_kernels_that_clip(mode, monkeypatch):
+    """A mesh that reaches past the image's sides but not the guard band needs no clipping:
+    pass 1 and setup then run their kernels without clipping, which draw what the kernels that
+    clip draw, bit for bit."""
+    import importlib
+    from rasterkern import triangle_setup as ts
+    render_module = importlib.import_module("rasterkern.render")
+    sphere = icosphere_mesh(3)
+    cam = rk.Camera(eye=(0.0, 0.3, 1.7), width=64, height=48)
+    used = []
+    count_triangles = ts.count_triangles
+
+    def spy(*args):
+        used.append(args[12])
+        return count_triangles(*args)
+
+    monkeypatch.setattr(ts, "count_triangles", spy)
+    plain = rk.render(sphere, cam, shading=mode)
+    needs_clipping = ts.NEEDS_CLIPPING
+    monkeypatch.setattr(render_module.ts, "NEEDS_CLIPPING", -1)  # (any code: the clipping ones)
+    clipped = rk.render(sphere, cam, shading=mode)
+    assert used == [False, True]
+    _, _, union = _transformed(sphere, cam)
+    assert union != 0 and not union & needs_clipping  # (the codes are read: some are set)
+    assert plain.mask.any()
+    np.testing.assert_array_equal(plain.color, clipped.color)
+    np.testing.assert_array_equal(plain.face_id, clipped.face_id)
+    np.testing.assert_array_equal(plain.depth, clipped.depth)

@@ -53,6 +53,69 @@ def test_the_precompiled_raster_kernels_are_the_ones_a_render_uses(tmp_path):
     assert "same versions" in proc.stdout
 
 
+_WARM_COVERS = r'''
+import importlib
+import sys
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import rasterkern as rk
+from rasterkern import primitives, warmup
+render = importlib.import_module("rasterkern.render")
+
+def versions():
+    """Every compiled version of every kernel in the package, by kernel."""
+    found = {}
+    for name, module in list(sys.modules.items()):
+        if name.startswith("rasterkern"):
+            for value in vars(module).values():
+                if isinstance(value, CPUDispatcher):
+                    found[value] = len(value.overloads)
+    return found
+
+warmup.warm()
+before = versions()
+from rasterkern import triangle_setup as ts
+count_triangles = ts.count_triangles
+kernels_used = []
+def spy(*args):
+    kernels_used.append(args[12])  # (clipping: the kernels that clip)
+    return count_triangles(*args)
+ts.count_triangles = spy
+render.SERIAL_BELOW.update({stage: 0 for stage in render.SERIAL_BELOW})  # (every thread)
+ball = primitives.icosphere(subdivisions=2)
+floor = primitives.plane(size=40.0, segments=4)
+for mesh, cam, clipped in [
+        (ball, rk.Camera(eye=(0.0, 0.5, 2.5), width=24, height=20), False),   # all in view
+        (floor, rk.Camera(eye=(0.0, 1.0, 4.0), width=24, height=20), True),  # near plane, guard
+        (floor, rk.OrthographicCamera(eye=(0.0, 1.0, 4.0), view_height=3.0, width=24, height=20),
+         True),
+        (ball, rk.Camera(eye=(0.0, 0.0, 1.6), width=24, height=20), False)]:  # past the sides
+    mesh = rk.Mesh(mesh.vertices, mesh.faces, normals=mesh.normals)
+    for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
+        for interpolation in ("perspective", "affine"):
+            for cull in (True, False):
+                frame = rk.render(mesh, cam, shading=shading, interpolation=interpolation,
+                                  cull_backfaces=cull)
+                assert frame.mask.any(), (shading, clipped)
+                assert kernels_used.pop() == clipped
+after = versions()
+grown = sorted(d.py_func.__qualname__ for d, n in after.items() if n != before.get(d, 0))
+assert not grown, grown
+print("nothing compiled")
+'''
+
+
+def test_warmup_compiles_what_renders_that_need_clipping_and_renders_that_do_not_use():
+    """After ``rasterkern warmup``, a process compiles nothing more: not for a mesh in view,
+    one past the image's sides, or one cut by the near plane and the guard band (pass 1 and
+    setup have kernels with and without clipping), in any mode, interpolation or camera."""
+    env = dict(os.environ, NUMBA_NUM_THREADS="2")
+    proc = subprocess.run([sys.executable, "-c", _WARM_COVERS], env=env, capture_output=True,
+                          text=True, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "nothing compiled" in proc.stdout
+
+
 def test_no_background_compile_when_cached_or_turned_off(monkeypatch):
     monkeypatch.setattr(warmup, "_raster_cached", lambda: True)
     assert warmup.start_background_compile() is False
@@ -160,8 +223,8 @@ def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same
 
 
 def test_warmup_with_shaders_renders_every_built_in_shader_both_ways(monkeypatch):
-    """--shaders: each built-in shader per pixel and per vertex, both cameras and
-    interpolations, culling on and off (the renders themselves are tested elsewhere)."""
+    """--shaders: each built-in shader per pixel and per vertex, with each camera (one of them
+    cutting faces at the near plane), both interpolations, culling on and off (the renders themselves are tested elsewhere)."""
     from rasterkern.shaders import BUILTIN
     calls = []
 
@@ -169,13 +232,13 @@ def test_warmup_with_shaders_renders_every_built_in_shader_both_ways(monkeypatch
         color = np.zeros((1, 1, 3), np.float32)
 
     def fake_render(mesh, cam, **kw):
-        calls.append((kw["shader"], kw["shading"], type(cam).__name__, kw["interpolation"],
-                      kw["cull_backfaces"]))
+        calls.append((kw["shader"], kw["shading"], type(cam).__name__, tuple(cam.eye),
+                      kw["interpolation"], kw["cull_backfaces"]))
         return _Frame()
 
     monkeypatch.setattr(rk, "render", fake_render)
     warmup._warm_shaders(rk, np, primitives.icosphere, verbose=False)
-    assert len(calls) == len(set(calls)) == len(BUILTIN) * 16
+    assert len(calls) == len(set(calls)) == len(BUILTIN) * 24  # (three cameras)
     assert {c[0] for c in calls} == set(BUILTIN) and {c[1] for c in calls} == {"gouraud", "phong"}
     from rasterkern import cli
     assert cli.build_parser().parse_args(["warmup", "--shaders"]).shaders
