@@ -204,8 +204,9 @@ def _render_and_save(args) -> int:
     if shader is None:
         # with an empty kernel cache, the raster kernels compile in a second process meanwhile
         from .warmup import start_background_compile
-        start_background_compile(wireframe=args.shading == "wireframe" or any(
-            obj.shading == "wireframe" for obj in scene.objects))
+        modes = {args.shading} if args.shading else {obj.shading for obj in scene.objects}
+        start_background_compile(wireframe="wireframe" in modes,
+                                 solid=bool(modes - {"wireframe"}))
     t1 = time.perf_counter()
     extra = {} if args.tau is None else {"tau": args.tau}
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,

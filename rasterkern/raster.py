@@ -146,8 +146,10 @@ def fill_triangles(mode, write_color, band_height, n_bands, band_start, bins,
     edges are drawn, as :func:`draw_edges` draws them with ``edge_tolerance`` (float32), while
     the band's rows are still in cache (the bunny's 1080p frame took 0.93-0.96x the time of a
     second pass over the frame for the lines). A band's lines depend on that band's depth only,
-    so the image is the one the two passes draw."""
-    run_claiming(_fill_part, mode, write_color, band_height, n_bands, band_start, bins,
+    so the image is the one the two passes draw. The other modes run a kernel without the
+    lines (:func:`_fill_part_solid`), which a scene without a wireframe never compiles."""
+    kernel = _fill_part if mode == WIREFRAME else _fill_part_solid
+    run_claiming(kernel, mode, write_color, band_height, n_bands, band_start, bins,
                  tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                  lights, material, view, camera, unproject, background, color, zbuf, face_id,
                  dirty, gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance)
@@ -159,7 +161,45 @@ def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, 
                lights, material, view, camera, unproject, background, color, zbuf, face_id,
                dirty, gbuf, gface, gspan, rowwork, clear, far_key, edge_tolerance):
     """:func:`fill_triangles` for part ``part`` of ``parts``: the bands it claims from
-    ``next_band`` ((1,) int64, 0 on entry), with scratch copy ``part``."""
+    ``next_band`` ((1,) int64, 0 on entry), with scratch copy ``part``; a wireframe's lines
+    drawn after each band's faces."""
+    # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never draws a
+    # wireframe, rasterkern.render draws those with the built-in ones, and with the constant
+    # False there Numba leaves the lines out of its compile)
+    _fill_bands(part, next_band, mode, write_color, band_height, n_bands, band_start, bins,
+                (tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes), face_offset,
+                (lights, material, view, camera, unproject, background),
+                (color, zbuf, face_id, dirty), (gbuf, gface, gspan, rowwork), clear, far_key,
+                edge_tolerance, ROW_SHADING)
+
+
+@njit(**KERNEL_OPTIONS)
+def _fill_part_solid(part, parts, next_band, mode, write_color, band_height, n_bands,
+                     band_start, bins, tri_face, tri_xy, tri_rows, tri_flags, tri_normal,
+                     tri_planes, face_offset, lights, material, view, camera, unproject,
+                     background, color, zbuf, face_id, dirty, gbuf, gface, gspan, rowwork,
+                     clear, far_key, edge_tolerance):
+    """:func:`_fill_part` without a wireframe's lines, for every other mode: ~1.5 s less to
+    compile, which a scene without a wireframe (the built-in one, say) never spends."""
+    _fill_bands(part, next_band, mode, write_color, band_height, n_bands, band_start, bins,
+                (tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes), face_offset,
+                (lights, material, view, camera, unproject, background),
+                (color, zbuf, face_id, dirty), (gbuf, gface, gspan, rowwork), clear, far_key,
+                edge_tolerance, False)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill_bands(part, next_band, mode, write_color, band_height, n_bands, band_start, bins,
+                tris, face_offset, shading, frame, scratch, clear, far_key, edge_tolerance,
+                lines):
+    """The body of both fill kernels: ``tris`` the six tri_* arrays, ``shading`` (lights,
+    material, view, camera, unproject, background), ``frame`` (color, zbuf, face_id, dirty),
+    ``scratch`` (gbuf, gface, gspan, rowwork) (tuples: a call of over 30 arguments is not
+    inlined); ``lines`` a constant, whether a wireframe's lines are compiled in."""
+    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes = tris
+    lights, material, view, camera, unproject, background = shading
+    color, zbuf, face_id, dirty = frame
+    gbuf, gface, gspan, rowwork = scratch
     # each part claims the next band as it finishes one: a band's cost varies with what covers
     # it (an object's pixels are rarely evenly spread), and a part that started late or was
     # held up by another process takes fewer; a band's pixels depend on the band alone
@@ -175,10 +215,7 @@ def _fill_part(part, parts, next_band, mode, write_color, band_height, n_bands, 
                   tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, face_offset,
                   lights, material, view, camera, unproject, background, color, zbuf, face_id,
                   dirty, gbuf[part], gface[part], gspan[part], rowwork[part])
-        # (ROW_SHADING: the built-in kernels; a module compiled for a user's shader never
-        # draws a wireframe, rasterkern.render draws those with the built-in ones, and with
-        # the constant False there Numba leaves the lines out of its compile)
-        if ROW_SHADING and mode == WIREFRAME:
+        if lines and mode == WIREFRAME:
             edges_band(bnd, band_height, band_start, bins, tri_face, tri_xy, tri_flags,
                        tri_planes, face_offset, edge_tolerance, color, zbuf, face_id, dirty)
 

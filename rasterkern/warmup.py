@@ -130,11 +130,12 @@ def run(args) -> int:
 
 
 # --------------------------------------------------------------------------- the raster stage
-def compile_raster_kernels(wireframe: bool = False) -> None:
+def compile_raster_kernels(wireframe: bool = False, solid: bool = True) -> None:
     """Compile (or load from the cache) the built-in raster kernels, with arguments of exactly
-    the types :class:`rasterkern.Renderer` passes them, but no triangles: the fill (every
-    algorithm, one compiled version) and, if ``wireframe``, the line drawing; on one thread
-    and, when there are more, on all of them (which compiles the launch too).
+    the types :class:`rasterkern.Renderer` passes them, but no triangles: if ``solid``, the
+    fill of every algorithm but the wireframe (one compiled version), and if ``wireframe``,
+    the wireframe's fill (with its lines) and the line drawing; on one thread and, when there
+    are more, on all of them (which compiles the launch too).
 
     First, the row shading with the argument types setup passes it: the process that started
     this one reaches setup some 4 s in and then loads it from the cache instead of compiling it
@@ -182,12 +183,15 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
     try:
         for threads in sorted({1, numba.config.NUMBA_NUM_THREADS}):
             numba.set_num_threads(threads)
-            _BuiltinKernels.fill_triangles(
-                ts.PHONG, ts.PHONG != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
-                tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
-                material, view, camera_block, unproject, background, fb.color, fb.zbuf,
-                fb.face_id, fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL, far_key,
-                np.float32(WIRE_DEPTH_TOLERANCE))
+            # (the fill of every mode but the wireframe; the wireframe's, with its lines,
+            # is a kernel of its own)
+            for mode in ((ts.PHONG,) if solid else ()) + ((ts.WIREFRAME,) if wireframe else ()):
+                _BuiltinKernels.fill_triangles(
+                    mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
+                    tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
+                    material, view, camera_block, unproject, background, fb.color, fb.zbuf,
+                    fb.face_id, fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL,
+                    far_key, np.float32(WIRE_DEPTH_TOLERANCE))
             if wireframe:
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                   tri_rows, tri_flags, tri_planes, 0,
@@ -197,27 +201,32 @@ def compile_raster_kernels(wireframe: bool = False) -> None:
         numba.set_num_threads(previous)
 
 
-def _raster_cached() -> bool:
-    """Whether Numba's cache holds the raster kernel already (its index file exists; True
-    when that cannot be told, so that nothing is started on a guess)."""
+def _raster_cached(wireframe: bool = False, solid: bool = True) -> bool:
+    """Whether Numba's cache holds the fill kernels a run needs already (their index files
+    exist; True when that cannot be told, so that nothing is started on a guess)."""
     try:
-        from .raster import _fill_part
-        return os.path.exists(_fill_part._cache._cache_file._index_path)
+        from .raster import _fill_part, _fill_part_solid
+        needed = ([_fill_part_solid] if solid else []) + ([_fill_part] if wireframe else [])
+        return all(os.path.exists(k._cache._cache_file._index_path) for k in needed)
     except Exception:  # a Numba without these internals
         return True
 
 
-def start_background_compile(wireframe: bool = False) -> bool:
+def start_background_compile(wireframe: bool = False, solid: bool = True) -> bool:
     """If the raster kernels are not in the cache yet, start a process that compiles them
-    there (see the module doc); returns whether one was started. Nothing is started when
-    ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single core, or when one is running."""
+    there (see the module doc): ``solid`` the fill of every mode but the wireframe,
+    ``wireframe`` the wireframe's (see :func:`compile_raster_kernels`). Returns whether one
+    was started. Nothing is started when ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single
+    core, or when one is running."""
     global _background
     if (_background is not None or os.environ.get(NO_BACKGROUND_ENV) == "1"
-            or (os.cpu_count() or 1) < 2 or _raster_cached()):
+            or (os.cpu_count() or 1) < 2 or _raster_cached(wireframe, solid)):
         return False
     cmd = [sys.executable, "-m", "rasterkern.warmup", "--raster"]
     if wireframe:
         cmd.append("--wireframe")
+    if not solid:
+        cmd.append("--no-solid")
     try:
         # started in the folder this package is imported from: `-m` puts the current folder
         # first on the path, and from a checkout of the sources (as the quick start runs) it
@@ -254,6 +263,7 @@ def wait_for_background_compile(meanwhile=None) -> None:
             proc.wait()
 
 
-if __name__ == "__main__":  # python -m rasterkern.warmup --raster [--wireframe]
+if __name__ == "__main__":  # python -m rasterkern.warmup --raster [--wireframe] [--no-solid]
     if "--raster" in sys.argv[1:]:
-        compile_raster_kernels(wireframe="--wireframe" in sys.argv[1:])
+        compile_raster_kernels(wireframe="--wireframe" in sys.argv[1:],
+                               solid="--no-solid" not in sys.argv[1:])

@@ -24,7 +24,7 @@ from rasterkern.primitives import icosphere
 
 # the kernels run_parts calls (their callees are linked into them, and a version loaded
 # from the cache brings them along), and the row shading, compiled first for setup's call
-watched = [raster._fill_part, raster._edges_part, reflection.shade_rows]
+watched = [raster._fill_part, raster._fill_part_solid, raster._edges_part, reflection.shade_rows]
 warmup.compile_raster_kernels(wireframe=True)
 before = [len(d.overloads) for d in watched]
 launches = sum(1 for key in parallel._ADDRESSES if key[0] in watched)
@@ -117,9 +117,9 @@ def test_warmup_compiles_what_renders_that_need_clipping_and_renders_that_do_not
 
 
 def test_no_background_compile_when_cached_or_turned_off(monkeypatch):
-    monkeypatch.setattr(warmup, "_raster_cached", lambda: True)
+    monkeypatch.setattr(warmup, "_raster_cached", lambda *needed: True)
     assert warmup.start_background_compile() is False
-    monkeypatch.setattr(warmup, "_raster_cached", lambda: False)
+    monkeypatch.setattr(warmup, "_raster_cached", lambda *needed: False)
     monkeypatch.setenv(warmup.NO_BACKGROUND_ENV, "1")
     assert warmup.start_background_compile() is False
     assert warmup._background is None
@@ -131,7 +131,7 @@ def test_the_background_compile_imports_this_package_not_one_in_the_current_fold
     sources (as the quick start runs), the background process imported that copy, compiled
     its kernels into that copy's cache, and this process compiled its own all the same."""
     started = []
-    monkeypatch.setattr(warmup, "_raster_cached", lambda: False)
+    monkeypatch.setattr(warmup, "_raster_cached", lambda *needed: False)
     monkeypatch.delenv(warmup.NO_BACKGROUND_ENV, raising=False)
     monkeypatch.setattr(os, "cpu_count", lambda: 2)
     monkeypatch.setattr(warmup, "_background", None)
@@ -212,7 +212,7 @@ def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same
     proc = subprocess.run(exe + ["-o", str(tmp_path / "a.png")], env=env, capture_output=True,
                           text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert any(p.name.startswith("raster._fill_part") and p.suffix == ".nbi"
+    assert any(p.name.startswith("raster._fill_part_solid") and p.suffix == ".nbi"
                for p in cold.rglob("*")), "the raster kernel is not in the cache"
     one = dict(os.environ, **{warmup.NO_BACKGROUND_ENV: "1"})  # the usual (warm) cache
     proc = subprocess.run(exe + ["-o", str(tmp_path / "b.png")], env=one, capture_output=True,
