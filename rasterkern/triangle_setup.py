@@ -335,31 +335,36 @@ def _count_part(part, parts, next_block, faces, clip, screen, codes, width, heig
     """:func:`count_triangles` for part ``part`` of ``parts``: the blocks of COUNT_BLOCK faces
     it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`); clip_work:
     :func:`rasterkern.clip.clip_scratch`, copy ``part`` used."""
-    while True:
-        lo, hi = take_block(next_block, COUNT_BLOCK, faces.shape[0])
-        if lo >= hi:
-            break
-        _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                     drop_uncovering, inside, affine, clip_work[part], counts, True)
+    _count_blocks(next_block, faces, clip, screen, codes, width, height, guard, cull,
+                  drop_uncovering, inside, affine, clip_work[part], counts, True)
 
 
 @njit(**KERNEL_OPTIONS)
 def _count_part_unclipped(part, parts, next_block, faces, clip, screen, codes, width, height,
                           guard, cull, drop_uncovering, inside, affine, clip_work, counts):
     """:func:`_count_part` without clipping (see the note at NEEDS_CLIPPING)."""
+    _count_blocks(next_block, faces, clip, screen, codes, width, height, guard, cull,
+                  drop_uncovering, inside, affine, clip_work[part], counts, False)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _count_blocks(next_block, faces, clip, screen, codes, width, height, guard, cull,
+                  drop_uncovering, inside, affine, clip_copy, counts, clipping):
+    """Pass 1 for the blocks of faces claimed from ``next_block`` (see :func:`count_triangles`);
+    ``clipping``: a literal, False in the kernel that holds no clipping (a face that needs it
+    counts 0 there)."""
     while True:
         lo, hi = take_block(next_block, COUNT_BLOCK, faces.shape[0])
         if lo >= hi:
             break
         _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
-                     drop_uncovering, inside, affine, clip_work[part], counts, False)
+                     drop_uncovering, inside, affine, clip_copy, counts, clipping)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def _count_block(lo, hi, faces, clip, screen, codes, width, height, guard, cull,
                  drop_uncovering, inside, affine, clip_copy, counts, clipping):
-    """Pass 1 for faces lo .. hi − 1 (see :func:`count_triangles`); ``clipping``: a literal,
-    False in the kernel that holds no clipping (a face that needs it counts 0 there)."""
+    """Pass 1 for faces lo .. hi − 1 (see :func:`_count_blocks`)."""
     nf = np.uint64(faces.shape[0])
     for f in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see share)
         ahead = f + np.uint64(VERTEX_PREFETCH)
