@@ -28,10 +28,11 @@ _background = None  # the running background compile (a Popen), if any
 
 def warm(verbose: bool = False, shaders: bool = False) -> float:
     """Render a tiny scene in every mode, both interpolations, with each camera of
-    :func:`_warm_scene` and with culling on and off, which compiles (or loads from cache) every
-    kernel specialisation, and with every stage on all threads (a tiny frame would run them on one), which compiles the loops that
-    hand the kernels to the threads (:mod:`rasterkern.parallel`). ``shaders``: the kernels of
-    every built-in shader too (:data:`rasterkern.shaders.BUILTIN`, per pixel and per vertex;
+    :func:`_warm_scene` and with culling on and off (a wireframe also with every line drawn),
+    which compiles (or loads from cache) every kernel specialisation, and with every stage on
+    all threads (a tiny frame would run them on one), which compiles the loops that hand the
+    kernels to the threads (:mod:`rasterkern.parallel`). ``shaders``: the kernels of every
+    built-in shader too (:data:`rasterkern.shaders.BUILTIN`, per pixel and per vertex;
     each has its own, ~5-10 s to compile). Returns seconds."""
     import importlib
 
@@ -85,6 +86,8 @@ def _warm_all(rk, np, icosphere, verbose: bool) -> float:
         for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
             for frame in _render_variants(rk, np, mesh, cam, shading, lights=lights):
                 frame.depth  # (the depth resolve's kernel)
+            if shading == "wireframe":  # (every line: drawn by a kernel of its own, no fill)
+                _render_variants(rk, np, mesh, cam, shading, lights=lights, wireframe="all")
             if verbose:
                 print(f"  {type(cam).__name__} {shading}: {time.perf_counter() - t0:.1f} s")
     # auto classifies a matte material with a kernel of its own (rasterkern.auto)

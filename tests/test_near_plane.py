@@ -335,27 +335,28 @@ def test_pass_1_without_clipping_counts_the_faces_that_need_none_alike_and_drops
 def test_a_mesh_past_the_image_sides_draws_the_same_with_the_kernels_that_clip(mode, monkeypatch):
     """A mesh that reaches past the image's sides but not the guard band needs no clipping:
     pass 1 and setup then run their kernels without clipping, which draw what the kernels that
-    clip draw, bit for bit."""
-    import importlib
+    clip draw, bit for bit. (The kernels are swapped, not the constant they test: a constant
+    is compiled into a kernel, which Numba's cache would then keep for later processes.)"""
     from rasterkern import triangle_setup as ts
-    render_module = importlib.import_module("rasterkern.render")
     sphere = icosphere_mesh(3)
     cam = rk.Camera(eye=(0.0, 0.3, 1.7), width=64, height=48)
-    used = []
-    count_triangles = ts.count_triangles
-
-    def spy(*args):
-        used.append(args[12])
-        return count_triangles(*args)
-
-    monkeypatch.setattr(ts, "count_triangles", spy)
-    plain = rk.render(sphere, cam, shading=mode)
-    needs_clipping = ts.NEEDS_CLIPPING
-    monkeypatch.setattr(render_module.ts, "NEEDS_CLIPPING", -1)  # (any code: the clipping ones)
-    clipped = rk.render(sphere, cam, shading=mode)
-    assert used == [False, True]
     _, _, union = _transformed(sphere, cam)
-    assert union != 0 and not union & needs_clipping  # (the codes are read: some are set)
+    assert union != 0 and not union & ts.NEEDS_CLIPPING  # (the codes are read: some are set)
+    used = []
+    run_claiming = ts.run_claiming
+
+    def spy(kernel, *args):
+        used.append(kernel.py_func.__name__)
+        return run_claiming(kernel, *args)
+
+    monkeypatch.setattr(ts, "run_claiming", spy)
+    plain = rk.render(sphere, cam, shading=mode)
+    monkeypatch.setattr(ts, "_count_part_unclipped", ts._count_part)
+    monkeypatch.setattr(ts, "_setup_part_unclipped", ts._setup_part)
+    clipped = rk.render(sphere, cam, shading=mode)
+    passes = [name for name in used if name.startswith(("_count_part", "_setup_part"))]
+    assert passes == ["_count_part_unclipped", "_setup_part_unclipped", "_count_part",
+                      "_setup_part"]
     assert plain.mask.any()
     np.testing.assert_array_equal(plain.color, clipped.color)
     np.testing.assert_array_equal(plain.face_id, clipped.face_id)

@@ -91,11 +91,12 @@ for mesh, cam, clipped in [
          True),
         (ball, rk.Camera(eye=(0.0, 0.0, 1.6), width=24, height=20), False)]:  # past the sides
     mesh = rk.Mesh(mesh.vertices, mesh.faces, normals=mesh.normals)
-    for shading in ("wireframe", "flat", "gouraud", "phong", "auto"):
+    for shading, style in (("wireframe", "hidden"), ("wireframe", "all"), ("flat", "hidden"),
+                           ("gouraud", "hidden"), ("phong", "hidden"), ("auto", "hidden")):
         for interpolation in ("perspective", "affine"):
             for cull in (True, False):
                 frame = rk.render(mesh, cam, shading=shading, interpolation=interpolation,
-                                  cull_backfaces=cull)
+                                  cull_backfaces=cull, wireframe=style)
                 assert frame.mask.any(), (shading, clipped)
                 assert kernels_used.pop() == clipped
 after = versions()
@@ -108,7 +109,8 @@ print("nothing compiled")
 def test_warmup_compiles_what_renders_that_need_clipping_and_renders_that_do_not_use():
     """After ``rasterkern warmup``, a process compiles nothing more: not for a mesh in view,
     one past the image's sides, or one cut by the near plane and the guard band (pass 1 and
-    setup have kernels with and without clipping), in any mode, interpolation or camera."""
+    setup have kernels with and without clipping), in any mode (a wireframe's lines hidden or
+    all drawn), interpolation or camera."""
     env = dict(os.environ, NUMBA_NUM_THREADS="2")
     proc = subprocess.run([sys.executable, "-c", _WARM_COVERS], env=env, capture_output=True,
                           text=True, timeout=900)
