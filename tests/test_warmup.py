@@ -244,3 +244,44 @@ def test_warmup_with_shaders_renders_every_built_in_shader_both_ways(monkeypatch
     assert {c[0] for c in calls} == set(BUILTIN) and {c[1] for c in calls} == {"gouraud", "phong"}
     from rasterkern import cli
     assert cli.build_parser().parse_args(["warmup", "--shaders"]).shaders
+
+
+_TWO_OBJECTS = """
+[camera]
+eye = [0.0, 0.0, 4.0]
+width = 32
+height = 24
+[[objects]]
+primitive = "icosphere"
+params = {{ subdivisions = 1, center = [-1.0, 0.0, 0.0] }}
+shading = "{first}"
+material = {{ {material} }}
+[[objects]]
+primitive = "icosphere"
+params = {{ subdivisions = 1, center = [1.0, 0.0, 0.0] }}
+shading = "{second}"
+"""
+
+
+def test_a_command_line_render_compiles_in_the_background_the_fills_its_objects_need(
+        monkeypatch, tmp_path):
+    """The background compile builds the wireframe's fill only for a wireframe object, the
+    other modes' only for an object without a shader of its own (a shader has kernels of its
+    own); --shading stands for every object's mode."""
+    from rasterkern import cli
+    started = []
+    monkeypatch.setattr(warmup, "start_background_compile",
+                        lambda **needed: started.append(needed) or False)
+    cases = [  # (first, its material, second, --shading): (wireframe, solid)
+        (("phong", "ks = 0.3", "gouraud", None), (False, True)),
+        (("phong", "ks = 0.3", "gouraud", "wireframe"), (True, False)),
+        (("wireframe", "ks = 0.3", "flat", None), (True, True)),
+        (("phong", 'shader = "toon"', "wireframe", None), (True, False)),
+        (("gouraud", 'shader = "toon"', "phong", None), (False, True)),
+    ]
+    for (first, material, second, shading), (wire, solid) in cases:
+        path = tmp_path / "scene.toml"
+        path.write_text(_TWO_OBJECTS.format(first=first, material=material, second=second))
+        args = ["render", str(path), "-o", str(tmp_path / "out.png")]
+        assert cli.main(args + (["--shading", shading] if shading else [])) == 0
+        assert started.pop() == {"wireframe": wire, "solid": solid}, (first, material, second)
