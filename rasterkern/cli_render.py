@@ -204,12 +204,7 @@ def _render_and_save(args) -> int:
     if shader is None:
         # with an empty kernel cache, the raster kernels compile in a second process meanwhile
         from .warmup import start_background_compile
-        # (the fills the objects' modes need: a wireframe's, and the other modes' unless the
-        # object has a shader of its own, whose kernels are compiled for it here)
-        modes = [(args.shading or obj.shading, obj.material.shader) for obj in scene.objects]
-        start_background_compile(
-            wireframe=any(mode == "wireframe" for mode, _ in modes),
-            solid=any(mode != "wireframe" and shader is None for mode, shader in modes))
+        start_background_compile(scene, shading=args.shading, wireframe=args.wireframe)
     t1 = time.perf_counter()
     extra = {} if args.tau is None else {"tau": args.tau}
     frame = rk.render(scene, shading=args.shading, interpolation=args.interpolation,

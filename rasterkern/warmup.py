@@ -126,19 +126,45 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    start_background_compile(wireframe=True)
+    _start_background(RASTER_KERNELS)
     seconds = warm(verbose=args.verbose, shaders=args.shaders)
     print(f"kernels ready in {seconds:.1f} s (cached for later runs)")
     return 0
 
 
 # --------------------------------------------------------------------------- the raster stage
-def compile_raster_kernels(wireframe: bool = False, solid: bool = True) -> None:
-    """Compile (or load from the cache) the built-in raster kernels, with arguments of exactly
-    the types :class:`rasterkern.Renderer` passes them, but no triangles: if ``solid``, the
-    fill of every algorithm but the wireframe (one compiled version), and if ``wireframe``,
-    the wireframe's fill (with its lines) and the line drawing; on one thread and, when there
-    are more, on all of them (which compiles the launch too).
+# The built-in raster kernels a render may run, by name: the fill of every algorithm but the
+# wireframe (one compiled version), the wireframe's fill with its hidden lines, and the line
+# drawing of a wireframe with every line drawn (no fill).
+RASTER_KERNELS = frozenset({"solid", "wire", "lines"})
+
+
+def _raster_kernel(name: str):
+    """The dispatcher behind a name of RASTER_KERNELS."""
+    from . import raster
+    return {"solid": raster._fill_part_solid, "wire": raster._fill_part,
+            "lines": raster._edges_part}[name]
+
+
+def raster_kernels_for(scene, shading: str | None = None, wireframe: str = "hidden") -> frozenset:
+    """The names (of RASTER_KERNELS) of the built-in raster kernels a render of ``scene`` (a
+    :class:`rasterkern.Scene`) runs, with ``render``'s ``shading`` and ``wireframe``: an
+    object with a shader of its own has raster kernels of its own, and a wireframe has the
+    built-in ones whatever its shader."""
+    needed = set()
+    for obj in scene.objects:
+        if (shading or obj.shading) == "wireframe":
+            needed.add("wire" if wireframe == "hidden" else "lines")
+        elif obj.material.shader is None:
+            needed.add("solid")
+    return frozenset(needed)
+
+
+def compile_raster_kernels(kernels=RASTER_KERNELS) -> None:
+    """Compile (or load from the cache) the built-in raster kernels named in ``kernels`` (see
+    RASTER_KERNELS), with arguments of exactly the types :class:`rasterkern.Renderer` passes
+    them, but no triangles; on one thread and, when there are more, on all of them (which
+    compiles the launch too).
 
     First, the row shading with the argument types setup passes it: the process that started
     this one reaches setup some 4 s in and then loads it from the cache instead of compiling it
@@ -188,14 +214,15 @@ def compile_raster_kernels(wireframe: bool = False, solid: bool = True) -> None:
             numba.set_num_threads(threads)
             # (the fill of every mode but the wireframe; the wireframe's, with its lines,
             # is a kernel of its own)
-            for mode in ((ts.PHONG,) if solid else ()) + ((ts.WIREFRAME,) if wireframe else ()):
+            for mode in [m for name, m in (("solid", ts.PHONG), ("wire", ts.WIREFRAME))
+                         if name in kernels]:
                 _BuiltinKernels.fill_triangles(
                     mode, mode != ts.WIREFRAME, BAND_HEIGHT, n_bands, band_start, bins,
                     tri_face, tri_xy, tri_rows, tri_flags, tri_normal, tri_planes, 0, lights,
                     material, view, camera_block, unproject, background, fb.color, fb.zbuf,
                     fb.face_id, fb.dirty, gbuf, gface, gspan, rowwork, raster.CLEAR_ALL,
                     far_key, np.float32(WIRE_DEPTH_TOLERANCE))
-            if wireframe:
+            if "lines" in kernels:
                 raster.draw_edges(BAND_HEIGHT, n_bands, band_start, bins, tri_face, tri_xy,
                                   tri_rows, tri_flags, tri_planes, 0,
                                   np.float32(WIRE_DEPTH_TOLERANCE), fb.color, fb.zbuf,
@@ -204,32 +231,37 @@ def compile_raster_kernels(wireframe: bool = False, solid: bool = True) -> None:
         numba.set_num_threads(previous)
 
 
-def _raster_cached(wireframe: bool = False, solid: bool = True) -> bool:
-    """Whether Numba's cache holds the fill kernels a run needs already (their index files
-    exist; True when that cannot be told, so that nothing is started on a guess)."""
+def _raster_cached(kernels) -> bool:
+    """Whether Numba's cache holds the raster kernels named in ``kernels`` already (their
+    index files exist; True when that cannot be told, so that nothing is started on a
+    guess)."""
     try:
-        from .raster import _fill_part, _fill_part_solid
-        needed = ([_fill_part_solid] if solid else []) + ([_fill_part] if wireframe else [])
-        return all(os.path.exists(k._cache._cache_file._index_path) for k in needed)
+        return all(os.path.exists(_raster_kernel(name)._cache._cache_file._index_path)
+                   for name in kernels)
     except Exception:  # a Numba without these internals
         return True
 
 
-def start_background_compile(wireframe: bool = False, solid: bool = True) -> bool:
-    """If the raster kernels are not in the cache yet, start a process that compiles them
-    there (see the module doc): ``solid`` the fill of every mode but the wireframe,
-    ``wireframe`` the wireframe's (see :func:`compile_raster_kernels`). Returns whether one
-    was started. Nothing is started when ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single
-    core, or when one is running."""
+def start_background_compile(scene=None, *, shading: str | None = None,
+                             wireframe: str = "hidden") -> bool:
+    """If the raster kernels a render needs are not in the cache yet, start a process that
+    compiles them there (see the module doc): those a render of ``scene`` with ``render``'s
+    ``shading`` and ``wireframe`` runs (:func:`raster_kernels_for`), or without a scene the
+    fill of every mode but the wireframe. Returns whether one was started. Nothing is
+    started when ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single core, or when one is
+    running."""
+    kernels = (raster_kernels_for(scene, shading, wireframe) if scene is not None
+               else frozenset({"solid"}))
+    return _start_background(kernels)
+
+
+def _start_background(kernels) -> bool:
+    """:func:`start_background_compile` for the raster kernels named in ``kernels``."""
     global _background
-    if (_background is not None or os.environ.get(NO_BACKGROUND_ENV) == "1"
-            or (os.cpu_count() or 1) < 2 or _raster_cached(wireframe, solid)):
+    if (not kernels or _background is not None or os.environ.get(NO_BACKGROUND_ENV) == "1"
+            or (os.cpu_count() or 1) < 2 or _raster_cached(kernels)):
         return False
-    cmd = [sys.executable, "-m", "rasterkern.warmup", "--raster"]
-    if wireframe:
-        cmd.append("--wireframe")
-    if not solid:
-        cmd.append("--no-solid")
+    cmd = [sys.executable, "-m", "rasterkern.warmup", "--raster", ",".join(sorted(kernels))]
     try:
         # started in the folder this package is imported from: `-m` puts the current folder
         # first on the path, and from a checkout of the sources (as the quick start runs) it
@@ -266,7 +298,9 @@ def wait_for_background_compile(meanwhile=None) -> None:
             proc.wait()
 
 
-if __name__ == "__main__":  # python -m rasterkern.warmup --raster [--wireframe] [--no-solid]
-    if "--raster" in sys.argv[1:]:
-        compile_raster_kernels(wireframe="--wireframe" in sys.argv[1:],
-                               solid="--no-solid" not in sys.argv[1:])
+if __name__ == "__main__":  # python -m rasterkern.warmup --raster solid,wire,lines
+    if sys.argv[1:2] == ["--raster"] and len(sys.argv) == 3:
+        names = frozenset(sys.argv[2].split(","))
+        if not names <= RASTER_KERNELS:
+            raise SystemExit(f"unknown raster kernels: {', '.join(sorted(names - RASTER_KERNELS))}")
+        compile_raster_kernels(names)

@@ -11,7 +11,7 @@ import rasterkern as rk
 from rasterkern import primitives
 
 from conftest import (DEFAULT_AMBIENT, DEFAULT_MATERIAL, INTERPOLATIONS, MODES,
-                      check_against_reference, icosphere_mesh, render_references, render_rk,
+                      check_against_reference, icosphere_mesh, render_rk,
                       to_view)
 
 NEAR_RTOL = 1e-5   # depth >= near * (1 - NEAR_RTOL): float32 1/w at the clipped edge

@@ -18,7 +18,7 @@ from rasterkern import primitives
 from conftest import (COLOR_TOL, DEFAULT_AMBIENT, DEFAULT_MATERIAL, INTERPOLATIONS, MODES, bounds_sphere,
                       camera_for_mesh, check_against_reference, default_lights, framing_camera,
                       front_facing, icosphere_mesh, load_mesh, plane_depth_at, project,
-                      random_direction, random_lights, random_material, render_references, unit)
+                      random_direction, random_lights, random_material, render_references)
 
 SIZES = [(64, 48), (80, 64), (96, 80), (71, 53)]
 

@@ -25,7 +25,7 @@ from rasterkern.primitives import icosphere
 # the kernels run_parts calls (their callees are linked into them, and a version loaded
 # from the cache brings them along), and the row shading, compiled first for setup's call
 watched = [raster._fill_part, raster._fill_part_solid, raster._edges_part, reflection.shade_rows]
-warmup.compile_raster_kernels(wireframe=True)
+warmup.compile_raster_kernels()
 before = [len(d.overloads) for d in watched]
 launches = sum(1 for key in parallel._ADDRESSES if key[0] in watched)
 assert min(before) >= 1, before
@@ -226,7 +226,8 @@ def test_a_cold_command_line_render_compiles_in_two_processes_and_draws_the_same
 
 def test_warmup_with_shaders_renders_every_built_in_shader_both_ways(monkeypatch):
     """--shaders: each built-in shader per pixel and per vertex, with each camera (one of them
-    cutting faces at the near plane), both interpolations, culling on and off (the renders themselves are tested elsewhere)."""
+    cutting faces at the near plane), both interpolations, culling on and off (the renders
+    themselves are tested elsewhere)."""
     from rasterkern.shaders import BUILTIN
     calls = []
 
@@ -263,25 +264,56 @@ shading = "{second}"
 """
 
 
-def test_a_command_line_render_compiles_in_the_background_the_fills_its_objects_need(
-        monkeypatch, tmp_path):
-    """The background compile builds the wireframe's fill only for a wireframe object, the
-    other modes' only for an object without a shader of its own (a shader has kernels of its
-    own); --shading stands for every object's mode."""
+def test_the_background_compile_builds_the_raster_kernels_the_scene_needs(monkeypatch, tmp_path):
+    """The wireframe's fill only for a wireframe with hidden lines, the line drawing only for
+    one with every line drawn, the other modes' fill only for an object without a shader of
+    its own (a shader has kernels of its own); ``shading`` stands for every object's mode. The
+    command line passes its scene and options."""
     from rasterkern import cli
-    started = []
-    monkeypatch.setattr(warmup, "start_background_compile",
-                        lambda **needed: started.append(needed) or False)
-    cases = [  # (first, its material, second, --shading): (wireframe, solid)
-        (("phong", "ks = 0.3", "gouraud", None), (False, True)),
-        (("phong", "ks = 0.3", "gouraud", "wireframe"), (True, False)),
-        (("wireframe", "ks = 0.3", "flat", None), (True, True)),
-        (("phong", 'shader = "toon"', "wireframe", None), (True, False)),
-        (("gouraud", 'shader = "toon"', "phong", None), (False, True)),
+    from rasterkern.scenefile import load_scene
+    cases = [  # (first, its material, second, shading, wireframe): the kernels
+        (("phong", "ks = 0.3", "gouraud", None, "hidden"), {"solid"}),
+        (("phong", "ks = 0.3", "gouraud", "wireframe", "hidden"), {"wire"}),
+        (("phong", "ks = 0.3", "gouraud", "wireframe", "all"), {"lines"}),
+        (("wireframe", "ks = 0.3", "flat", None, "hidden"), {"wire", "solid"}),
+        (("phong", 'shader = "toon"', "wireframe", None, "hidden"), {"wire"}),
+        (("gouraud", 'shader = "toon"', "phong", None, "hidden"), {"solid"}),
+        (("phong", 'shader = "toon"', "phong", "auto", "hidden"), {"solid"}),
     ]
-    for (first, material, second, shading), (wire, solid) in cases:
-        path = tmp_path / "scene.toml"
+    path = tmp_path / "scene.toml"
+    for (first, material, second, shading, style), kernels in cases:
         path.write_text(_TWO_OBJECTS.format(first=first, material=material, second=second))
-        args = ["render", str(path), "-o", str(tmp_path / "out.png")]
-        assert cli.main(args + (["--shading", shading] if shading else [])) == 0
-        assert started.pop() == {"wireframe": wire, "solid": solid}, (first, material, second)
+        assert warmup.raster_kernels_for(load_scene(path), shading, style) == kernels
+    started = []
+    monkeypatch.setattr(warmup, "_start_background", lambda kernels: started.append(kernels))
+    path.write_text(_TWO_OBJECTS.format(first="phong", material="ks = 0.3", second="flat"))
+    assert cli.main(["render", str(path), "--shading", "wireframe", "--wireframe", "all",
+                     "-o", str(tmp_path / "out.png")]) == 0
+    assert started == [{"lines"}]
+    warmup.start_background_compile()  # (no scene: the fill of every mode but the wireframe)
+    assert started[-1] == {"solid"}
+
+
+_CACHED = r'''
+import sys
+from rasterkern import warmup
+print(sorted(name for name in warmup.RASTER_KERNELS if warmup._raster_cached({name})))
+'''
+
+
+def test_the_background_process_compiles_the_kernels_it_is_named_into_the_cache(tmp_path):
+    """``python -m rasterkern.warmup --raster NAMES`` (what the background compile runs)
+    compiles those raster kernels and no other fill into the cache, which is then found to
+    hold them; a name it does not know is refused."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    exe = [sys.executable, "-m", "rasterkern.warmup", "--raster"]
+    proc = subprocess.run(exe + ["lines"], env=env, capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    proc = subprocess.run([sys.executable, "-c", _CACHED], env=env, capture_output=True,
+                          text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.strip() == "['lines']"
+    proc = subprocess.run(exe + ["lines,shiny"], env=env, capture_output=True, text=True,
+                          timeout=600, cwd=tmp_path)
+    assert proc.returncode != 0 and "unknown raster kernels: shiny" in proc.stderr
