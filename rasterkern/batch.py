@@ -1145,6 +1145,17 @@ class _WorkerState:
             self.renderers.move_to_end((width, height))
         return r
 
+    def start_background_compile(self, spec: FrameSpec) -> None:
+        """With an empty kernel cache, start compiling the raster kernels ``spec``'s frame
+        needs in a second process, as a command-line render does (:mod:`rasterkern.warmup`);
+        nothing if its input does not load (the frame reports that)."""
+        from .warmup import start_background_compile
+        try:
+            scene = _apply_params(self.scene(spec), spec)
+        except Exception:  # noqa: BLE001 - the frame's own render says what is wrong
+            return
+        start_background_compile(scene, wireframe=spec.params.get("wireframe", "hidden"))
+
     def render(self, spec: FrameSpec):
         """(Frame sharing the renderer's buffers, camera) for ``spec``."""
         scene = _apply_params(self.scene(spec), spec)
@@ -1489,9 +1500,13 @@ class _InProcess:
     def __init__(self, threads) -> None:
         self.threads = threads
         self.window = 1
+        self.first = True
 
     def submit(self, spec):
         from concurrent.futures import Future
+        if self.first:  # (worker processes compile each on its own: no second process there)
+            self.first = False
+            _state(self.threads).start_background_compile(spec)
         f = Future()
         f.set_result(_render_task(spec, self.threads))
         return f

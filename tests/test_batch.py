@@ -1125,3 +1125,32 @@ def test_frames_are_read_back_by_the_library_that_wrote_them(tmp_path, ext):
     assert got.shape == (12, 16, 3) and got.dtype == np.uint8
     if ext in (".png", ".tif", ".bmp"):
         np.testing.assert_array_equal(got, to_uint8(image))
+
+
+def test_a_batch_in_this_process_starts_the_background_compile_once_for_its_first_frame(
+        tmp_path, monkeypatch):
+    """As a command-line render does, a batch rendering in its own process starts compiling
+    the raster kernels its first frame needs in a second one (a no-op with a warm cache), once,
+    with the frame's overrides applied; a first frame whose input fails starts nothing."""
+    from rasterkern import warmup
+    started = []
+    monkeypatch.setattr(warmup, "_start_background", lambda kernels: started.append(kernels))
+    path = write_job(tmp_path, """
+size = [32, 24]
+[[inputs]]
+primitive = "icosphere"
+[[overrides]]
+shading = "wireframe"
+wireframe = "all"
+[[cameras]]
+kind = "turntable"
+frames = 3
+""")
+    summary = batch.run(batch.load_job(path), tmp_path / "out", progress="quiet")
+    assert summary.ok and summary.rendered == 3
+    assert started == [{"lines"}]
+    (tmp_path / "bad.obj").write_text("v 0 0 0\nf 1 2 3\n")  # (an index out of range)
+    path = write_job(tmp_path, 'size = [32, 24]\n[[inputs]]\nmesh = "bad.obj"\n', "bad.toml")
+    summary = batch.run(batch.load_job(path), tmp_path / "bad", progress="quiet")
+    assert not summary.ok
+    assert started == [{"lines"}]
