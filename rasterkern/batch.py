@@ -1264,15 +1264,19 @@ def _stopping(stop_name) -> bool:
     return False
 
 
-def _render_task(spec: FrameSpec, threads=None, stop_name: str | None = None) -> dict:
+def _render_task(spec: FrameSpec, threads=None, stop_name: str | None = None,
+                 background: bool = False) -> dict:
     """Render and encode one frame; never raises for a frame's own failure (returns it).
-    A frame given after the batch began to stop is not rendered (status NOT_STARTED)."""
+    A frame given after the batch began to stop is not rendered (status NOT_STARTED).
+    ``background``: first start the background compile of the frame's raster kernels."""
     if _stopping(stop_name):
         return {"id": spec.id, "status": NOT_STARTED}
     if threads is None:
         threads = _DEFAULT_THREADS
     t0 = time.perf_counter()
     out = {"id": spec.id, "status": "ok", "error": None, "data": None, "camera": None}
+    if background:
+        _state(threads).start_background_compile(spec)
     try:
         frame, cam = _state(threads).render(spec)
         out["camera"] = _camera_params(cam)
@@ -1504,11 +1508,11 @@ class _InProcess:
 
     def submit(self, spec):
         from concurrent.futures import Future
-        if self.first:  # (worker processes compile each on its own: no second process there)
-            self.first = False
-            _state(self.threads).start_background_compile(spec)
+        # (the first frame starts the background compile; worker processes compile each on
+        # its own: no second process there)
+        first, self.first = self.first, False
         f = Future()
-        f.set_result(_render_task(spec, self.threads))
+        f.set_result(_render_task(spec, self.threads, background=first))
         return f
 
     def wait(self, futures, timeout):
@@ -1521,7 +1525,9 @@ class _InProcess:
         return f.result()
 
     def close(self, abandon=False):
-        pass
+        # (a background compile no frame waited for: its frames failed before the raster)
+        from .warmup import cancel_background_compile
+        cancel_background_compile()
 
 
 class _Pool:

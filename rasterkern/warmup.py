@@ -2,8 +2,8 @@
 Numba's on-disk cache instead of compiling (the first render in a fresh install otherwise pays
 the compile time).
 
-Numba compiles on one core. With an empty cache, the command-line renders and ``warmup`` use a
-second one: :func:`start_background_compile` starts a process that compiles the raster stage's
+Numba compiles on one core. With an empty cache, the command-line renders, a batch rendering
+in its own process and ``warmup`` use a second one: :func:`start_background_compile` starts a process that compiles the raster stage's
 kernels (about a third of the compile, the row shading first) into the cache while this
 process compiles the vertex stage and setup, and :func:`wait_for_background_compile`,
 called before the first raster call, waits for it, after which the raster kernels load from the
@@ -12,6 +12,7 @@ cache.
 
 from __future__ import annotations
 
+import atexit
 import os
 import subprocess
 import sys
@@ -146,16 +147,24 @@ def _raster_kernel(name: str):
             "lines": raster._edges_part}[name]
 
 
-def raster_kernels_for(scene, shading: str | None = None, wireframe: str = "hidden") -> frozenset:
-    """The names (of RASTER_KERNELS) of the built-in raster kernels a render of ``scene`` (a
-    :class:`rasterkern.Scene`) runs, with ``render``'s ``shading`` and ``wireframe``: an
-    object with a shader of its own has raster kernels of its own, and a wireframe has the
-    built-in ones whatever its shader."""
+def raster_kernels_for(scene, shading: str | None = None, wireframe: str = "hidden",
+                       shader=None) -> frozenset:
+    """The names (of RASTER_KERNELS) of the built-in raster kernels a render of ``scene`` runs,
+    with ``render``'s ``shading``, ``wireframe`` and ``shader``: an object with a shader of its
+    own has raster kernels of its own, and a wireframe has the built-in ones whatever its
+    shader. ``scene``: a :class:`rasterkern.Scene`, or anything else ``render`` takes (one
+    object, of ``shading`` or Phong)."""
+    objects = getattr(scene, "objects", None)
+    if objects is None:  # (a mesh, a trimesh, a (vertices, faces) pair)
+        modes = [(shading or "phong", shader)]
+    else:
+        modes = [(shading or obj.shading, shader if shader is not None else obj.material.shader)
+                 for obj in objects]
     needed = set()
-    for obj in scene.objects:
-        if (shading or obj.shading) == "wireframe":
+    for mode, own_shader in modes:
+        if mode == "wireframe":
             needed.add("wire" if wireframe == "hidden" else "lines")
-        elif obj.material.shader is None:
+        elif own_shader is None:
             needed.add("solid")
     return frozenset(needed)
 
@@ -243,14 +252,15 @@ def _raster_cached(kernels) -> bool:
 
 
 def start_background_compile(scene=None, *, shading: str | None = None,
-                             wireframe: str = "hidden") -> bool:
+                             wireframe: str = "hidden", shader=None) -> bool:
     """If the raster kernels a render needs are not in the cache yet, start a process that
     compiles them there (see the module doc): those a render of ``scene`` with ``render``'s
-    ``shading`` and ``wireframe`` runs (:func:`raster_kernels_for`), or without a scene the
-    fill of every mode but the wireframe. Returns whether one was started. Nothing is
-    started when ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single core, or when one is
-    running."""
-    kernels = (raster_kernels_for(scene, shading, wireframe) if scene is not None
+    ``shading``, ``wireframe`` and ``shader`` runs (:func:`raster_kernels_for`), or without a
+    scene the fill of every mode but the wireframe. Returns whether one was started. Nothing
+    is started when ``RASTERKERN_NO_BACKGROUND_COMPILE=1``, on a single core, or when one is
+    running. One still running when this process exits is stopped
+    (:func:`cancel_background_compile`)."""
+    kernels = (raster_kernels_for(scene, shading, wireframe, shader) if scene is not None
                else frozenset({"solid"}))
     return _start_background(kernels)
 
@@ -271,7 +281,24 @@ def _start_background(kernels) -> bool:
                                        stderr=subprocess.DEVNULL, cwd=str(_PACKAGE_DIR.parent))
     except OSError:
         return False
+    atexit.register(cancel_background_compile)  # (once: registering again replaces nothing)
     return True
+
+
+def cancel_background_compile() -> None:
+    """Stop the background compile, if one is running, and wait for it to end (a kernel it has
+    written to the cache stays there: Numba writes each file whole). Called at exit, and by a
+    batch when it ends or a frame failed before the raster stage waited for it."""
+    global _background
+    proc, _background = _background, None
+    if proc is not None:
+        _stop(proc)
+
+
+def _stop(proc) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
 
 
 def wait_for_background_compile(meanwhile=None) -> None:
@@ -290,17 +317,27 @@ def wait_for_background_compile(meanwhile=None) -> None:
     try:
         if meanwhile is not None and proc.poll() is None:
             meanwhile()
-    finally:  # (waited for even if meanwhile fails)
-        try:
-            proc.wait(timeout=BACKGROUND_WAIT_S)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        proc.wait(timeout=BACKGROUND_WAIT_S)
+    except BaseException as exc:  # meanwhile failed, the wait timed out, or an interrupt
+        _stop(proc)  # (stopped, not waited for: a second Ctrl-C must not wait 300 s)
+        if not isinstance(exc, subprocess.TimeoutExpired):
+            raise
 
 
-if __name__ == "__main__":  # python -m rasterkern.warmup --raster solid,wire,lines
-    if sys.argv[1:2] == ["--raster"] and len(sys.argv) == 3:
-        names = frozenset(sys.argv[2].split(","))
-        if not names <= RASTER_KERNELS:
-            raise SystemExit(f"unknown raster kernels: {', '.join(sorted(names - RASTER_KERNELS))}")
-        compile_raster_kernels(names)
+def _main(argv) -> None:
+    """python -m rasterkern.warmup --raster NAMES: compile the raster kernels NAMES (a comma
+    list of RASTER_KERNELS) into the cache (what :func:`start_background_compile` starts)."""
+    usage = "usage: python -m rasterkern.warmup --raster NAME[,NAME...] (of solid, wire, lines)"
+    if len(argv) != 2 or argv[0] != "--raster":
+        raise SystemExit(usage)
+    names = frozenset(name.strip() for name in argv[1].split(",")) - {""}
+    if not names:
+        raise SystemExit(usage)
+    if not names <= RASTER_KERNELS:
+        raise SystemExit(f"unknown raster kernels: {', '.join(sorted(names - RASTER_KERNELS))} "
+                         f"({usage})")
+    compile_raster_kernels(names)
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1:])

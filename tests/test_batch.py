@@ -1131,10 +1131,12 @@ def test_a_batch_in_this_process_starts_the_background_compile_once_for_its_firs
         tmp_path, monkeypatch):
     """As a command-line render does, a batch rendering in its own process starts compiling
     the raster kernels its first frame needs in a second one (a no-op with a warm cache), once,
-    with the frame's overrides applied; a first frame whose input fails starts nothing."""
+    with the frame's overrides applied, and stops it when it ends if it still runs; a first
+    frame whose input fails starts nothing."""
     from rasterkern import warmup
-    started = []
+    started, cancelled = [], []
     monkeypatch.setattr(warmup, "_start_background", lambda kernels: started.append(kernels))
+    monkeypatch.setattr(warmup, "cancel_background_compile", lambda: cancelled.append(True))
     path = write_job(tmp_path, """
 size = [32, 24]
 [[inputs]]
@@ -1149,6 +1151,7 @@ frames = 3
     summary = batch.run(batch.load_job(path), tmp_path / "out", progress="quiet")
     assert summary.ok and summary.rendered == 3
     assert started == [{"lines"}]
+    assert cancelled == [True]  # (when the batch ends: one no frame waited for is stopped)
     (tmp_path / "bad.obj").write_text("v 0 0 0\nf 1 2 3\n")  # (an index out of range)
     path = write_job(tmp_path, 'size = [32, 24]\n[[inputs]]\nmesh = "bad.obj"\n', "bad.toml")
     summary = batch.run(batch.load_job(path), tmp_path / "bad", progress="quiet")

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numba
 import numpy as np
+import pytest
 
 import rasterkern as rk
 from rasterkern import primitives, warmup
@@ -317,3 +318,74 @@ def test_the_background_process_compiles_the_kernels_it_is_named_into_the_cache(
     proc = subprocess.run(exe + ["lines,shiny"], env=env, capture_output=True, text=True,
                           timeout=600, cwd=tmp_path)
     assert proc.returncode != 0 and "unknown raster kernels: shiny" in proc.stderr
+
+
+@pytest.mark.parametrize("argv", [[], ["--raster"], ["--raster", ""], ["--raster", " , "],
+                                  ["--raster", "solid", "--verbose"], ["--raster=solid"]])
+def test_the_background_process_refuses_arguments_that_name_no_kernels(argv, monkeypatch):
+    """Arguments that name no raster kernel, or more than the list, are a usage error, not a
+    run that compiles nothing; the names may carry spaces."""
+    compiled = []
+    monkeypatch.setattr(warmup, "compile_raster_kernels", compiled.append)
+    with pytest.raises(SystemExit, match="usage: python -m rasterkern.warmup --raster"):
+        warmup._main(argv)
+    warmup._main(["--raster", " lines, solid,,lines"])
+    assert compiled == [{"lines", "solid"}]
+
+
+class _Compiling:
+    """Stands for a background compile still running, until killed."""
+
+    def __init__(self):
+        self.killed = False
+
+    def poll(self):
+        return 0 if self.killed else None
+
+    def kill(self):
+        self.killed = True
+
+    def wait(self, timeout=None):
+        if not self.killed:
+            raise subprocess.TimeoutExpired("compile", timeout)
+        return -9
+
+
+def test_an_interrupt_while_waiting_stops_the_background_compile_instead_of_waiting(monkeypatch):
+    """Ctrl-C during the work done meanwhile stops the background process at once (it used to
+    be waited for, up to BACKGROUND_WAIT_S); a wait that times out stops it too; and
+    cancel_background_compile, called at exit and when a batch ends, stops one no frame
+    waited for."""
+    for meanwhile, raised in ((lambda: (_ for _ in ()).throw(KeyboardInterrupt), KeyboardInterrupt),
+                              (None, None)):
+        proc = _Compiling()
+        monkeypatch.setattr(warmup, "_background", proc)
+        if raised:
+            with pytest.raises(raised):
+                warmup.wait_for_background_compile(meanwhile)
+        else:
+            warmup.wait_for_background_compile(meanwhile)  # (times out: stopped, not raised)
+        assert proc.killed and warmup._background is None
+    proc = _Compiling()
+    monkeypatch.setattr(warmup, "_background", proc)
+    warmup.cancel_background_compile()
+    assert proc.killed and warmup._background is None
+    warmup.cancel_background_compile()  # (none running: nothing to do)
+
+
+def test_the_kernels_for_what_render_takes_besides_a_scene():
+    """A mesh is one object, of ``shading`` or Phong; ``shader=`` stands for every object's
+    shader, as in render."""
+    mesh = _mesh()
+    assert warmup.raster_kernels_for(mesh) == {"solid"}
+    assert warmup.raster_kernels_for(mesh, "wireframe", "all") == {"lines"}
+    assert warmup.raster_kernels_for(mesh, shader="toon") == set()
+    scene = rk.Scene(objects=[rk.SceneObject(mesh, rk.Material(), "phong"),
+                              rk.SceneObject(mesh, rk.Material(), "wireframe")])
+    assert warmup.raster_kernels_for(scene, shader="toon") == {"wire"}
+    assert warmup.raster_kernels_for(scene) == {"wire", "solid"}
+
+
+def _mesh():
+    tess = primitives.icosphere(1)
+    return rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
