@@ -336,7 +336,24 @@ def _main(argv) -> None:
     if not names <= RASTER_KERNELS:
         raise SystemExit(f"unknown raster kernels: {', '.join(sorted(names - RASTER_KERNELS))} "
                          f"({usage})")
+    _exit_with_parent()
     compile_raster_kernels(names)
+
+
+def _exit_with_parent(every_s: float = 0.5) -> None:
+    """End this process once the process that started it is gone (killed outright, it cannot
+    stop this one): a thread looks every ``every_s`` seconds whether this process's parent
+    changed, as it does when the parent dies (POSIX)."""
+    import threading
+    parent = os.getppid()
+
+    def watch():
+        while True:
+            time.sleep(every_s)
+            if os.getppid() != parent:
+                os._exit(1)
+
+    threading.Thread(target=watch, name="rasterkern-parent-watch", daemon=True).start()
 
 
 if __name__ == "__main__":

@@ -389,3 +389,40 @@ def test_the_kernels_for_what_render_takes_besides_a_scene():
 def _mesh():
     tess = primitives.icosphere(1)
     return rk.Mesh(tess.vertices, tess.faces, normals=tess.normals)
+
+
+_STARTS_AND_SLEEPS = r"""
+import subprocess, sys, time
+child = subprocess.Popen([sys.executable, "-m", "rasterkern.warmup", "--raster", "solid"])
+print(child.pid, flush=True)
+time.sleep(120)
+"""
+
+
+def _gone(pid: int) -> bool:
+    """Whether process ``pid`` has ended (a zombie no one reaps counts as ended)."""
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            return any(line.split()[1:2] == ["Z"] for line in fh if line.startswith("State:"))
+    except FileNotFoundError:
+        return True
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads /proc")
+def test_the_background_process_ends_when_the_process_that_started_it_is_killed(tmp_path):
+    """Killed outright (SIGKILL), the process that started a background compile cannot stop
+    it; the background process then ends itself within about a second instead of compiling
+    on (it used to run to the end of its compile, ~15 s)."""
+    import time
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))  # (empty: it compiles)
+    parent = subprocess.Popen([sys.executable, "-c", _STARTS_AND_SLEEPS], env=env,
+                              stdout=subprocess.PIPE, text=True, cwd=tmp_path)
+    child = int(parent.stdout.readline())
+    time.sleep(1.5)  # (importing and compiling by now)
+    assert not _gone(child)
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 10.0
+    while not _gone(child) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _gone(child)
