@@ -1311,16 +1311,8 @@ def _worker_init(threads, stop_event=None) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _DEFAULT_THREADS = threads
     _STOP_EVENT = stop_event
-    import threading
-    parent = os.getppid()
-
-    def watch_parent():
-        while True:
-            time.sleep(PARENT_CHECK_INTERVAL)
-            if os.getppid() != parent:
-                os._exit(1)
-
-    threading.Thread(target=watch_parent, name="rasterkern-parent-watch", daemon=True).start()
+    from .warmup import exit_with_parent
+    exit_with_parent(PARENT_CHECK_INTERVAL)
 
 
 def frames(job, *, size=None, threads=None, on_error: str = "raise"):

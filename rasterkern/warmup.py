@@ -3,11 +3,11 @@ Numba's on-disk cache instead of compiling (the first render in a fresh install 
 the compile time).
 
 Numba compiles on one core. With an empty cache, the command-line renders, a batch rendering
-in its own process and ``warmup`` use a second one: :func:`start_background_compile` starts a process that compiles the raster stage's
-kernels (about a third of the compile, the row shading first) into the cache while this
-process compiles the vertex stage and setup, and :func:`wait_for_background_compile`,
-called before the first raster call, waits for it, after which the raster kernels load from the
-cache.
+in its own process and ``warmup`` use a second one: :func:`start_background_compile` starts a
+process that compiles the raster stage's kernels (about a third of the compile, the row shading
+first) into the cache while this process compiles the vertex stage and setup, and
+:func:`wait_for_background_compile`, called before the first raster call, waits for it, after
+which the raster kernels load from the cache.
 """
 
 from __future__ import annotations
@@ -336,14 +336,15 @@ def _main(argv) -> None:
     if not names <= RASTER_KERNELS:
         raise SystemExit(f"unknown raster kernels: {', '.join(sorted(names - RASTER_KERNELS))} "
                          f"({usage})")
-    _exit_with_parent()
+    exit_with_parent(0.5)
     compile_raster_kernels(names)
 
 
-def _exit_with_parent(every_s: float = 0.5) -> None:
+def exit_with_parent(every_s: float) -> None:
     """End this process once the process that started it is gone (killed outright, it cannot
     stop this one): a thread looks every ``every_s`` seconds whether this process's parent
-    changed, as it does when the parent dies (POSIX)."""
+    changed, as it does when the parent dies (POSIX). For the background compile and a
+    batch's local workers (:mod:`rasterkern.batch`)."""
     import threading
     parent = os.getppid()
 
