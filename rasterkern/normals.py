@@ -22,9 +22,11 @@ def vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     tri = v[f]                                   # (F, 3 corners, 3)
     face_n = _unit_or_zero(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
     weighted = np.zeros((len(v), 3))
+    # edge k runs from corner k to corner k + 1; the corner's angle is between its outgoing
+    # edge and the reversed incoming one (negating a unit vector is exact)
+    edge = [_unit_or_zero(tri[:, (k + 1) % 3] - tri[:, k]) for k in range(3)]
     for k in range(3):
-        e1 = _unit_or_zero(tri[:, (k + 1) % 3] - tri[:, k])
-        e2 = _unit_or_zero(tri[:, (k + 2) % 3] - tri[:, k])
+        e1, e2 = edge[k], -edge[(k + 2) % 3]
         angle = np.arccos(np.clip(np.einsum("ij,ij->i", e1, e2), -1.0, 1.0))
         for axis in range(3):
             weighted[:, axis] += np.bincount(f[:, k], weights=face_n[:, axis] * angle,

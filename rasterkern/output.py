@@ -6,6 +6,7 @@ import io
 import itertools
 import os
 import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -62,14 +63,17 @@ def encode_image(color: np.ndarray, ext: str) -> bytes:
     """The bytes of an image file of format ``ext`` (".png", ".npy", ...) holding the (H, W, 3)
     colour: 8-bit clamped (:func:`to_uint8`) for image formats, float32 for .npy and .exr.
 
-    The 8-bit formats go straight to Pillow, which imageio would use for them (the same bytes),
-    without imageio's plugin look-up, which imports every format Pillow has (~60 ms of a
-    command-line render), and without its TIFF writer, which fails under numpy 2."""
+    PNG is written here (:func:`encode_png`). The other 8-bit formats go straight to Pillow,
+    which imageio would use for them (the same bytes), without imageio's plugin look-up, which
+    imports every format Pillow has (~60 ms of a command-line render), and without its TIFF
+    writer, which fails under numpy 2."""
     ext = ext.lower()
     if ext == ".npy":
         buf = io.BytesIO()
         np.save(buf, np.asarray(color, dtype=np.float32))
         return buf.getvalue()
+    if ext == ".png":
+        return encode_png(to_uint8(color))
     if ext in _PILLOW_FORMATS:
         from PIL import Image
         buf = io.BytesIO()
@@ -79,6 +83,66 @@ def encode_image(color: np.ndarray, ext: str) -> bytes:
     if ext == ".exr":
         return encode_exr(color)
     raise ValueError(f"unknown image format {ext!r} (use one of {', '.join(FORMATS)})")
+
+
+# encode_png deflates the filtered rows in pieces of about this many bytes, in parallel
+PNG_PIECE_BYTES = 1 << 20
+PNG_LEVEL = 6   # zlib's default, as Pillow's
+
+
+def _png_chunk(kind: bytes, data: bytes) -> bytes:
+    return (struct.pack(">I", len(data)) + kind + data
+            + struct.pack(">I", zlib.crc32(data, zlib.crc32(kind))))
+
+
+def _deflate_piece(piece: bytes, last: bool) -> bytes:
+    """Raw deflate blocks of ``piece``: ended on a byte boundary by a sync flush, or, for the
+    last piece, by the final block."""
+    z = zlib.compressobj(PNG_LEVEL, zlib.DEFLATED, -15)
+    return z.compress(piece) + z.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """The bytes of a PNG file holding an (H, W, 3) uint8 image: 8 bits per channel, RGB, no
+    interlace, every row "Up"-filtered (its difference from the row above, which compresses
+    rendered images' smooth shading and flat backgrounds well).
+
+    The filtered rows are deflated in pieces of about ``PNG_PIECE_BYTES``, several at a time
+    (zlib lets go of Python's lock while it compresses), and joined into the one zlib stream
+    PNG holds: each piece ends on a byte boundary with a sync flush, the last with the final
+    block, and the stream's checksum covers all of it. The pieces are cut by size, not by the
+    number of threads, so the file's bytes are the same on any machine. A piece starts without
+    the previous one's last 32 KiB to match against, which costs a 1080p frame well under 1 %
+    of its size; compressing it is 2-4 times quicker than Pillow's writer, whose filter
+    choice per row takes most of its time."""
+    rgb = np.asarray(rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3 or 0 in rgb.shape:
+        raise ValueError(f"a PNG image needs (H, W, 3) uint8 colour, got {rgb.dtype} of shape "
+                         f"{rgb.shape}")
+    height, width = rgb.shape[:2]
+    rows = np.empty((height, 1 + 3 * width), dtype=np.uint8)
+    rows[:, 0] = 2                                    # filter type Up
+    flat = rgb.reshape(height, 3 * width)
+    rows[0, 1:] = flat[0]                             # (the row above the first is all 0)
+    np.subtract(flat[1:], flat[:-1], out=rows[1:, 1:])   # (modulo 256, as the filter is)
+    step = max(1, PNG_PIECE_BYTES // rows.shape[1])
+    pieces = [rows[r:r + step].tobytes() for r in range(0, height, step)]
+    last = [False] * (len(pieces) - 1) + [True]
+    if len(pieces) == 1:
+        deflated = [_deflate_piece(pieces[0], True)]
+    else:
+        from concurrent.futures import ThreadPoolExecutor
+        workers = min(len(pieces), len(os.sched_getaffinity(0))
+                      if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
+        with ThreadPoolExecutor(max_workers=workers) as pool:
+            deflated = list(pool.map(_deflate_piece, pieces, last))
+    checksum = 1
+    for piece in pieces:
+        checksum = zlib.adler32(piece, checksum)
+    stream = b"\x78\x9c" + b"".join(deflated) + struct.pack(">I", checksum)
+    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", stream)
+            + _png_chunk(b"IEND", b""))
 
 
 def _exr_attribute(name: str, kind: str, value: bytes) -> bytes:

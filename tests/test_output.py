@@ -1,9 +1,16 @@
 """Writing frames: the 8-bit conversion (done a few rows at a time) and the file formats."""
 
+import io
+import struct
+import zlib
+
 import imageio.v3 as iio
 import numpy as np
 import pytest
+from PIL import Image
 
+import rasterkern as rk
+from rasterkern import output, primitives
 from rasterkern.output import (IMAGE_FORMATS, _PILLOW_FORMATS, _ROWS_AT_A_TIME, encode_image,
                                save_image, to_uint8)
 
@@ -42,15 +49,79 @@ def test_lossless_formats_hold_the_8_bit_colour(tmp_path, ext):
     assert [p.name for p in tmp_path.iterdir()] == [f"f{ext}"], "a temporary file was left"
 
 
-@pytest.mark.parametrize("ext", sorted(set(IMAGE_FORMATS) - {".tif", ".tiff"}))
+@pytest.mark.parametrize("ext", sorted(set(IMAGE_FORMATS) - {".tif", ".tiff", ".png"}))
 def test_8_bit_files_are_those_imageio_writes(ext):
-    """The 8-bit formats are written by Pillow directly; imageio (through Pillow) gives the
-    same file (WebP written lossless, as the other formats but JPEG are). (Its TIFF writer
-    fails under numpy 2: TIFF is checked by reading it back.)"""
+    """The 8-bit formats but PNG are written by Pillow directly; imageio (through Pillow) gives
+    the same file (WebP written lossless, as the other formats but JPEG are). (Its TIFF writer
+    fails under numpy 2: TIFF is checked by reading it back. PNG is written here: see the
+    tests below.)"""
     color = np.random.default_rng(4).random((70, 30, 3)).astype(np.float32)
     options = {"lossless": True} if ext == ".webp" else {}
     assert encode_image(color, ext) == iio.imwrite("<bytes>", one_piece(color), extension=ext,
                                                    **options)
+
+
+def _png_parts(data: bytes) -> list:
+    """(type, payload) of each chunk of a PNG file, every CRC checked."""
+    assert data[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, parts = 8, []
+    while pos < len(data):
+        (size,) = struct.unpack(">I", data[pos:pos + 4])
+        kind, payload = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + size]
+        (crc,) = struct.unpack(">I", data[pos + 8 + size:pos + 12 + size])
+        assert crc == zlib.crc32(kind + payload), kind
+        parts.append((kind, payload))
+        pos += 12 + size
+    return parts
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (7, 1), (1, 4000), (70, 30), (300, 211)])
+@pytest.mark.parametrize("piece_bytes", [1 << 20, 1000, 1])
+def test_png_files_hold_the_image(monkeypatch, shape, piece_bytes):
+    """PNG is written here: Pillow reads back every pixel, and the file is PNG as the
+    standard has it (chunk CRCs, one zlib stream whose checksum holds), in one piece or in
+    pieces deflated apart (one row each at piece_bytes = 1)."""
+    monkeypatch.setattr(output, "PNG_PIECE_BYTES", piece_bytes)
+    rgb = np.random.default_rng(shape[0]).integers(0, 256, shape + (3,), dtype=np.uint8)
+    rgb[: shape[0] // 2] = (12, 200, 255)            # flat rows, as a background
+    data = output.encode_png(rgb)
+    with Image.open(io.BytesIO(data)) as im:
+        assert im.mode == "RGB" and im.size == (shape[1], shape[0])
+        np.testing.assert_array_equal(np.asarray(im), rgb)
+    parts = _png_parts(data)
+    assert [k for k, _ in parts] == [b"IHDR", b"IDAT", b"IEND"]
+    assert struct.unpack(">IIBBBBB", parts[0][1]) == (shape[1], shape[0], 8, 2, 0, 0, 0)
+    rows = zlib.decompress(parts[1][1])              # (raises if the checksum is wrong)
+    assert len(rows) == shape[0] * (1 + 3 * shape[1])
+
+
+def test_png_bytes_do_not_depend_on_the_threads(monkeypatch):
+    """The pieces are cut by size: one CPU or many write the same file."""
+    monkeypatch.setattr(output, "PNG_PIECE_BYTES", 2000)
+    rgb = np.random.default_rng(8).integers(0, 256, (120, 50, 3), dtype=np.uint8)
+    many = output.encode_png(rgb)
+    monkeypatch.setattr(output.os, "sched_getaffinity", lambda pid: {0}, raising=False)
+    monkeypatch.setattr(output.os, "cpu_count", lambda: 1)
+    assert output.encode_png(rgb) == many
+
+
+def test_png_compresses_a_rendered_frame_as_well_as_pillow():
+    """The rows' "Up" filter and zlib's default level: a rendered frame (smooth shading on a
+    flat background) is no larger than Pillow's own PNG of it."""
+    t = primitives.uv_sphere(24, 48)
+    frame = rk.render(rk.Mesh(t.vertices, t.faces, normals=t.normals),
+                      rk.Camera(eye=(0.0, 0.0, 3.0), width=320, height=240))
+    rgb = to_uint8(frame.color)
+    buf = io.BytesIO()
+    Image.fromarray(rgb).save(buf, format="PNG")
+    assert len(output.encode_png(rgb)) <= len(buf.getvalue())
+
+
+@pytest.mark.parametrize("bad", [np.zeros((4, 4, 3), np.float32), np.zeros((4, 4), np.uint8),
+                                 np.zeros((4, 4, 4), np.uint8), np.zeros((0, 4, 3), np.uint8)])
+def test_png_refuses_what_is_not_8_bit_rgb(bad):
+    with pytest.raises(ValueError, match="PNG image needs"):
+        output.encode_png(bad)
 
 
 def test_every_image_format_is_written():
