@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib.util
 import json
 import math
 import os
@@ -668,7 +669,37 @@ def measure_e2e(runs: int = 3) -> dict:
     res = summarize(walls)
     res["command"] = "rasterkern " + " ".join(cmd_tail)
     res["scene"] = "built-in default scene (Spot + floor, 640x480)"
+    res["bytecode_cached"] = bytecode_cached()
+    res["scipy_installed"] = importlib.util.find_spec("scipy") is not None
     return res
+
+
+def bytecode_cached(package: Path | None = None) -> bool:
+    """Whether every module of the package (or of the folder ``package``) has Python's compiled
+    bytecode beside it, valid for its source as Python checks it (this interpreter's magic
+    number; the source's modification time and size, or its hash). An installed package has
+    (pip compiles it); a source checkout run with PYTHONDONTWRITEBYTECODE set has not, and every
+    process then compiles rasterkern's source again (~80 ms of a warm command-line render on
+    the bench's machine)."""
+    package = Path(__file__).resolve().parent if package is None else Path(package)
+    for source in package.rglob("*.py"):
+        if "__pycache__" in source.parts:
+            continue
+        try:
+            with open(importlib.util.cache_from_source(str(source)), "rb") as fh:
+                head = fh.read(16)
+            st = source.stat()
+        except (OSError, NotImplementedError):
+            return False
+        if len(head) < 16 or head[:4] != importlib.util.MAGIC_NUMBER:
+            return False
+        if int.from_bytes(head[4:8], "little") & 1:      # hash-based
+            if head[8:16] != importlib.util.source_hash(source.read_bytes()):
+                return False
+        elif (int.from_bytes(head[8:12], "little") != int(st.st_mtime) & 0xFFFFFFFF
+              or int.from_bytes(head[12:16], "little") != st.st_size & 0xFFFFFFFF):
+            return False
+    return True
 
 
 # ------------------------------------------------------------------------------------ machine
@@ -964,8 +995,16 @@ def run_benchmark(config: BenchConfig, log=None, command: str | None = None) -> 
     if config.e2e:
         log("end-to-end `rasterkern render` (warm) ...")
         try:
-            results["end_to_end"] = measure_e2e(config.e2e_runs)
-            log(f"  {results['end_to_end']['median_ms'] / 1e3:.2f} s")
+            results["end_to_end"] = e2e = measure_e2e(config.e2e_runs)
+            log(f"  {e2e['median_ms'] / 1e3:.2f} s")
+            if not e2e["bytecode_cached"]:
+                notes.append("the warm render compiled rasterkern's Python source in each process "
+                             "(no cached bytecode: a source checkout run with "
+                             "PYTHONDONTWRITEBYTECODE); an installed package loads its bytecode, "
+                             "~80 ms quicker")
+            if e2e["scipy_installed"]:
+                notes.append("scipy is installed: Numba imports it at the first kernel, to look "
+                             "for BLAS (0.1-0.2 s of the warm render)")
         except Exception as exc:
             results["end_to_end"] = {"skipped": f"failed: {exc}"}
             notes.append(f"end-to-end measurement failed: {exc}")
