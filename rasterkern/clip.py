@@ -41,27 +41,17 @@ def clip_scratch(copies: int) -> np.ndarray:
     return np.empty((copies, 8, MAX_POLY, 4), np.float64)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def outcode(x, y, z, w, guard):
-    """Bit set of the clip planes a clip-space vertex (x, y, z, w) lies outside of."""
-    code = 0
-    if z < -w:
-        code |= NEAR
-    if z > w:
-        code |= FAR
-    if x < -w:
-        code |= LEFT
-    if x > w:
-        code |= RIGHT
-    if y < -w:
-        code |= BOTTOM
-    if y > w:
-        code |= TOP
+    """Bit set of the clip planes a clip-space vertex (x, y, z, w) lies outside of; ``guard``
+    the guard band (Gx, Gy). Written with selects only, so that a loop over many vertices
+    vectorises."""
     gx = guard[0] * w
     gy = guard[1] * w
-    if x < -gx or x > gx or y < -gy or y > gy:
-        code |= GUARD
-    return code
+    return ((NEAR if z < -w else 0) | (FAR if z > w else 0)
+            | (LEFT if x < -w else 0) | (RIGHT if x > w else 0)
+            | (BOTTOM if y < -w else 0) | (TOP if y > w else 0)
+            | (GUARD if (x < -gx) | (x > gx) | (y < -gy) | (y > gy) else 0))
 
 
 @njit(cache=True, error_model="numpy")

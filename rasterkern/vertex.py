@@ -80,10 +80,19 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
         code_union = np.zeros(numba.get_num_threads(), np.int32)
     code_union[:] = 0
     origin = np.zeros(3) if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
-    run_claiming(_transform_part, positions, normals, model, normal_matrix, clip_matrix, width,
-                 height, guard, bool(with_normals), origin, world_out, normal_out, clip_out,
-                 screen_out, code_out, code_union)
+    # (the kernel reads and writes flat views: see _transform_part)
+    run_claiming(_transform_part, _flat(positions, 3), _flat(normals, 3), model, normal_matrix,
+                 clip_matrix, width, height, guard, bool(with_normals), origin,
+                 _flat(world_out, 3), _flat(normal_out, 3), _flat(clip_out, 4),
+                 _flat(screen_out, 2), code_out, code_union)
     return int(np.bitwise_or.reduce(code_union))
+
+
+def _flat(a: np.ndarray, columns: int) -> np.ndarray:
+    """The (V, columns) C-contiguous array ``a`` as a flat (V·columns,) view."""
+    if a.ndim != 2 or a.shape[1] != columns or not a.flags.c_contiguous:
+        raise ValueError(f"expected a C-contiguous (V, {columns}) array, got shape {a.shape}")
+    return a.reshape(-1)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -92,7 +101,12 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
                     normal_out, clip_out, screen_out, code_out, code_union):
     """:func:`transform_vertices` for part ``part`` of ``parts``: the blocks of
     TRANSFORM_BLOCK vertices it claims from ``next_block``
-    (:func:`rasterkern.parallel.take_next`)."""
+    (:func:`rasterkern.parallel.take_next`). The (V, k) arrays come flat, (V·k,): indexed as
+    k·i + c with k a constant, their rows are groups LLVM can load and store whole, and the
+    loops vectorise. Three loops, each with few enough arrays that LLVM's checks for overlap
+    between them stay within its limit (one loop writing all five did not vectorise), and
+    every branch a select: the vertex transform took 0.5x the time (bench/NOTES.md), the same
+    arithmetic, bit for bit."""
     m0, m1, m2 = _row(model, 0), _row(model, 1), _row(model, 2)
     p0, p1, p2, p3 = _row(clip_matrix, 0), _row(clip_matrix, 1), _row(clip_matrix, 2), \
         _row(clip_matrix, 3)
@@ -101,57 +115,68 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
     n2 = (normal_matrix[2, 0], normal_matrix[2, 1], normal_matrix[2, 2])
     band = (guard[0], guard[1])
     ox, oy, oz = origin[0], origin[1], origin[2]
-    nv = positions.shape[0]
+    fw = np.float64(width)
+    fh = np.float64(height)
+    nv = positions.shape[0] // 3
     union = np.int32(0)
     while True:
         lo, hi = take_block(next_block, TRANSFORM_BLOCK, nv)
         if lo >= hi:
             break
-        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
-            x = positions[i, 0]
-            y = positions[i, 1]
-            z = positions[i, 2]
+        n = hi - lo
+        # (views from the block's first vertex, indexed from 0: an index Numba sees is never
+        # negative needs no wrap-around test, see rasterkern.parallel.share)
+        pos = positions[3 * lo:3 * hi]
+        wo = world_out[3 * lo:3 * hi]
+        co = clip_out[4 * lo:4 * hi]
+        so = screen_out[2 * lo:2 * hi]
+        for j in range(n):
+            x = pos[3 * j]
+            y = pos[3 * j + 1]
+            z = pos[3 * j + 2]
             wx = _affine_row(m0, x, y, z)
             wy = _affine_row(m1, x, y, z)
             wz = _affine_row(m2, x, y, z)
             # (relative to the shading origin in float64: rounded to float32 only after it)
-            world_out[i, 0] = wx - ox
-            world_out[i, 1] = wy - oy
-            world_out[i, 2] = wz - oz
+            wo[3 * j] = wx - ox
+            wo[3 * j + 1] = wy - oy
+            wo[3 * j + 2] = wz - oz
             cx = _affine_row(p0, wx, wy, wz)
             cy = _affine_row(p1, wx, wy, wz)
-            cz = _affine_row(p2, wx, wy, wz)
             cw = _affine_row(p3, wx, wy, wz)
-            clip_out[i, 0] = cx
-            clip_out[i, 1] = cy
-            clip_out[i, 2] = cz
-            clip_out[i, 3] = cw
-            code = outcode(cx, cy, cz, cw, band)
-            code_out[i] = code
+            co[4 * j] = cx
+            co[4 * j + 1] = cy
+            co[4 * j + 2] = _affine_row(p2, wx, wy, wz)
+            co[4 * j + 3] = cw
+            # (a vertex at or behind the eye has no screen position: its faces are clipped)
+            ahead = cw > 0.0
+            inv = 1.0 / cw
+            sx = (cx * inv + 1.0) * 0.5 * fw
+            sy = (1.0 - cy * inv) * 0.5 * fh
+            so[2 * j] = sx if ahead else 0.0
+            so[2 * j + 1] = sy if ahead else 0.0
+        codes = code_out[lo:hi]
+        for j in range(n):
+            code = outcode(co[4 * j], co[4 * j + 1], co[4 * j + 2], co[4 * j + 3], band)
+            codes[j] = code
             union |= code
-            if cw > 0.0:
-                inv = 1.0 / cw
-                screen_out[i, 0] = (cx * inv + 1.0) * 0.5 * width
-                screen_out[i, 1] = (1.0 - cy * inv) * 0.5 * height
-            else:
-                screen_out[i, 0] = 0.0
-                screen_out[i, 1] = 0.0
-            if not with_normals:
-                continue
-            nx = normals[i, 0]
-            ny = normals[i, 1]
-            nz = normals[i, 2]
+        if not with_normals:
+            continue
+        nin = normals[3 * lo:3 * hi]
+        nout = normal_out[3 * lo:3 * hi]
+        for j in range(n):
+            nx = nin[3 * j]
+            ny = nin[3 * j + 1]
+            nz = nin[3 * j + 2]
             mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
             my = n1[0] * nx + n1[1] * ny + n1[2] * nz
             mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
             length = np.sqrt(mx * mx + my * my + mz * mz)
-            if length > 0.0:
-                mx /= length
-                my /= length
-                mz /= length
-            normal_out[i, 0] = mx
-            normal_out[i, 1] = my
-            normal_out[i, 2] = mz
+            has_length = length > 0.0
+            d = length if has_length else 1.0
+            nout[3 * j] = mx / d if has_length else mx
+            nout[3 * j + 1] = my / d if has_length else my
+            nout[3 * j + 2] = mz / d if has_length else mz
     code_union[part] = union
 
 
