@@ -308,7 +308,8 @@ class ShaderKernels:
         return self._call(self.raster_kernel, "fill_triangles", args)
 
     def shade_vertices(self, *args):
-        return self._call(self.vertex_kernel, "shade_vertices", args)
+        from .vertex import shade_part_args
+        return self._call(self.vertex_kernel, "shade_vertices", shade_part_args(*args))
 
     def _call(self, kernel, name, args):
         from numba.core.errors import NumbaError

@@ -198,8 +198,17 @@ def shade_vertices(world, normals, sign, lights, material, view, camera, scratch
     Output:
         intensity_out: (V, 3) float32 reflected intensity at each vertex.
     """
-    run_claiming(_shade_part, world, normals, sign, lights, material, view, camera, scratch,
-                 intensity_out)
+    run_claiming(_shade_part, *shade_part_args(world, normals, sign, lights, material, view,
+                                                camera, scratch, intensity_out))
+
+
+def shade_part_args(world, normals, sign, lights, material, view, camera, scratch,
+                    intensity_out) -> tuple:
+    """:func:`shade_vertices`' arguments as its part kernel (this module's, or one compiled for
+    a shader) takes them: the (V, 3) arrays as flat views (as the transform's: the copies to
+    and from the scratch rows vectorise)."""
+    return (_flat(world, 3), _flat(normals, 3), sign, lights, material, view, camera, scratch,
+            _flat(intensity_out, 3))
 
 
 @njit(**KERNEL_OPTIONS)
@@ -208,42 +217,49 @@ def _shade_part(part, parts, next_block, world, normals, sign, lights, material,
     """:func:`shade_vertices` for part ``part`` of ``parts``: the blocks of VERTEX_BLOCK
     vertices it claims from ``next_block`` (:func:`rasterkern.parallel.take_next`), row-shaded
     in scratch copy ``part`` (at most VERTEX_GROUPS parts take blocks), or shaded one vertex
-    at a time (a per-vertex shader)."""
-    nv = world.shape[0]
+    at a time (a per-vertex shader). The (V, 3) arrays come flat (see _transform_part)."""
+    nv = world.shape[0] // 3
     if ROW_SHADING:
         if part >= VERTEX_GROUPS:  # (more parts than scratch copies: this one takes none)
             return
         g, work, out = row_scratch(scratch[part])
+        g0, g1, g2, g3, g4, g5 = g[0], g[1], g[2], g[3], g[4], g[5]
+        r_out, g_out, b_out = out[0], out[1], out[2]
         while True:
             lo, hi = take_block(next_block, VERTEX_BLOCK, nv)
             if lo >= hi:
                 break
             count = hi - lo
+            nb = normals[3 * lo:3 * hi]
+            wb = world[3 * lo:3 * hi]
             for k in range(count):
-                g[0, k] = sign * normals[lo + k, 0]
-                g[1, k] = sign * normals[lo + k, 1]
-                g[2, k] = sign * normals[lo + k, 2]
-                g[3, k] = world[lo + k, 0]
-                g[4, k] = world[lo + k, 1]
-                g[5, k] = world[lo + k, 2]
+                g0[k] = sign * nb[3 * k]
+                g1[k] = sign * nb[3 * k + 1]
+                g2[k] = sign * nb[3 * k + 2]
+            for k in range(count):
+                g3[k] = wb[3 * k]
+                g4[k] = wb[3 * k + 1]
+                g5[k] = wb[3 * k + 2]
             shade_rows(g, np.int64(0), np.int64(count), lights, material, view, work, out)
+            ob = intensity_out[3 * lo:3 * hi]
             for k in range(count):
-                intensity_out[lo + k, 0] = out[0, k]
-                intensity_out[lo + k, 1] = out[1, k]
-                intensity_out[lo + k, 2] = out[2, k]
+                ob[3 * k] = r_out[k]
+                ob[3 * k + 1] = g_out[k]
+                ob[3 * k + 2] = b_out[k]
         return
     while True:
         lo, hi = take_block(next_block, VERTEX_BLOCK, nv)
         if lo >= hi:
             break
-        for i in range(np.uint64(lo), np.uint64(hi)):  # (unsigned: see parallel.share)
-            px = world[i, 0]
-            py = world[i, 1]
-            pz = world[i, 2]
+        # (vertex i's first element, unsigned: see parallel.share)
+        for i in range(np.uint64(3 * lo), np.uint64(3 * hi), np.uint64(3)):
+            px = world[i]
+            py = world[i + 1]
+            pz = world[i + 2]
             vx, vy, vz = view_vector(px, py, pz, view)
-            r, g, b = vertex_shader((sign * normals[i, 0], sign * normals[i, 1],
-                                     sign * normals[i, 2]),
+            r, g, b = vertex_shader((sign * normals[i], sign * normals[i + 1],
+                                     sign * normals[i + 2]),
                                     (px, py, pz), (vx, vy, vz), lights, material, camera)
-            intensity_out[i, 0] = r
-            intensity_out[i, 1] = g
-            intensity_out[i, 2] = b
+            intensity_out[i] = r
+            intensity_out[i + 1] = g
+            intensity_out[i + 2] = b
