@@ -658,38 +658,56 @@ def measure_cold_cli() -> dict:
     return out
 
 
+# The end-to-end measurement's first, untimed run: the command, and then the files of the
+# package's modules it imported (whose bytecode the timed runs load or compile)
+_E2E_FIRST_RUN = """
+import json, sys
+from rasterkern import cli
+status = cli.main(sys.argv[1:])
+print("RKMODULES " + json.dumps(sorted({m.__file__ for n, m in list(sys.modules.items())
+                                        if n.split(".")[0] == "rasterkern"
+                                        and getattr(m, "__file__", None)})))
+sys.exit(status)
+"""
+
+
 def measure_e2e(runs: int = 3) -> dict:
     """Wall time of ``rasterkern render -o out.png`` (the built-in scene, 640x480) in a new
-    process, after one untimed run that makes sure the kernel cache is warm."""
+    process, after one untimed run that makes sure the kernel cache is warm (and lists the
+    package's modules the command imports)."""
     cmd_tail = ["render", "-o", "out.png"]
     with tempfile.TemporaryDirectory(prefix="rasterkern-e2e-") as tmp:
+        _, first = _run_child([sys.executable, "-c", _E2E_FIRST_RUN, *cmd_tail],
+                              dict(os.environ), cwd=tmp)
         cmd = [sys.executable, "-m", "rasterkern", *cmd_tail]
-        _run_child(cmd, dict(os.environ), cwd=tmp)
         walls = [_run_child(cmd, dict(os.environ), cwd=tmp)[0] for _ in range(max(1, runs))]
+    modules = next((json.loads(line.split(" ", 1)[1]) for line in first.splitlines()
+                    if line.startswith("RKMODULES ")), [])
     res = summarize(walls)
     res["command"] = "rasterkern " + " ".join(cmd_tail)
     res["scene"] = "built-in default scene (Spot + floor, 640x480)"
-    res["bytecode_cached"] = bytecode_cached()
+    res["modules_imported"] = len(modules)
+    res["bytecode_cached"] = bool(modules) and bytecode_cached(modules)
     res["scipy_installed"] = importlib.util.find_spec("scipy") is not None
     return res
 
 
-def bytecode_cached(package: Path | None = None) -> bool:
-    """Whether every module of the package (or of the folder ``package``) has Python's compiled
-    bytecode beside it, valid for its source as Python checks it (this interpreter's magic
-    number; the source's modification time and size, or its hash). An installed package has
-    (pip compiles it); a source checkout run with PYTHONDONTWRITEBYTECODE set has not, and every
-    process then compiles rasterkern's source again (~80 ms of a warm command-line render on
-    the bench's machine)."""
-    package = Path(__file__).resolve().parent if package is None else Path(package)
-    for source in package.rglob("*.py"):
-        if "__pycache__" in source.parts:
-            continue
+def bytecode_cached(sources=None) -> bool:
+    """Whether each module file in ``sources`` (paths; default every module of the package)
+    has Python's compiled bytecode beside it, valid for its source as Python checks it (this
+    interpreter's magic number; the source's modification time and size, or its hash). An
+    installed package has (pip compiles it); a source checkout run with
+    PYTHONDONTWRITEBYTECODE set has not, and every process then compiles rasterkern's source
+    again (~80 ms of a warm command-line render on the bench's machine)."""
+    if sources is None:
+        sources = [p for p in Path(__file__).resolve().parent.rglob("*.py")
+                   if "__pycache__" not in p.parts]
+    for source in map(Path, sources):
         try:
             with open(importlib.util.cache_from_source(str(source)), "rb") as fh:
                 head = fh.read(16)
             st = source.stat()
-        except (OSError, NotImplementedError):
+        except (OSError, NotImplementedError, ValueError):
             return False
         if len(head) < 16 or head[:4] != importlib.util.MAGIC_NUMBER:
             return False

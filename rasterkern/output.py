@@ -6,6 +6,7 @@ import io
 import itertools
 import os
 import struct
+import sys
 import zlib
 from pathlib import Path
 
@@ -102,47 +103,68 @@ def _deflate_piece(piece: bytes, last: bool) -> bytes:
     return z.compress(piece) + z.flush(zlib.Z_FINISH if last else zlib.Z_SYNC_FLUSH)
 
 
-def encode_png(rgb: np.ndarray) -> bytes:
-    """The bytes of a PNG file holding an (H, W, 3) uint8 image: 8 bits per channel, RGB, no
-    interlace, every row "Up"-filtered (its difference from the row above, which compresses
-    rendered images' smooth shading and flat backgrounds well).
+def encode_png(image: np.ndarray) -> bytes:
+    """The bytes of a PNG file holding an 8-bit image: (H, W, 3) uint8 RGB, or (H, W, 4) RGBA,
+    or (H, W) grey; no interlace, every row "Up"-filtered (its difference from the row above,
+    which compresses rendered images' smooth shading and flat backgrounds well).
 
     The filtered rows are deflated in pieces of about ``PNG_PIECE_BYTES``, several at a time
-    (zlib lets go of Python's lock while it compresses), and joined into the one zlib stream
-    PNG holds: each piece ends on a byte boundary with a sync flush, the last with the final
-    block, and the stream's checksum covers all of it. The pieces are cut by size, not by the
-    number of threads, so the file's bytes are the same on any machine. A piece starts without
-    the previous one's last 32 KiB to match against, which costs a 1080p frame well under 1 %
-    of its size; compressing it is 2-4 times quicker than Pillow's writer, whose filter
-    choice per row takes most of its time."""
-    rgb = np.asarray(rgb)
-    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3 or 0 in rgb.shape:
-        raise ValueError(f"a PNG image needs (H, W, 3) uint8 colour, got {rgb.dtype} of shape "
-                         f"{rgb.shape}")
-    height, width = rgb.shape[:2]
-    rows = np.empty((height, 1 + 3 * width), dtype=np.uint8)
+    (zlib lets go of Python's lock while it compresses; on as many threads as Numba is set to
+    use, once it is loaded, else the CPUs this process may run on), and joined into the one
+    zlib stream PNG holds, an IDAT chunk a piece: each piece ends on a byte boundary with a
+    sync flush, the last with the final block, and the stream's checksum covers all of it.
+    The pieces are cut by size, not by the number of threads, so the file's bytes are the same
+    on any machine. A piece starts without the previous one's last 32 KiB to match against,
+    which costs a 1080p frame well under 1 % of its size; compressing it is 2-3 times quicker
+    than Pillow's writer, whose filter choice per row takes most of its time."""
+    image = np.asarray(image)
+    channels = image.shape[2] if image.ndim == 3 else 1
+    if (image.dtype != np.uint8 or image.ndim not in (2, 3) or channels not in _PNG_COLOUR_TYPES
+            or 0 in image.shape):
+        raise ValueError(f"a PNG image needs (H, W, 3), (H, W, 4) or (H, W) uint8 values, got "
+                         f"{image.dtype} of shape {image.shape}")
+    height, width = image.shape[:2]
+    rows = np.empty((height, 1 + channels * width), dtype=np.uint8)
     rows[:, 0] = 2                                    # filter type Up
-    flat = rgb.reshape(height, 3 * width)
+    flat = image.reshape(height, channels * width)
     rows[0, 1:] = flat[0]                             # (the row above the first is all 0)
     np.subtract(flat[1:], flat[:-1], out=rows[1:, 1:])   # (modulo 256, as the filter is)
     step = max(1, PNG_PIECE_BYTES // rows.shape[1])
     pieces = [rows[r:r + step].tobytes() for r in range(0, height, step)]
     last = [False] * (len(pieces) - 1) + [True]
-    if len(pieces) == 1:
-        deflated = [_deflate_piece(pieces[0], True)]
+    workers = min(len(pieces), _encode_threads())
+    if workers == 1:
+        deflated = [_deflate_piece(piece, end) for piece, end in zip(pieces, last)]
     else:
         from concurrent.futures import ThreadPoolExecutor
-        workers = min(len(pieces), len(os.sched_getaffinity(0))
-                      if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1))
         with ThreadPoolExecutor(max_workers=workers) as pool:
             deflated = list(pool.map(_deflate_piece, pieces, last))
     checksum = 1
     for piece in pieces:
         checksum = zlib.adler32(piece, checksum)
-    stream = b"\x78\x9c" + b"".join(deflated) + struct.pack(">I", checksum)
-    header = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
-    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header) + _png_chunk(b"IDAT", stream)
-            + _png_chunk(b"IEND", b""))
+    deflated[0] = b"\x78\x9c" + deflated[0]          # (the zlib header: deflate, 32 KiB window)
+    deflated[-1] += struct.pack(">I", checksum)
+    header = struct.pack(">IIBBBBB", width, height, 8, _PNG_COLOUR_TYPES[channels], 0, 0, 0)
+    return (b"\x89PNG\r\n\x1a\n" + _png_chunk(b"IHDR", header)
+            + b"".join(_png_chunk(b"IDAT", d) for d in deflated) + _png_chunk(b"IEND", b""))
+
+
+# PNG's colour type for each number of channels: grey, RGB, RGBA
+_PNG_COLOUR_TYPES = {1: 0, 3: 2, 4: 6}
+
+
+def _encode_threads() -> int:
+    """Threads for encode_png: Numba's setting where it is loaded (a batch's worker is given its
+    share of the cores there), else the CPUs this process may run on."""
+    numba = sys.modules.get("numba")
+    if numba is not None:
+        try:
+            return max(1, int(numba.get_num_threads()))
+        except Exception:  # (its threading layer cannot start here: count the CPUs)
+            pass
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return os.cpu_count() or 1
 
 
 def _exr_attribute(name: str, kind: str, value: bytes) -> bytes:

@@ -81,7 +81,7 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
     code_union[:] = 0
     origin = np.zeros(3) if origin is None else np.ascontiguousarray(origin, dtype=np.float64)
     # (the kernel reads and writes flat views: see _transform_part)
-    run_claiming(_transform_part, _flat(positions, 3), _flat(normals, 3), model, normal_matrix,
+    run_claiming(_transform_part, _flat_in(positions), _flat_in(normals), model, normal_matrix,
                  clip_matrix, width, height, guard, bool(with_normals), origin,
                  _flat(world_out, 3), _flat(normal_out, 3), _flat(clip_out, 4),
                  _flat(screen_out, 2), code_out, code_union)
@@ -89,10 +89,16 @@ def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, wi
 
 
 def _flat(a: np.ndarray, columns: int) -> np.ndarray:
-    """The (V, columns) C-contiguous array ``a`` as a flat (V·columns,) view."""
+    """The (V, columns) C-contiguous array ``a`` (an output) as a flat (V·columns,) view."""
     if a.ndim != 2 or a.shape[1] != columns or not a.flags.c_contiguous:
-        raise ValueError(f"expected a C-contiguous (V, {columns}) array, got shape {a.shape}")
+        raise ValueError(f"expected a C-contiguous (V, {columns}) output array, got shape "
+                         f"{a.shape}" + ("" if a.flags.c_contiguous else " (not contiguous)"))
     return a.reshape(-1)
+
+
+def _flat_in(a: np.ndarray) -> np.ndarray:
+    """The (V, 3) input ``a`` as a flat (V·3,) view (of a C-contiguous copy if it is not)."""
+    return _flat(np.ascontiguousarray(a), 3)
 
 
 @njit(**KERNEL_OPTIONS)
@@ -207,7 +213,7 @@ def shade_part_args(world, normals, sign, lights, material, view, camera, scratc
     """:func:`shade_vertices`' arguments as its part kernel (this module's, or one compiled for
     a shader) takes them: the (V, 3) arrays as flat views (as the transform's: the copies to
     and from the scratch rows vectorise)."""
-    return (_flat(world, 3), _flat(normals, 3), sign, lights, material, view, camera, scratch,
+    return (_flat_in(world), _flat_in(normals), sign, lights, material, view, camera, scratch,
             _flat(intensity_out, 3))
 
 

@@ -111,27 +111,36 @@ def test_quick_bench_writes_json_with_the_expected_structure(quick_run):
     e2e = data["end_to_end"]
     assert e2e["command"] == "rasterkern render -o out.png" and _finite_positive(e2e["median_ms"])
     assert isinstance(e2e["bytecode_cached"], bool) and isinstance(e2e["scipy_installed"], bool)
+    # (the modules the command imports: not the bench's, the batch runner's or the peers')
+    assert e2e["modules_imported"] >= 10
 
 
 def test_bytecode_cached_needs_every_module_compiled_since_its_last_edit(tmp_path):
     import os
     import py_compile
+    stamped = py_compile.PycInvalidationMode.TIMESTAMP   # (not hashed, as SOURCE_DATE_EPOCH asks)
     (tmp_path / "sub").mkdir()
     sources = [tmp_path / "a.py", tmp_path / "sub" / "b.py"]
     for src in sources:
         src.write_text("X = 1\n")
         os.utime(src, (1_000_000, 1_000_000))
-    assert not bm.bytecode_cached(tmp_path)
-    py_compile.compile(str(sources[0]))
-    assert not bm.bytecode_cached(tmp_path), "one module still has none"
-    py_compile.compile(str(sources[1]))
-    assert bm.bytecode_cached(tmp_path)
+    assert not bm.bytecode_cached(sources)
+    py_compile.compile(str(sources[0]), invalidation_mode=stamped)
+    assert bm.bytecode_cached(sources[:1])
+    assert not bm.bytecode_cached(sources), "one module still has none"
+    py_compile.compile(str(sources[1]), invalidation_mode=stamped)
+    assert bm.bytecode_cached(sources)
     os.utime(sources[1], (2_000_000, 2_000_000))     # edited since
-    assert not bm.bytecode_cached(tmp_path)
-    py_compile.compile(str(sources[1]))
+    assert not bm.bytecode_cached(sources)
+    py_compile.compile(str(sources[1]), invalidation_mode=stamped)
     sources[1].write_text("X = 22\n")                # the same time, another size
     os.utime(sources[1], (2_000_000, 2_000_000))
-    assert not bm.bytecode_cached(tmp_path)
+    assert not bm.bytecode_cached(sources)
+    hashed = py_compile.PycInvalidationMode.CHECKED_HASH
+    py_compile.compile(str(sources[1]), invalidation_mode=hashed)
+    assert bm.bytecode_cached(sources)
+    sources[1].write_text("X = 23\n")                # hashed: the text is what counts
+    assert not bm.bytecode_cached(sources)
 
 
 def test_quick_bench_writes_markdown_tables(quick_run):

@@ -77,32 +77,41 @@ def _png_parts(data: bytes) -> list:
 
 @pytest.mark.parametrize("shape", [(1, 1), (7, 1), (1, 4000), (70, 30), (300, 211)])
 @pytest.mark.parametrize("piece_bytes", [1 << 20, 1000, 1])
-def test_png_files_hold_the_image(monkeypatch, shape, piece_bytes):
+@pytest.mark.parametrize("channels", [3, 4, 1])
+def test_png_files_hold_the_image(monkeypatch, shape, piece_bytes, channels):
     """PNG is written here: Pillow reads back every pixel, and the file is PNG as the
-    standard has it (chunk CRCs, one zlib stream whose checksum holds), in one piece or in
-    pieces deflated apart (one row each at piece_bytes = 1)."""
+    standard has it (chunk CRCs, one zlib stream across the IDAT chunks whose checksum holds),
+    in one piece or in pieces deflated apart (one row each at piece_bytes = 1); RGB, RGBA or
+    grey."""
     monkeypatch.setattr(output, "PNG_PIECE_BYTES", piece_bytes)
-    rgb = np.random.default_rng(shape[0]).integers(0, 256, shape + (3,), dtype=np.uint8)
-    rgb[: shape[0] // 2] = (12, 200, 255)            # flat rows, as a background
-    data = output.encode_png(rgb)
+    rng = np.random.default_rng(shape[0])
+    image = rng.integers(0, 256, shape + ((channels,) if channels > 1 else ()), dtype=np.uint8)
+    image[: shape[0] // 2] = 200                     # flat rows, as a background
+    data = output.encode_png(image)
     with Image.open(io.BytesIO(data)) as im:
-        assert im.mode == "RGB" and im.size == (shape[1], shape[0])
-        np.testing.assert_array_equal(np.asarray(im), rgb)
+        assert im.mode == {3: "RGB", 4: "RGBA", 1: "L"}[channels]
+        assert im.size == (shape[1], shape[0])
+        np.testing.assert_array_equal(np.asarray(im), image)
     parts = _png_parts(data)
-    assert [k for k, _ in parts] == [b"IHDR", b"IDAT", b"IEND"]
-    assert struct.unpack(">IIBBBBB", parts[0][1]) == (shape[1], shape[0], 8, 2, 0, 0, 0)
-    rows = zlib.decompress(parts[1][1])              # (raises if the checksum is wrong)
-    assert len(rows) == shape[0] * (1 + 3 * shape[1])
+    kinds = [k for k, _ in parts]
+    assert kinds[0] == b"IHDR" and kinds[-1] == b"IEND" and set(kinds[1:-1]) == {b"IDAT"}
+    assert struct.unpack(">IIBBBBB", parts[0][1]) == (shape[1], shape[0], 8,
+                                                      {3: 2, 4: 6, 1: 0}[channels], 0, 0, 0)
+    stream = zlib.decompressobj()
+    rows = stream.decompress(b"".join(d for k, d in parts if k == b"IDAT"))
+    assert stream.eof and not stream.unused_data   # (the checksum checked, nothing after it)
+    assert len(rows) == shape[0] * (1 + channels * shape[1])
 
 
 def test_png_bytes_do_not_depend_on_the_threads(monkeypatch):
-    """The pieces are cut by size: one CPU or many write the same file."""
+    """The pieces are cut by size: one thread or several write the same file."""
     monkeypatch.setattr(output, "PNG_PIECE_BYTES", 2000)
     rgb = np.random.default_rng(8).integers(0, 256, (120, 50, 3), dtype=np.uint8)
-    many = output.encode_png(rgb)
-    monkeypatch.setattr(output.os, "sched_getaffinity", lambda pid: {0}, raising=False)
-    monkeypatch.setattr(output.os, "cpu_count", lambda: 1)
-    assert output.encode_png(rgb) == many
+    files = set()
+    for threads in (1, 2, 5):
+        monkeypatch.setattr(output, "_encode_threads", lambda: threads)
+        files.add(output.encode_png(rgb))
+    assert len(files) == 1
 
 
 def test_png_compresses_a_rendered_frame_as_well_as_pillow():
@@ -117,9 +126,9 @@ def test_png_compresses_a_rendered_frame_as_well_as_pillow():
     assert len(output.encode_png(rgb)) <= len(buf.getvalue())
 
 
-@pytest.mark.parametrize("bad", [np.zeros((4, 4, 3), np.float32), np.zeros((4, 4), np.uint8),
-                                 np.zeros((4, 4, 4), np.uint8), np.zeros((0, 4, 3), np.uint8)])
-def test_png_refuses_what_is_not_8_bit_rgb(bad):
+@pytest.mark.parametrize("bad", [np.zeros((4, 4, 3), np.float32), np.zeros((4, 4, 2), np.uint8),
+                                 np.zeros((4,), np.uint8), np.zeros((0, 4, 3), np.uint8)])
+def test_png_refuses_what_is_not_8_bit_rgb_or_grey(bad):
     with pytest.raises(ValueError, match="PNG image needs"):
         output.encode_png(bad)
 
