@@ -45,6 +45,12 @@ def _affine_row(row, x, y, z):
     return row[0] * x + row[1] * y + row[2] * z + row[3]
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _vertex_of(flat, j):
+    """Vertex j's three values in a flat (V·3,) view."""
+    return flat[3 * j], flat[3 * j + 1], flat[3 * j + 2]
+
+
 def transform_vertices(positions, normals, model, normal_matrix, clip_matrix, width, height, guard,
                        world_out, normal_out, clip_out, screen_out, code_out,
                        with_normals: bool = True, code_union=None, origin=None) -> int:
@@ -137,9 +143,7 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
         co = clip_out[4 * lo:4 * hi]
         so = screen_out[2 * lo:2 * hi]
         for j in range(n):
-            x = pos[3 * j]
-            y = pos[3 * j + 1]
-            z = pos[3 * j + 2]
+            x, y, z = _vertex_of(pos, j)
             wx = _affine_row(m0, x, y, z)
             wy = _affine_row(m1, x, y, z)
             wz = _affine_row(m2, x, y, z)
@@ -171,9 +175,7 @@ def _transform_part(part, parts, next_block, positions, normals, model, normal_m
         nin = normals[3 * lo:3 * hi]
         nout = normal_out[3 * lo:3 * hi]
         for j in range(n):
-            nx = nin[3 * j]
-            ny = nin[3 * j + 1]
-            nz = nin[3 * j + 2]
+            nx, ny, nz = _vertex_of(nin, j)
             mx = n0[0] * nx + n0[1] * ny + n0[2] * nz
             my = n1[0] * nx + n1[1] * ny + n1[2] * nz
             mz = n2[0] * nx + n2[1] * ny + n2[2] * nz
