@@ -122,3 +122,76 @@ def test_a_transformed_object_is_framed_by_its_vertices_not_its_box():
     np.testing.assert_array_equal(a.mask, b.mask)
     unplaced = rk.Scene([rk.SceneObject(mesh)])
     np.testing.assert_allclose(unplaced.bounds, mesh.bounds, atol=0)
+
+
+def _vertex_stage_by_hand(p, n, model, nmat, cmat, width, height, guard, origin):
+    """The vertex stage's arithmetic written out in numpy, operation by operation in the
+    kernel's order (so the same float64 roundings): world, clip, screen, codes, normals."""
+    from rasterkern.clip import BOTTOM, FAR, GUARD, LEFT, NEAR, RIGHT, TOP
+
+    def row(m, r, x, y, z):
+        return m[r, 0] * x + m[r, 1] * y + m[r, 2] * z + m[r, 3]
+    with np.errstate(all="ignore"):
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        wx, wy, wz = row(model, 0, x, y, z), row(model, 1, x, y, z), row(model, 2, x, y, z)
+        world = np.stack([wx - origin[0], wy - origin[1], wz - origin[2]], 1).astype(np.float32)
+        cx, cy, cz, cw = (row(cmat, r, wx, wy, wz) for r in range(4))
+        clip = np.stack([cx, cy, cz, cw], 1)
+        inv = 1.0 / cw
+        screen = np.stack([np.where(cw > 0.0, (cx * inv + 1.0) * 0.5 * width, 0.0),
+                           np.where(cw > 0.0, (1.0 - cy * inv) * 0.5 * height, 0.0)], 1)
+        gx, gy = guard[0] * cw, guard[1] * cw
+        codes = (NEAR * (cz < -cw) | FAR * (cz > cw) | LEFT * (cx < -cw) | RIGHT * (cx > cw)
+                 | BOTTOM * (cy < -cw) | TOP * (cy > cw)
+                 | GUARD * ((cx < -gx) | (cx > gx) | (cy < -gy) | (cy > gy))).astype(np.int32)
+        m = [nmat[r, 0] * n[:, 0] + nmat[r, 1] * n[:, 1] + nmat[r, 2] * n[:, 2] for r in range(3)]
+        length = np.sqrt(m[0] * m[0] + m[1] * m[1] + m[2] * m[2])
+        normals = np.stack([np.where(length > 0.0, c / np.where(length > 0.0, length, 1.0), c)
+                            for c in m], 1).astype(np.float32)
+    return world, normals, clip, screen, codes
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_the_vertex_stage_computes_exactly_its_arithmetic(threads):
+    """The vertex kernel (flat views, vectorised loops of selects) against its arithmetic
+    written out in numpy, bit for bit: 5,000 vertices (blocks of 2,048 and a remainder), among
+    them points at the eye's plane (w = 0) and behind it, beyond each clip plane, NaN and
+    infinite ones, zero normals; the positions given as a non-contiguous view."""
+    import numba
+    from rasterkern import vertex
+    rng = np.random.default_rng(11)
+    nv = 5000
+    p = rng.normal(size=(nv, 3)) * 3.0
+    p[:, 2] = -np.abs(p[:, 2]) - 0.5                  # in front of the eye, most of them
+    p[:40, 2] = 0.0                                   # at the eye's plane: w = 0 exactly
+    p[40:80, 2] = 2.0                                 # behind it
+    p[80] = np.nan
+    p[81] = [np.inf, 0.0, -1.0]
+    n = rng.normal(size=(nv, 3))
+    n[:25] = 0.0
+    n[25] = [np.nan, 0.0, 1.0]
+    # (world z is the object's z, and w = -z, exactly: the points above keep their w)
+    model = np.array([[0.9, -0.2, 0.1, 0.3], [0.25, 1.1, 0.0, -0.2], [0.0, 0.0, 1.0, 0.0],
+                      [0.0, 0.0, 0.0, 1.0]])
+    nmat = np.linalg.inv(model[:3, :3]).T.copy()
+    cmat = np.array([[1.2, 0.0, 0.1, 0.0], [0.0, 1.6, -0.1, 0.0], [0.0, 0.0, -1.02, -0.2],
+                     [0.0, 0.0, -1.0, 0.0]])
+    guard = np.array([1.3, 1.5])
+    origin = np.array([0.05, -0.1, 0.4])
+    wide = np.zeros((nv, 6))
+    wide[:, ::2] = p                                 # (a view with a stride of 16 bytes)
+    out = (np.empty((nv, 3), np.float32), np.empty((nv, 3), np.float32), np.empty((nv, 4)),
+           np.empty((nv, 2)), np.empty(nv, np.int32))
+    previous = numba.get_num_threads()
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+    try:
+        union = vertex.transform_vertices(wide[:, ::2], n, model, nmat, cmat, CAM.width,
+                                          CAM.height, guard, *out, origin=origin)
+    finally:
+        numba.set_num_threads(previous)
+    expected = _vertex_stage_by_hand(p, n, model, nmat, cmat, CAM.width, CAM.height, guard,
+                                     origin)
+    for name, got, want in zip(("world", "normals", "clip", "screen", "codes"), out, expected):
+        np.testing.assert_array_equal(got, want, err_msg=name)
+    assert union == int(np.bitwise_or.reduce(expected[4]))
+    assert (expected[2][:40, 3] == 0.0).all() and (expected[2][40:80, 3] < 0.0).all()
