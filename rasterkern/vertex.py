@@ -241,13 +241,12 @@ def _shade_part(part, parts, next_block, world, normals, sign, lights, material,
             nb = normals[3 * lo:3 * hi]
             wb = world[3 * lo:3 * hi]
             for k in range(count):
-                g0[k] = sign * nb[3 * k]
-                g1[k] = sign * nb[3 * k + 1]
-                g2[k] = sign * nb[3 * k + 2]
+                nx, ny, nz = _vertex_of(nb, k)
+                g0[k] = sign * nx
+                g1[k] = sign * ny
+                g2[k] = sign * nz
             for k in range(count):
-                g3[k] = wb[3 * k]
-                g4[k] = wb[3 * k + 1]
-                g5[k] = wb[3 * k + 2]
+                g3[k], g4[k], g5[k] = _vertex_of(wb, k)
             shade_rows(g, np.int64(0), np.int64(count), lights, material, view, work, out)
             ob = intensity_out[3 * lo:3 * hi]
             for k in range(count):
@@ -259,15 +258,15 @@ def _shade_part(part, parts, next_block, world, normals, sign, lights, material,
         lo, hi = take_block(next_block, VERTEX_BLOCK, nv)
         if lo >= hi:
             break
-        # (vertex i's first element, unsigned: see parallel.share)
-        for i in range(np.uint64(3 * lo), np.uint64(3 * hi), np.uint64(3)):
-            px = world[i]
-            py = world[i + 1]
-            pz = world[i + 2]
+        nb = normals[3 * lo:3 * hi]
+        wb = world[3 * lo:3 * hi]
+        ob = intensity_out[3 * lo:3 * hi]
+        for k in range(hi - lo):
+            px, py, pz = _vertex_of(wb, k)
+            nx, ny, nz = _vertex_of(nb, k)
             vx, vy, vz = view_vector(px, py, pz, view)
-            r, g, b = vertex_shader((sign * normals[i], sign * normals[i + 1],
-                                     sign * normals[i + 2]),
-                                    (px, py, pz), (vx, vy, vz), lights, material, camera)
-            intensity_out[i] = r
-            intensity_out[i + 1] = g
-            intensity_out[i + 2] = b
+            r, g, b = vertex_shader((sign * nx, sign * ny, sign * nz), (px, py, pz),
+                                    (vx, vy, vz), lights, material, camera)
+            ob[3 * k] = r
+            ob[3 * k + 1] = g
+            ob[3 * k + 2] = b
